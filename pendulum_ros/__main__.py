@@ -1,0 +1,30 @@
+"""``python -m pendulum_ros NAME [args]`` mirrors ``ros2 run pendulum_ros NAME [args]``."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: executable name -> module with ``main(argv)``; setup.py builds its console scripts from this.
+EXECUTABLES: dict[str, str] = {
+    "demo": "pendulum_ros.cli.demo",
+    "design": "pendulum_ros.cli.design",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: python -m pendulum_ros NAME [args]\n\nexecutables:\n  " + "\n  ".join(sorted(EXECUTABLES)))
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in EXECUTABLES:
+        print(f"error: unknown executable {name!r}; known: {', '.join(sorted(EXECUTABLES))}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(EXECUTABLES[name])
+    sys.argv = [f"pendulum_ros {name}", *rest]
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,479 @@
+"""Rig parameters: validated, frozen dataclasses loaded from the rig YAML.
+
+The YAML is a ROS 2 parameter file (``/**: ros__parameters: {...}``) so the same
+file feeds the nodes; :func:`load_rig` reads it for the ROS-free core.
+Validation lives here and nowhere else: every rule raises one
+:class:`ConfigError` that names the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+SYSTEMS = ("linear", "rotary")
+
+
+class ConfigError(ValueError):
+    """A rig parameter file (or parameter set) is unusable; the message names file and key."""
+
+
+@dataclass(frozen=True)
+class ModelCoefficients:
+    """Coefficients of the equations of motion (2.11)-(2.14).
+
+    Attributes
+    ----------
+    K : motor constant [m/s^2 or rad/s^2 per unit u]
+    K1 : pendulum-to-cart/arm interaction [m/rad or 1]
+    K2 : cart/arm-to-pendulum interaction [rad/m or 1]
+    b : cart/arm viscous friction (includes motor dynamics) [1/s]
+    omega_n : pendulum natural frequency [rad/s]
+    delta : pendulum viscous damping, the term is 2*delta*phidot [1/s]
+    mu : cart/arm Coulomb friction [m/s^2 or rad/s^2]
+    mu_p : pendulum Coulomb friction [rad/s^2]
+    coulomb_velocity_epsilon : velocity scale of the smoothed sgn [m/s or rad/s]
+    """
+
+    K: float
+    K1: float
+    K2: float
+    b: float
+    omega_n: float
+    delta: float
+    mu: float = 0.0
+    mu_p: float = 0.0
+    coulomb_velocity_epsilon: float = 1e-3
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    """Incremental encoders (2.1).
+
+    Attributes
+    ----------
+    position_per_count : cart [m] or arm [rad] per count (k_theta for the rotary rig)
+    angle_per_count : pendulum [rad] per count (k_phi); the sign sets the direction
+    noise_std : extra white measurement noise on [position, angle] [m or rad, rad]
+    """
+
+    position_per_count: float
+    angle_per_count: float
+    noise_std: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class LqrParams:
+    """LQ weights of 4.1.1 for the extended state [xdot, x, phidot, phi - pi, x_I].
+
+    Attributes
+    ----------
+    Q : 5x5 positive semidefinite state weight
+    R : input weight (> 0)
+    conservative_Q, conservative_R : the repeated swing-up weight set
+    reference_rate_limit : max rate of the position reference [m/s or rad/s]
+    """
+
+    Q: np.ndarray
+    R: float
+    conservative_Q: np.ndarray
+    conservative_R: float
+    reference_rate_limit: float
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """State estimators of 4.1.2 (outputs y = [phi, x]).
+
+    Attributes
+    ----------
+    kind : linear observer used near the upright, ``"kalman"`` or ``"place"``
+    place_poles : observer poles for pole placement [1/s]
+    kalman_Q : 4x4 process noise covariance (noise enters every state)
+    kalman_R : 2x2 measurement noise covariance of [phi, x]
+    """
+
+    kind: str
+    place_poles: tuple[float, ...]
+    kalman_Q: np.ndarray
+    kalman_R: np.ndarray
+
+
+@dataclass(frozen=True)
+class DynamicParams:
+    """Double-loop dynamic controller of 4.2, transfer functions highest power first.
+
+    Attributes
+    ----------
+    C_phi_num, C_phi_den : inner (pendulum angle) controller
+    C_x_num, C_x_den : outer (cart/arm position) controller
+    F_corners : corner frequencies w_i of the prefilter F = prod 1/(s/w_i + 1) [rad/s]
+    """
+
+    C_phi_num: tuple[float, ...]
+    C_phi_den: tuple[float, ...]
+    C_x_num: tuple[float, ...]
+    C_x_den: tuple[float, ...]
+    F_corners: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SwingupParams:
+    """Swing-up laws of chapter 3; amplitudes in normalized input units.
+
+    Attributes
+    ----------
+    energy_u_max : (3.3)
+    energy_target_u_max : (3.4)
+    energy_target_overshoot : target energy E0 above the upright, normalized [(rad/s)^2]
+    energy_target_hysteresis : hysteresis band of (3.4) [(rad/s)^2]
+    zero_speed_u_max : (3.5)
+    zero_angle_u_max : (3.6)
+    sine_amplitude, sine_frequency [rad/s], sine_phase [rad] : (3.7)
+    """
+
+    energy_u_max: float
+    energy_target_u_max: float
+    energy_target_overshoot: float
+    energy_target_hysteresis: float
+    zero_speed_u_max: float
+    zero_angle_u_max: float
+    sine_amplitude: float
+    sine_frequency: float
+    sine_phase: float
+
+
+@dataclass(frozen=True)
+class InterceptionParams:
+    """Catch regions of 3.3 as distances |phi - pi| [rad].
+
+    Attributes
+    ----------
+    hard_angle : hard switch to the balance controller inside this distance
+    soft_outer, soft_inner : the soft switch blends (3.10) between these distances
+    """
+
+    hard_angle: float
+    soft_outer: float
+    soft_inner: float
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """Everything the core knows about one rig.
+
+    Attributes
+    ----------
+    system : ``"linear"`` or ``"rotary"``
+    joints : names of the position joint and the pendulum joint
+    sample_period : I/O sample period [s]
+    input_limit : saturation of the normalized input u
+    travel_limit : allowed cart [m] / arm [rad] travel either side of the start
+    encoder, model, design_model, lqr, estimator, dynamic, swingup, interception : sections
+    design_model_source : where the design coefficients come from (documentation)
+    source : the file the parameters were read from
+    """
+
+    system: str
+    joints: tuple[str, str]
+    sample_period: float
+    input_limit: float
+    travel_limit: float
+    encoder: EncoderParams
+    model: ModelCoefficients
+    design_model: ModelCoefficients
+    design_model_source: str
+    lqr: LqrParams
+    estimator: EstimatorParams
+    dynamic: DynamicParams
+    swingup: SwingupParams
+    interception: InterceptionParams
+    source: str = "<dict>"
+
+
+# --------------------------------------------------------------------------- loading
+
+
+class _Reader:
+    """Reads typed values out of a nested mapping, raising ConfigError with file and key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, why: str) -> ConfigError:
+        return ConfigError(f"{self.source}: key '{key}': {why}")
+
+    def get(self, data: Mapping[str, Any], key: str, prefix: str) -> Any:
+        full = f"{prefix}{key}"
+        if not isinstance(data, Mapping):
+            raise self.fail(prefix.rstrip("."), f"must be a mapping, got {type(data).__name__}")
+        if key not in data:
+            raise self.fail(full, "missing")
+        return data[key]
+
+    def number(self, value: Any, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(key, f"must be a number, got {type(value).__name__} {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(key, f"must be finite, got {value}")
+        return value
+
+    def numbers(self, value: Any, key: str, length: int | None = None) -> tuple[float, ...]:
+        if not isinstance(value, (list, tuple)):
+            raise self.fail(key, f"must be a list of numbers, got {type(value).__name__} {value!r}")
+        if length is not None and len(value) != length:
+            raise self.fail(key, f"must have {length} entries, got {len(value)}")
+        if len(value) == 0:
+            raise self.fail(key, "must not be empty")
+        return tuple(self.number(v, f"{key}[{i}]") for i, v in enumerate(value))
+
+    def string(self, value: Any, key: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(key, f"must be a string, got {type(value).__name__} {value!r}")
+        return value
+
+    def matrix(self, value: Any, key: str, n: int) -> np.ndarray:
+        """A weight matrix given as its diagonal (n numbers) or in full (n lists of n)."""
+        if isinstance(value, (list, tuple)) and value and isinstance(value[0], (list, tuple)):
+            if len(value) != n:
+                raise self.fail(key, f"must be {n}x{n}, got {len(value)} rows")
+            M = np.array([self.numbers(row, f"{key}[{i}]", n) for i, row in enumerate(value)])
+            if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
+                raise self.fail(key, "must be symmetric")
+        else:
+            M = np.diag(self.numbers(value, key, n))
+        return M
+
+    def psd(self, M: np.ndarray, key: str, definite: bool = False) -> np.ndarray:
+        eig = np.linalg.eigvalsh(M)
+        tol = 1e-12 * max(1.0, float(np.max(np.abs(eig))))
+        if definite and eig.min() <= 0:
+            raise self.fail(key, f"must be positive definite, smallest eigenvalue {eig.min():g}")
+        if eig.min() < -tol:
+            raise self.fail(key, f"must be positive semidefinite, smallest eigenvalue {eig.min():g}")
+        M.setflags(write=False)
+        return M
+
+
+def _coefficients(r: _Reader, data: Any, prefix: str, coulomb: bool) -> ModelCoefficients:
+    vals: dict[str, float] = {}
+    names = ["K", "K1", "K2", "b", "omega_n", "delta"]
+    if coulomb:
+        names += ["mu", "mu_p"]
+    for name in names:
+        vals[name] = r.number(r.get(data, name, prefix), prefix + name)
+    for name in ("b", "delta", "mu", "mu_p"):
+        if name in vals and vals[name] < 0:
+            raise r.fail(prefix + name, f"friction must be >= 0, got {vals[name]}")
+    if vals["omega_n"] <= 0:
+        raise r.fail(prefix + "omega_n", f"must be > 0, got {vals['omega_n']}")
+    if vals["K"] == 0:
+        raise r.fail(prefix + "K", "must not be 0 (the input would do nothing)")
+    if vals["K1"] * vals["K2"] >= 1:
+        raise r.fail(prefix + "K1", f"K1*K2 must be < 1 for a solvable model, got {vals['K1'] * vals['K2']}")
+    if coulomb and "coulomb_velocity_epsilon" in data:
+        eps = r.number(data["coulomb_velocity_epsilon"], prefix + "coulomb_velocity_epsilon")
+        if eps <= 0:
+            raise r.fail(prefix + "coulomb_velocity_epsilon", f"must be > 0, got {eps}")
+        vals["coulomb_velocity_epsilon"] = eps
+    return ModelCoefficients(**vals)
+
+
+def _positive(r: _Reader, value: float, key: str) -> float:
+    if value <= 0:
+        raise r.fail(key, f"must be > 0, got {value}")
+    return value
+
+
+def _section(r: _Reader, root: Mapping[str, Any], name: str) -> Mapping[str, Any]:
+    sec = r.get(root, name, "")
+    if not isinstance(sec, Mapping):
+        raise r.fail(name, f"must be a mapping, got {type(sec).__name__}")
+    return sec
+
+
+def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParams:
+    """Build validated :class:`RigParams` from the ``ros__parameters`` mapping.
+
+    Raises
+    ------
+    ConfigError
+        On the first missing key, wrong type, non-finite number or violated rule.
+    """
+    r = _Reader(source)
+    if not isinstance(params, Mapping):
+        raise ConfigError(f"{source}: parameters must be a mapping, got {type(params).__name__}")
+    g = lambda key, data=params, prefix="": r.get(data, key, prefix)  # noqa: E731
+
+    system = r.string(g("system"), "system")
+    if system not in SYSTEMS:
+        raise r.fail("system", f"unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
+    joints = g("joints")
+    if not (isinstance(joints, (list, tuple)) and len(joints) == 2 and all(isinstance(j, str) and j for j in joints)):
+        raise r.fail("joints", f"must be two joint names, got {joints!r}")
+    sample_period = _positive(r, r.number(g("sample_period"), "sample_period"), "sample_period")
+    input_limit = _positive(r, r.number(g("input_limit"), "input_limit"), "input_limit")
+    travel_limit = _positive(r, r.number(g("travel_limit"), "travel_limit"), "travel_limit")
+
+    enc = _section(r, params, "encoder")
+    ep = lambda key: r.number(g(key, enc, "encoder."), "encoder." + key)  # noqa: E731
+    encoder = EncoderParams(
+        position_per_count=ep("position_per_count"),
+        angle_per_count=ep("angle_per_count"),
+        noise_std=tuple(r.numbers(enc.get("noise_std", [0.0, 0.0]), "encoder.noise_std", 2)),  # type: ignore[arg-type]
+    )
+    for key in ("position_per_count", "angle_per_count"):
+        if getattr(encoder, key) == 0:
+            raise r.fail("encoder." + key, "must not be 0")
+    if min(encoder.noise_std) < 0:
+        raise r.fail("encoder.noise_std", f"must be >= 0, got {list(encoder.noise_std)}")
+
+    model = _coefficients(r, _section(r, params, "model"), "model.", coulomb=True)
+    dm = _section(r, params, "design_model")
+    design_model = _coefficients(r, dm, "design_model.", coulomb=False)
+    design_source = r.string(g("source", dm, "design_model."), "design_model.source")
+
+    lq = _section(r, params, "lqr")
+    lqr = LqrParams(
+        Q=r.psd(r.matrix(g("Q", lq, "lqr."), "lqr.Q", 5), "lqr.Q"),
+        R=_positive(r, r.number(g("R", lq, "lqr."), "lqr.R"), "lqr.R"),
+        conservative_Q=r.psd(r.matrix(g("conservative_Q", lq, "lqr."), "lqr.conservative_Q", 5), "lqr.conservative_Q"),
+        conservative_R=_positive(r, r.number(g("conservative_R", lq, "lqr."), "lqr.conservative_R"), "lqr.conservative_R"),
+        reference_rate_limit=_positive(
+            r, r.number(g("reference_rate_limit", lq, "lqr."), "lqr.reference_rate_limit"), "lqr.reference_rate_limit"
+        ),
+    )
+
+    es = _section(r, params, "estimator")
+    kind = r.string(g("kind", es, "estimator."), "estimator.kind")
+    if kind not in ("kalman", "place"):
+        raise r.fail("estimator.kind", f"must be 'kalman' or 'place', got {kind!r}")
+    poles = r.numbers(g("place_poles", es, "estimator."), "estimator.place_poles", 4)
+    if max(poles) >= 0:
+        raise r.fail("estimator.place_poles", f"must all be < 0 (a stable observer), got {list(poles)}")
+    estimator = EstimatorParams(
+        kind=kind,
+        place_poles=poles,
+        kalman_Q=r.psd(r.matrix(g("kalman_Q", es, "estimator."), "estimator.kalman_Q", 4), "estimator.kalman_Q"),
+        kalman_R=r.psd(
+            r.matrix(g("kalman_R", es, "estimator."), "estimator.kalman_R", 2), "estimator.kalman_R", definite=True
+        ),
+    )
+
+    dy = _section(r, params, "dynamic")
+    dvals = {k: r.numbers(g(k, dy, "dynamic."), "dynamic." + k) for k in ("C_phi_num", "C_phi_den", "C_x_num", "C_x_den", "F_corners")}
+    for k in ("C_phi", "C_x"):
+        num, den = dvals[k + "_num"], dvals[k + "_den"]
+        if den[0] == 0:
+            raise r.fail(f"dynamic.{k}_den", "leading coefficient must not be 0")
+        if len(num) > len(den):
+            raise r.fail(f"dynamic.{k}_num", "controller must be proper (numerator degree <= denominator degree)")
+    if min(dvals["F_corners"]) <= 0:
+        raise r.fail("dynamic.F_corners", f"must all be > 0, got {list(dvals['F_corners'])}")
+    dynamic = DynamicParams(**dvals)
+
+    sw = _section(r, params, "swingup")
+    svals = {f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name) for f in fields(SwingupParams)}
+    for k in ("energy_u_max", "energy_target_u_max", "zero_speed_u_max", "zero_angle_u_max", "sine_amplitude"):
+        if not 0 < svals[k] <= input_limit:
+            raise r.fail("swingup." + k, f"must be in (0, input_limit={input_limit}], got {svals[k]}")
+    for k in ("energy_target_hysteresis", "sine_frequency"):
+        _positive(r, svals[k], "swingup." + k)
+    swingup = SwingupParams(**svals)
+
+    ic = _section(r, params, "interception")
+    ivals = {f.name: r.number(g(f.name, ic, "interception."), "interception." + f.name) for f in fields(InterceptionParams)}
+    for k, v in ivals.items():
+        if not 0 < v < math.pi / 2:
+            raise r.fail("interception." + k, f"must be in (0, pi/2), got {v}")
+    if ivals["soft_inner"] >= ivals["soft_outer"]:
+        raise r.fail("interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}")
+    interception = InterceptionParams(**ivals)
+
+    return RigParams(
+        system=system,
+        joints=(joints[0], joints[1]),
+        sample_period=sample_period,
+        input_limit=input_limit,
+        travel_limit=travel_limit,
+        encoder=encoder,
+        model=model,
+        design_model=design_model,
+        design_model_source=design_source,
+        lqr=lqr,
+        estimator=estimator,
+        dynamic=dynamic,
+        swingup=swingup,
+        interception=interception,
+        source=source,
+    )
+
+
+def ros_parameters(document: Any, source: str) -> Mapping[str, Any]:
+    """The ``ros__parameters`` mapping of a ROS 2 parameter file (first node entry)."""
+    if not isinstance(document, Mapping) or not document:
+        raise ConfigError(f"{source}: not a ROS 2 parameter file (expected '<node>: ros__parameters: ...')")
+    for node, entry in document.items():
+        if isinstance(entry, Mapping) and "ros__parameters" in entry:
+            return entry["ros__parameters"]
+        raise ConfigError(f"{source}: key '{node}': missing 'ros__parameters'")
+    raise ConfigError(f"{source}: no node entry")  # pragma: no cover
+
+
+def load_rig(path: str | os.PathLike[str]) -> RigParams:
+    """Load and validate a rig parameter file.
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing, is not valid YAML, or breaks any rule of :func:`rig_from_dict`.
+    """
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from None
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{source}: malformed YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    return rig_from_dict(ros_parameters(document, source), source)
+
+
+def config_dir() -> Path:
+    """The folder holding the packaged rig files (source tree, pip or colcon install)."""
+    here = Path(__file__).resolve().parent.parent / "config"
+    if (here / "linear.yaml").is_file():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("pendulum_ros")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the prefix
+        import sys
+
+        return Path(sys.prefix) / "share" / "pendulum_ros" / "config"
+
+
+def default_config(system: str) -> Path:
+    """Path of the packaged YAML for ``system``; ConfigError for an unknown system."""
+    if system not in SYSTEMS:
+        raise ConfigError(f"unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
+    return config_dir() / f"{system}.yaml"
+
+
+def load_system(system: str, path: str | os.PathLike[str] | None = None) -> RigParams:
+    """Load ``path`` (or the packaged file for ``system``) and check it is that system."""
+    rig = load_rig(path if path is not None else default_config(system))
+    if rig.system != system:
+        raise ConfigError(f"{rig.source}: key 'system': file is for {rig.system!r}, but {system!r} was asked for")
+    return rig

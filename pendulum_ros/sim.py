@@ -1,0 +1,148 @@
+"""Fixed-step simulation of a rig: zero-order-hold input, saturation, encoders, noise.
+
+One :class:`RigSimulator` is one rig on the bench. ``step(u)`` holds u for one
+sample period (integrated with classic RK4 on ``substeps`` sub-intervals) and
+returns the measurement taken at the end of the period, as the rig's I/O card
+would: encoder counts times the conversion constant, plus optional white noise
+from a seeded generator. The true state stays available as ``state`` (the
+ground truth of the sim driver).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .model import accelerations
+from .params import ModelCoefficients, RigParams
+
+Array = npt.NDArray[np.float64]
+
+
+def quantize(value: float, step: float) -> float:
+    """What an incremental encoder with ``step`` units per count reports for ``value``.
+
+    Counts are rounded to the nearest integer; a negative ``step`` (k_phi of the
+    rotary rig) counts the other way and converts back to the same orientation.
+    """
+    return round(value / step) * step
+
+
+def rk4_step(x: list[float], u: float, c: ModelCoefficients, h: float) -> list[float]:
+    """One classic Runge-Kutta step of (2.11)-(2.14) with the input held at u."""
+    pd, p, phid, phi = x
+
+    a1, b1 = accelerations(pd, phid, phi, u, c)
+    pd2, phid2 = pd + 0.5 * h * a1, phid + 0.5 * h * b1
+    a2, b2 = accelerations(pd2, phid2, phi + 0.5 * h * phid, u, c)
+    pd3, phid3 = pd + 0.5 * h * a2, phid + 0.5 * h * b2
+    a3, b3 = accelerations(pd3, phid3, phi + 0.5 * h * phid2, u, c)
+    pd4, phid4 = pd + h * a3, phid + h * b3
+    a4, b4 = accelerations(pd4, phid4, phi + h * phid3, u, c)
+    return [
+        pd + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4),
+        p + h / 6.0 * (pd + 2 * pd2 + 2 * pd3 + pd4),
+        phid + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4),
+        phi + h / 6.0 * (phid + 2 * phid2 + 2 * phid3 + phid4),
+    ]
+
+
+@dataclass
+class Measurement:
+    """What the rig's I/O reports at the end of a sample: positions only (m or rad, rad)."""
+
+    position: float
+    angle: float
+
+
+class RigSimulator:
+    """The nonlinear rig sampled at its period, with ZOH input and encoder quantization.
+
+    Parameters
+    ----------
+    rig : the rig parameters (``rig.model`` is simulated)
+    x0 : initial state [p', p, phi', phi]; default hanging at rest
+    quantized : report encoder-quantized positions (the real rig does)
+    noise : add the YAML's ``encoder.noise_std`` white noise
+    seed : seed of the noise generator (runs are reproducible)
+    substeps : RK4 steps per sample period; default keeps the step <= 1 ms
+    coefficients : simulate these instead of ``rig.model`` (e.g. frictionless)
+    """
+
+    def __init__(
+        self,
+        rig: RigParams,
+        x0: npt.ArrayLike | None = None,
+        *,
+        quantized: bool = True,
+        noise: bool = True,
+        seed: int = 0,
+        substeps: int | None = None,
+        coefficients: ModelCoefficients | None = None,
+    ) -> None:
+        self.rig = rig
+        self.coefficients = coefficients if coefficients is not None else rig.model
+        self.dt = rig.sample_period
+        self.substeps = substeps if substeps is not None else max(1, math.ceil(self.dt / 1e-3 - 1e-9))
+        self.quantized = quantized
+        self.noise_std = rig.encoder.noise_std if noise else (0.0, 0.0)
+        self._rng = random.Random(seed)
+        self._x = [0.0, 0.0, 0.0, 0.0] if x0 is None else [float(v) for v in np.asarray(x0, dtype=float)]
+        if len(self._x) != 4 or not all(math.isfinite(v) for v in self._x):
+            raise ValueError(f"x0 must be 4 finite numbers, got {x0!r}")
+        self.t = 0.0
+        self.steps = 0
+        self.last_u = 0.0
+
+    @property
+    def state(self) -> Array:
+        """True state [p', p, phi', phi] (the ground truth)."""
+        return np.array(self._x)
+
+    def saturate(self, u: float) -> float:
+        """Clip u to the input limit; a non-finite u is treated as 0 (never moves the rig)."""
+        lim = self.rig.input_limit
+        if not math.isfinite(u):
+            return 0.0
+        return lim if u > lim else -lim if u < -lim else u
+
+    def measure(self) -> Measurement:
+        """Positions as the encoders report them now."""
+        _pd, p, _phid, phi = self._x
+        if self.quantized:
+            p = quantize(p, self.rig.encoder.position_per_count)
+            phi = quantize(phi, self.rig.encoder.angle_per_count)
+        sp, sa = self.noise_std
+        if sp:
+            p += self._rng.gauss(0.0, sp)
+        if sa:
+            phi += self._rng.gauss(0.0, sa)
+        return Measurement(position=p, angle=phi)
+
+    def step(self, u: float) -> Measurement:
+        """Hold the (saturated) input for one sample period; return the new measurement."""
+        u = self.saturate(float(u))
+        self.last_u = u
+        h = self.dt / self.substeps
+        x = self._x
+        for _ in range(self.substeps):
+            x = rk4_step(x, u, self.coefficients, h)
+        self._x = x
+        self.steps += 1
+        self.t = self.steps * self.dt
+        return self.measure()
+
+    def set_state(self, x: npt.ArrayLike) -> None:
+        """Place the rig in a state (the sim backend's 'hold the pendulum there')."""
+        x = [float(v) for v in np.asarray(x, dtype=float)]
+        if len(x) != 4 or not all(math.isfinite(v) for v in x):
+            raise ValueError(f"state must be 4 finite numbers, got {x!r}")
+        self._x = x
+
+    def kick(self, phid_impulse: float) -> None:
+        """An impulsive disturbance: add ``phid_impulse`` [rad/s] to the pendulum speed."""
+        self._x[2] += float(phid_impulse)

@@ -1,0 +1,44 @@
+"""Shared fixtures: the packaged rigs and helpers to run the package's executables."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pendulum_ros.params import SYSTEMS, load_system
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(params=SYSTEMS)
+def rig(request):
+    """Each packaged rig in turn (every contract test runs on both)."""
+    return load_system(request.param)
+
+
+@pytest.fixture
+def linear_rig():
+    return load_system("linear")
+
+
+@pytest.fixture
+def rotary_rig():
+    return load_system("rotary")
+
+
+def run_module(*args: str, timeout: float = 120.0, cwd: Path | None = None, env: dict | None = None):
+    """Run ``python -m pendulum_ros ARGS`` with a hard deadline (subprocess.run kills on timeout)."""
+    full_env = dict(os.environ)
+    full_env.update(env or {})
+    return subprocess.run(
+        [sys.executable, "-m", "pendulum_ros", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd or REPO,
+        env=full_env,
+    )

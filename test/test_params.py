@@ -1,0 +1,137 @@
+"""Loading the rig YAML: the packaged files load, and every validation rule gives one clear error."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from pendulum_ros.params import ConfigError, default_config, load_rig, load_system
+
+THESIS_TABLE_2_3 = {
+    "linear": dict(K=5.98, K1=0.00537, K2=15.57, b=3.42, mu=0.245, omega_n=10.84, delta=0.098, mu_p=0.184),
+    "rotary": dict(K=108.6, K1=0.0335, K2=1.7485, b=3.41, mu=0.246, omega_n=8.83, delta=0.198, mu_p=0.2),
+}
+
+
+def test_packaged_files_hold_the_identified_parameters(rig) -> None:
+    for key, value in THESIS_TABLE_2_3[rig.system].items():
+        assert getattr(rig.model, key) == value, key
+    assert rig.sample_period == {"linear": 0.001, "rotary": 0.005}[rig.system]
+    assert rig.input_limit == 1.0
+    if rig.system == "rotary":
+        assert rig.encoder.position_per_count == 8.5719e-4
+        assert rig.encoder.angle_per_count == -3.1403e-3
+        assert rig.lqr.reference_rate_limit == 14.0
+        np.testing.assert_array_equal(np.diag(rig.lqr.conservative_Q), [1, 0.01, 1, 60, 0.6])
+    assert rig.interception.hard_angle == pytest.approx(math.pi / 6)
+    assert rig.interception.soft_inner == pytest.approx(math.pi / 12)
+
+
+def _document(system: str = "linear") -> dict:
+    return yaml.safe_load(default_config(system).read_text())
+
+
+def _write(tmp_path, doc) -> str:
+    path = tmp_path / "rig.yaml"
+    path.write_text(doc if isinstance(doc, str) else yaml.safe_dump(doc))
+    return str(path)
+
+
+def _set(doc: dict, dotted: str, value) -> dict:
+    doc = copy.deepcopy(doc)
+    node = doc["/**"]["ros__parameters"]
+    *path, last = dotted.split(".")
+    for p in path:
+        node = node[p]
+    if value is _DELETE:
+        del node[last]
+    else:
+        node[last] = value
+    return doc
+
+
+_DELETE = object()
+
+BAD = [
+    # (dotted key, value, words the error must contain)
+    ("model.K", _DELETE, "missing"),
+    ("lqr", _DELETE, "missing"),
+    ("estimator.kalman_R", _DELETE, "missing"),
+    ("model.b", "fast", "must be a number"),
+    ("model.K1", True, "must be a number"),
+    ("lqr.Q", [1, 6, 1, 4], "must have 5 entries"),
+    ("lqr.Q", "diag", "must be a list"),
+    ("sample_period", float("nan"), "must be finite"),
+    ("model.omega_n", float("inf"), "must be finite"),
+    ("model.b", -0.1, "friction must be >= 0"),
+    ("model.mu", -0.2, "friction must be >= 0"),
+    ("model.delta", -0.01, "friction must be >= 0"),
+    ("model.mu_p", -1.0, "friction must be >= 0"),
+    ("design_model.b", -3.0, "friction must be >= 0"),
+    ("lqr.Q", [1, -6, 1, 4, 20], "positive semidefinite"),
+    ("lqr.conservative_Q", [[1, 0, 0, 0, 0], [0, 1, 2, 0, 0], [0, 2, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], "positive semidefinite"),
+    ("lqr.Q", [[1, 1, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], "symmetric"),
+    ("estimator.kalman_Q", [1, 0.001, -1, 0.001], "positive semidefinite"),
+    ("lqr.R", 0.0, "must be > 0"),
+    ("lqr.conservative_R", -6.0, "must be > 0"),
+    ("estimator.kalman_R", [1e-7, 0.0], "positive definite"),
+    ("system", "furuta", "unknown system"),
+    ("estimator.kind", "luenberger", "must be 'kalman' or 'place'"),
+    ("estimator.place_poles", [-42, -39, 36, -24], "must all be < 0"),
+    ("sample_period", 0.0, "must be > 0"),
+    ("model.K1", 0.1, "K1*K2 must be < 1"),
+    ("dynamic.C_phi_den", [0.0, 19.11, -9.661], "leading coefficient"),
+    ("dynamic.C_x_num", [1.0, 2.0, 3.0], "proper"),
+    ("swingup.energy_u_max", 1.5, "input_limit"),
+    ("interception.soft_inner", 0.6, "must be < soft_outer"),
+    ("encoder.angle_per_count", 0, "must not be 0"),
+    ("joints", ["cart"], "two joint names"),
+]
+
+
+@pytest.mark.parametrize("key,value,words", BAD, ids=[f"{k}-{w}" for k, _v, w in BAD])
+def test_each_rule_gives_one_error_naming_file_and_key(tmp_path, key, value, words) -> None:
+    path = _write(tmp_path, _set(_document(), key, value))
+    with pytest.raises(ConfigError) as err:
+        load_rig(path)
+    msg = str(err.value)
+    assert msg.startswith(path + ": key '"), msg
+    assert f"'{key}" in msg, msg
+    assert words in msg, msg
+    assert "\n" not in msg
+
+
+def test_malformed_yaml_names_the_line(tmp_path) -> None:
+    path = _write(tmp_path, "/**:\n  ros__parameters:\n    system: [linear\n")
+    with pytest.raises(ConfigError, match=r"rig.yaml: malformed YAML at line \d+"):
+        load_rig(path)
+
+
+def test_not_a_parameter_file(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="not a ROS 2 parameter file"):
+        load_rig(_write(tmp_path, "- 1\n- 2\n"))
+    with pytest.raises(ConfigError, match="missing 'ros__parameters'"):
+        load_rig(_write(tmp_path, "driver:\n  params: {}\n"))
+
+
+def test_missing_file(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_rig(tmp_path / "nope.yaml")
+
+
+def test_system_mismatch_and_unknown_system(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="file is for 'linear', but 'rotary' was asked for"):
+        load_system("rotary", default_config("linear"))
+    with pytest.raises(ConfigError, match="unknown system 'furuta'"):
+        load_system("furuta")
+
+
+def test_parameters_are_frozen(linear_rig) -> None:
+    with pytest.raises(Exception):
+        linear_rig.model.K = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        linear_rig.lqr.Q[0, 0] = 5.0
