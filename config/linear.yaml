@@ -9,7 +9,7 @@
     joints: [cart, pendulum]        # position joint (m), pendulum joint (rad)
     sample_period: 0.001            # s, thesis 2.1
     input_limit: 1.0                # |u| <= 1, normalized motor voltage
-    travel_limit: 0.4               # m either side of the start; assumption
+    travel_limit: 2.0               # m either side of the start; assumption
 
     encoder:
       position_per_count: 2.0e-5    # m per count; assumption (thesis gives none)
@@ -64,15 +64,16 @@
 
     # Swing-up laws, chapter 3; amplitudes are normalized input.
     swingup:
-      energy_u_max: 0.5             # (3.3)
-      energy_target_u_max: 0.5      # (3.4); assumption (used only on the rotary rig in the thesis)
-      energy_target_overshoot: 10.0 # E0 in (rad/s)^2 of the normalized energy; assumption
-      energy_target_hysteresis: 5.0 # (rad/s)^2; assumption
-      zero_speed_u_max: 0.6         # (3.5)
+      energy_u_max: 0.6             # (3.3); thesis 0.5 arrives too fast on this model (test_swingup_amplitudes)
+      energy_target_u_max: 0.55     # (3.4); thesis: none for this rig (tuned)
+      energy_target_overshoot: 2.0  # E0 in (rad/s)^2 of the normalized energy; assumption (tuned)
+      energy_target_hysteresis: 1.0 # (rad/s)^2; assumption (tuned)
+      zero_speed_u_max: 0.85        # (3.5); thesis 0.6 stalls near 2.5 rad on this model
       zero_angle_u_max: 0.7         # (3.6)
       sine_amplitude: 0.85          # (3.8)
-      sine_frequency: 11.0          # rad/s
+      sine_frequency: 11.0          # rad/s, (3.8); used when sine_use_resonance is false
       sine_phase: 3.141592653589793
+      sine_use_resonance: true      # frequency from the model's downward resonance (3.7), not sine_frequency
 
     # Interception, 3.3: hard switch inside hard_angle; soft blend (3.10)
     # between soft_outer and soft_inner (distance |phi - pi|).
@@ -80,3 +81,11 @@
       hard_angle: 0.5235987755982988    # pi/6
       soft_outer: 0.5235987755982988    # pi/6
       soft_inner: 0.2617993877991494    # pi/12
+
+    # Supervisor mode machine: fall detection and repeated swing-up (4.3.2).
+    supervisor:
+      fall_angle: 1.0471975511965976    # pi/3: balance lost beyond this |phi - pi|
+      catch_hold: 0.25                  # s inside the full-control region before "balance"
+      fallen_hold: 0.2                  # s of u = 0 after a fall
+      auto_reswing: true
+      reswing_law: energy_target        # valid from any state (3.1.1)

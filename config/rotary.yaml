@@ -67,13 +67,14 @@
     swingup:
       energy_u_max: 0.16            # (3.3)
       energy_target_u_max: 0.26     # (3.4)
-      energy_target_overshoot: 10.0 # E0 in (rad/s)^2 of the normalized energy; assumption
-      energy_target_hysteresis: 5.0 # (rad/s)^2; assumption
-      zero_speed_u_max: 0.26        # (3.5)
+      energy_target_overshoot: 2.0  # E0 in (rad/s)^2 of the normalized energy; assumption (tuned)
+      energy_target_hysteresis: 1.0 # (rad/s)^2; assumption (tuned)
+      zero_speed_u_max: 0.5         # (3.5); thesis 0.26 stalls near 2.4 rad on this model
       zero_angle_u_max: 0.20        # (3.6)
       sine_amplitude: 0.29          # (3.9)
-      sine_frequency: 9.6           # rad/s
+      sine_frequency: 9.6           # rad/s, (3.9); used when sine_use_resonance is false
       sine_phase: 0.0
+      sine_use_resonance: true      # frequency from the model's downward resonance (3.7), not sine_frequency
 
     # Interception, 3.3: hard switch inside hard_angle; soft blend (3.10)
     # between soft_outer and soft_inner (distance |phi - pi|).
@@ -81,3 +82,11 @@
       hard_angle: 0.5235987755982988    # pi/6
       soft_outer: 0.5235987755982988    # pi/6
       soft_inner: 0.2617993877991494    # pi/12
+
+    # Supervisor mode machine: fall detection and repeated swing-up (4.3.2).
+    supervisor:
+      fall_angle: 1.0471975511965976    # pi/3: balance lost beyond this |phi - pi|
+      catch_hold: 0.25                  # s inside the full-control region before "balance"
+      fallen_hold: 0.2                  # s of u = 0 after a fall
+      auto_reswing: true
+      reswing_law: energy_target        # valid from any state (3.1.1)

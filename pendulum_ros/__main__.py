@@ -9,6 +9,7 @@ import sys
 EXECUTABLES: dict[str, str] = {
     "demo": "pendulum_ros.cli.demo",
     "design": "pendulum_ros.cli.design",
+    "simulate": "pendulum_ros.cli.simulate",
 }
 
 

@@ -136,6 +136,7 @@ class SwingupParams:
     zero_speed_u_max : (3.5)
     zero_angle_u_max : (3.6)
     sine_amplitude, sine_frequency [rad/s], sine_phase [rad] : (3.7)
+    sine_use_resonance : take the frequency from the model's downward resonance instead
     """
 
     energy_u_max: float
@@ -147,6 +148,7 @@ class SwingupParams:
     sine_amplitude: float
     sine_frequency: float
     sine_phase: float
+    sine_use_resonance: bool = False
 
 
 @dataclass(frozen=True)
@@ -165,6 +167,26 @@ class InterceptionParams:
 
 
 @dataclass(frozen=True)
+class SupervisorParams:
+    """The supervisor's mode machine (thesis 3.3, 4.3.2).
+
+    Attributes
+    ----------
+    fall_angle : balance is lost beyond this distance |phi - pi| [rad]
+    catch_hold : time inside the full-control region before catch becomes balance [s]
+    fallen_hold : u = 0 for this long after a fall before swinging up again [s]
+    auto_reswing : swing up again by itself after a fall (repeated swing-up, 4.3.2)
+    reswing_law : swing-up law used after a fall (one valid from any state)
+    """
+
+    fall_angle: float
+    catch_hold: float
+    fallen_hold: float
+    auto_reswing: bool
+    reswing_law: str
+
+
+@dataclass(frozen=True)
 class RigParams:
     """Everything the core knows about one rig.
 
@@ -175,7 +197,7 @@ class RigParams:
     sample_period : I/O sample period [s]
     input_limit : saturation of the normalized input u
     travel_limit : allowed cart [m] / arm [rad] travel either side of the start
-    encoder, model, design_model, lqr, estimator, dynamic, swingup, interception : sections
+    encoder, model, design_model, lqr, estimator, dynamic, swingup, interception, supervisor : sections
     design_model_source : where the design coefficients come from (documentation)
     source : the file the parameters were read from
     """
@@ -194,6 +216,7 @@ class RigParams:
     dynamic: DynamicParams
     swingup: SwingupParams
     interception: InterceptionParams
+    supervisor: SupervisorParams
     source: str = "<dict>"
 
 
@@ -380,7 +403,13 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
     dynamic = DynamicParams(**dvals)
 
     sw = _section(r, params, "swingup")
-    svals = {f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name) for f in fields(SwingupParams)}
+    svals: dict[str, Any] = {
+        f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name) for f in fields(SwingupParams) if f.type != "bool"
+    }
+    res = g("sine_use_resonance", sw, "swingup.")
+    if not isinstance(res, bool):
+        raise r.fail("swingup.sine_use_resonance", f"must be true or false, got {res!r}")
+    svals["sine_use_resonance"] = res
     for k in ("energy_u_max", "energy_target_u_max", "zero_speed_u_max", "zero_angle_u_max", "sine_amplitude"):
         if not 0 < svals[k] <= input_limit:
             raise r.fail("swingup." + k, f"must be in (0, input_limit={input_limit}], got {svals[k]}")
@@ -397,6 +426,27 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
         raise r.fail("interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}")
     interception = InterceptionParams(**ivals)
 
+    sp = _section(r, params, "supervisor")
+    fall = r.number(g("fall_angle", sp, "supervisor."), "supervisor.fall_angle")
+    if not max(ivals.values()) < fall <= math.pi:
+        raise r.fail("supervisor.fall_angle", f"must be in (catch region, pi], got {fall}")
+    auto = g("auto_reswing", sp, "supervisor.")
+    if not isinstance(auto, bool):
+        raise r.fail("supervisor.auto_reswing", f"must be true or false, got {auto!r}")
+    reswing = r.string(g("reswing_law", sp, "supervisor."), "supervisor.reswing_law")
+    if reswing not in ("energy", "energy_target", "zero_speed", "zero_angle"):
+        raise r.fail("supervisor.reswing_law", f"must be a feedback law (energy, energy_target, zero_speed, zero_angle), got {reswing!r}")
+    supervisor = SupervisorParams(
+        fall_angle=fall,
+        catch_hold=r.number(g("catch_hold", sp, "supervisor."), "supervisor.catch_hold"),
+        fallen_hold=r.number(g("fallen_hold", sp, "supervisor."), "supervisor.fallen_hold"),
+        auto_reswing=auto,
+        reswing_law=reswing,
+    )
+    for k in ("catch_hold", "fallen_hold"):
+        if getattr(supervisor, k) < 0:
+            raise r.fail("supervisor." + k, f"must be >= 0, got {getattr(supervisor, k)}")
+
     return RigParams(
         system=system,
         joints=(joints[0], joints[1]),
@@ -412,6 +462,7 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
         dynamic=dynamic,
         swingup=swingup,
         interception=interception,
+        supervisor=supervisor,
         source=source,
     )
 

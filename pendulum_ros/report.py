@@ -7,7 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from .model import design_linearization, linearize, transfer_functions
+from .dynamic import dynamic_design
+from .estimators import observer_design
+from .lqr import lqr_design
+from .model import design_linearization, downward_resonance, linearize, transfer_functions
 from .params import RigParams
 
 
@@ -51,6 +54,29 @@ def design_report(rig: RigParams) -> dict[str, Any]:
             "B": _matrix(down.B),
             "poles": complex_pairs(np.linalg.eigvals(down.A)),
         },
+        **control_report(rig),
+    }
+
+
+def control_report(rig: RigParams) -> dict[str, Any]:
+    """Gains and poles of chapter 4 (4.1.1, 4.1.2, 4.2) and the sine resonance (3.7)."""
+    std, cons = lqr_design(rig, "standard"), lqr_design(rig, "conservative")
+    place, kalman = observer_design(rig, "place"), observer_design(rig, "kalman")
+    dyn = dynamic_design(rig)
+    return {
+        "lqr": {
+            "state": ["p_dot", "p", "phi_dot", "phi - pi", "x_I"],
+            "K": [float(v) for v in std.K[0]],
+            "closed_loop_poles": complex_pairs(std.E),
+            "conservative": {"K": [float(v) for v in cons.K[0]], "closed_loop_poles": complex_pairs(cons.E)},
+        },
+        "estimator": {
+            "outputs": ["phi - pi", "p"],
+            "place": {"L": _matrix(place.L), "poles": complex_pairs(place.poles)},
+            "kalman": {"L": _matrix(kalman.L), "poles": complex_pairs(kalman.poles)},
+        },
+        "dynamic": {"closed_loop_poles": complex_pairs(dyn.closed_loop_poles), "discretization": "bilinear (Tustin)"},
+        "swingup": {"downward_resonance": downward_resonance(rig), "sine_frequency": rig.swingup.sine_frequency},
     }
 
 
@@ -122,8 +148,10 @@ def _format_section(name: str, sec: Any, indent: str = "") -> list[str]:
     else:
         if isinstance(sec, list) and sec and isinstance(sec[0], list) and len(sec[0]) == 2 and name.endswith("poles"):
             text = _fmt_complex(sec)
+        elif isinstance(sec, list) and all(isinstance(v, str) for v in sec):
+            text = "[" + ", ".join(sec) + "]"
         elif isinstance(sec, list):
-            text = str(np.round(np.array(sec, dtype=float), 5).tolist())
+            text = str(np.array(sec, dtype=float).round(4).tolist())
         elif isinstance(sec, float):
             text = f"{sec:.6g}"
         else:
@@ -132,4 +160,4 @@ def _format_section(name: str, sec: Any, indent: str = "") -> list[str]:
     return out
 
 
-__all__ = ["design_report", "format_report", "complex_pairs", "math"]
+__all__ = ["design_report", "control_report", "format_report", "complex_pairs", "math"]

@@ -72,7 +72,14 @@ def test_unknown_executable_and_listing() -> None:
         assert name in out.stdout
 
 
-def test_demo_main_job_runs() -> None:
-    out = run_module("demo", timeout=300)
+def test_demo_main_job_runs(tmp_path) -> None:
+    from pendulum_ros.bag import read_bag
+
+    out = run_module("demo", "--out", str(tmp_path), "--duration", "12", timeout=300)
     assert out.returncode == 0, out.stderr
     assert "linear rig" in out.stdout and "rotary rig" in out.stdout
+    assert out.stdout.count("swing-ups 1, falls 0") == 2
+    bags = sorted(tmp_path.glob("*/*"))
+    assert [b.name for b in bags] == ["linear", "rotary"]
+    modes = read_bag(bags[1])["/supervisor/mode"].fields["data"]
+    assert modes[-1] == "balance"

@@ -1,0 +1,149 @@
+"""rosbag2 bags of runs, written and read with the ``rosbags`` library (no ROS needed).
+
+:func:`write_run` stores a core :class:`~pendulum_ros.closed_loop.Run` with the
+graph's topic layout (``pendulum_ros.topics``) under a namespace, so the same
+tools read simulated runs and recorded graph runs. :func:`read_bag` returns
+the messages of a bag per topic as arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from . import topics
+
+
+class BagError(ValueError):
+    """A bag cannot be written or read (exists already, empty, missing topics ...)."""
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_KILTED)
+
+
+def full_name(namespace: str, topic: str) -> str:
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{topic}"
+
+
+def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "mcap") -> Path:
+    """Write every signal of ``run`` as a rosbag2 bag at ``path`` (refuses to overwrite).
+
+    Topics: joint_states (measured, every sample), state_estimate, command,
+    reference, supervisor/mode (on change and every MODE_REPEAT_PERIOD),
+    sim/ground_truth. Time stamps are the simulation time.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    path = Path(path)
+    if path.exists():
+        raise BagError(f"{path}: exists already; refusing to overwrite a recording")
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
+    if plugin is None:
+        raise BagError(f"unknown storage {storage!r}; expected 'mcap' or 'sqlite3'")
+    ts = _typestore()
+    JointState = ts.types["sensor_msgs/msg/JointState"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Float64 = ts.types["std_msgs/msg/Float64"]
+    String = ts.types["std_msgs/msg/String"]
+    names = list(run.rig.joints)
+    empty = np.array([], dtype=np.float64)
+    ser = ts.serialize_cdr
+
+    def stamp(t_ns: int):
+        return Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
+
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conns = {
+            topic: w.add_connection(full_name(namespace, topic), topics.TYPES[topic], typestore=ts)
+            for topic in (topics.JOINT_STATES, topics.STATE_ESTIMATE, topics.COMMAND, topics.REFERENCE,
+                          topics.MODE, topics.GROUND_TRUTH)
+        }
+        last_mode, last_mode_t = None, -math.inf
+        for k in range(len(run.t)):
+            t_ns = int(round(run.t[k] * 1e9))
+            h = stamp(t_ns)
+            y, xh, x = run.y[k], run.x_hat[k], run.x[k]
+            w.write(conns[topics.GROUND_TRUTH], t_ns, ser(JointState(
+                header=h, name=names, position=np.array([x[1], x[3]]), velocity=np.array([x[0], x[2]]), effort=empty),
+                "sensor_msgs/msg/JointState"))
+            w.write(conns[topics.JOINT_STATES], t_ns, ser(JointState(
+                header=h, name=names, position=np.array([y[1], y[0]]), velocity=empty, effort=empty),
+                "sensor_msgs/msg/JointState"))
+            w.write(conns[topics.STATE_ESTIMATE], t_ns, ser(JointState(
+                header=h, name=names, position=np.array([xh[1], xh[3]]), velocity=np.array([xh[0], xh[2]]), effort=empty),
+                "sensor_msgs/msg/JointState"))
+            mode = run.mode[k].value
+            if mode != last_mode or run.t[k] - last_mode_t >= topics.MODE_REPEAT_PERIOD - 1e-9:
+                w.write(conns[topics.MODE], t_ns, ser(String(data=mode), "std_msgs/msg/String"))
+                last_mode, last_mode_t = mode, run.t[k]
+            w.write(conns[topics.REFERENCE], t_ns, ser(Float64(data=float(run.r[k])), "std_msgs/msg/Float64"))
+            w.write(conns[topics.COMMAND], t_ns, ser(Float64(data=float(run.u[k])), "std_msgs/msg/Float64"))
+    return path
+
+
+@dataclass
+class TopicData:
+    """One topic of a bag: receive times [s] and the decoded messages' fields as arrays."""
+
+    msgtype: str
+    t: np.ndarray
+    fields: dict[str, Any]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict[str, TopicData]:
+    """Read a rosbag2 bag (mcap or sqlite3). Keys are the full topic names.
+
+    JointState topics give fields ``position`` and ``velocity`` (n x 2 arrays, NaN
+    where absent), Float64 ``data`` (n), String ``data`` (list of str).
+    """
+    from rosbags.rosbag2 import Reader
+
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    ts = _typestore()
+    wanted = set(topic_names) if topic_names is not None else None
+    try:
+        reader = Reader(path)
+    except Exception as exc:  # rosbags raises its own error types for broken bags
+        raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from None
+    out: dict[str, dict[str, list]] = {}
+    types: dict[str, str] = {}
+    with reader:
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for c in conns:
+            types[c.topic] = c.msgtype
+            out.setdefault(c.topic, {"t": []})
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            rec = out[conn.topic]
+            rec["t"].append(t_ns * 1e-9)
+            if conn.msgtype == "sensor_msgs/msg/JointState":
+                rec.setdefault("position", []).append(_pad(msg.position))
+                rec.setdefault("velocity", []).append(_pad(msg.velocity))
+                rec.setdefault("name", msg.name)
+            else:
+                rec.setdefault("data", []).append(msg.data)
+    result = {}
+    for topic, rec in out.items():
+        fields = {k: (np.array(v) if k in ("position", "velocity") or types[topic] == "std_msgs/msg/Float64" else v)
+                  for k, v in rec.items() if k != "t"}
+        result[topic] = TopicData(types[topic], np.array(rec["t"]), fields)
+    return result
+
+
+def _pad(values: Any) -> list[float]:
+    vals = [float(v) for v in values][:2]
+    return vals + [math.nan] * (2 - len(vals))

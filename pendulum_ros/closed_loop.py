@@ -1,0 +1,234 @@
+"""Closed-loop experiments on the simulated rig, all in the core (no ROS).
+
+One sample of the loop, in the order the graph runs it:
+
+1. the rig reports y = (phi, p) (quantized, noisy as configured);
+2. the estimator turns y and the previous u into x_hat;
+3. the supervisor updates its mode (catch, balance, fall ...);
+4. both balance controllers run: the active one computes u, the other tracks
+   the applied u so a swap is bumpless;
+5. the supervisor forms the applied u (swing-up law, blend, controller);
+6. the rig holds u for one sample.
+
+:func:`run_experiment` returns every signal of the run (:class:`Run`) and
+:func:`summarize` the figures of 4.3 (catch time, excursion, settle time, RMS).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from .dynamic import DynamicController
+from .estimators import StateEstimator
+from .lqr import LqController
+from .model import downward_resonance, wrap_upright
+from .params import RigParams
+from .sim import RigSimulator
+from .supervisor_logic import CONTROLLERS, Mode, Supervisor
+from .swingup import make_law
+
+Array = npt.NDArray[np.float64]
+MODE_CODES = {m: i for i, m in enumerate(Mode)}
+
+#: Time after the first entry into BALANCE that the catch transient may take [s];
+#: ``Summary.max_dev_settled`` is measured from then on.
+SETTLE_ALLOWANCE = 5.0
+
+
+@dataclass
+class Experiment:
+    """What to run. Times in s; references in m (linear) or rad (rotary).
+
+    steps : ``[(t, value)]``, the reference jumps to value at t (4.3 step response)
+    sine : ``(amplitude, frequency [rad/s], t_start)`` reference r = A sin(w (t - t0)) after t0
+    disturbances : ``[(t, impulse)]``, the pendulum speed jumps by impulse [rad/s] at t
+    swaps : ``[(t, controller)]``, select another balance controller at t
+    sine_frequency : a float, or ``"resonance"`` for the model's downward resonance (3.7)
+    """
+
+    law: str = "energy"
+    interception: str = "hard"
+    controller: str = "lqr"
+    duration: float = 15.0
+    steps: Sequence[tuple[float, float]] = ()
+    sine: tuple[float, float, float] | None = None
+    disturbances: Sequence[tuple[float, float]] = ()
+    swaps: Sequence[tuple[float, str]] = ()
+    seed: int = 0
+    weights: str = "standard"
+    estimator: str | None = None
+    u_max: float | None = None
+    sine_frequency: float | str | None = None
+    x0: Sequence[float] | None = None
+    quantized: bool = True
+    noise: bool = True
+
+
+@dataclass
+class Run:
+    """Every signal of a run, one row per sample (the sample's start)."""
+
+    rig: RigParams
+    experiment: Experiment
+    t: Array
+    x: Array  # true state
+    y: Array  # measured [phi, p]
+    x_hat: Array
+    u: Array
+    r: Array
+    mode: list[Mode]
+    alpha: Array
+    active: list[str]
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+def reference_at(exp: Experiment, t: float) -> float:
+    r = 0.0
+    for ts, value in exp.steps:
+        if t >= ts:
+            r = value
+    if exp.sine is not None:
+        amp, freq, t0 = exp.sine
+        if t >= t0:
+            r += amp * math.sin(freq * (t - t0))
+    return r
+
+
+def run_experiment(rig: RigParams, exp: Experiment) -> Run:
+    """Simulate ``exp`` on ``rig`` from the downward rest (or ``exp.x0``)."""
+    if exp.controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {exp.controller!r}; expected one of {', '.join(CONTROLLERS)}")
+    freq = exp.sine_frequency
+    if freq == "resonance":
+        freq = downward_resonance(rig)
+    law = make_law(rig, exp.law, u_max=exp.u_max, frequency=freq if isinstance(freq, float) else None)
+    sim = RigSimulator(rig, exp.x0, quantized=exp.quantized, noise=exp.noise, seed=exp.seed)
+    est = StateEstimator(rig, kind=exp.estimator)
+    ctrls = {"lqr": LqController(rig, exp.weights), "dynamic": DynamicController(rig)}
+    sup = Supervisor(rig, law, exp.interception, active=exp.controller)
+    n = int(round(exp.duration / rig.sample_period))
+    dt = rig.sample_period
+    T = np.arange(n) * dt
+    X, Y, XH = np.empty((n, 4)), np.empty((n, 2)), np.empty((n, 4))
+    U, R, AL = np.empty(n), np.empty(n), np.empty(n)
+    modes: list[Mode] = []
+    active: list[str] = []
+    events: list[tuple[float, str]] = []
+    swaps = sorted(exp.swaps)
+    kicks = sorted(exp.disturbances)
+    sup.start(0.0)
+    u_prev = 0.0
+    meas = sim.measure()
+    for k in range(n):
+        t = k * dt
+        while swaps and swaps[0][0] <= t + 1e-12:
+            sup.select(swaps.pop(0)[1])
+        X[k] = sim.state
+        Y[k] = (meas.angle, meas.position)
+        xh = est.update(meas.angle, meas.position, u_prev)
+        r = reference_at(exp, t)
+        flags = sup.update(t, xh)
+        for ev in flags.events:
+            events.append((t, ev))
+        if flags.mode in (Mode.CATCH, Mode.BALANCE):
+            if flags.reset:
+                for c in ctrls.values():
+                    c.reset(xh, r, u_prev)
+            for c in ctrls.values():
+                c.integrating = flags.integrate
+            name = sup.active
+            u = sup.command(t, xh, {name: ctrls[name].compute(xh, r)})
+            for other, c in ctrls.items():
+                if other != sup.active:
+                    c.track(u, xh, r)
+        else:
+            u = sup.command(t, xh, {})
+        XH[k], U[k], R[k] = xh, u, r
+        AL[k] = sup.alpha(xh[3])
+        modes.append(sup.mode)
+        active.append(sup.active)
+        while kicks and kicks[0][0] <= t + 1e-12:
+            sim.kick(kicks.pop(0)[1])
+        meas = sim.step(u)
+        u_prev = sim.last_u
+    return Run(rig, exp, T, X, Y, XH, U, R, modes, AL, active, events)
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Figures of a run (NaN where they do not apply)."""
+
+    catch_time: float          # first entry into CATCH [s]
+    balance_time: float        # first entry into BALANCE [s]
+    max_excursion: float       # max |p| over the run [m or rad]
+    swingup_excursion: float   # max |p| before the first BALANCE
+    settle_time: float         # after the last step: time to stay within 5 % of the step [s]
+    rms_balance: float         # RMS of phi - pi over BALANCE samples [rad]
+    max_dev_after_catch: float # max |phi - pi| from first BALANCE to the end [rad]
+    max_dev_settled: float     # max |phi - pi| from SETTLE_ALLOWANCE after first BALANCE to the end [rad]
+    left_balance: bool         # the mode left BALANCE after first reaching it
+    swingups: int              # number of swing-ups started
+    falls: int
+    steady_state_error: float  # mean of r - p over the last second, if balancing [m or rad]
+
+    def line(self, label: str, unit: str) -> str:
+        def f(v: float, fmt: str = ".2f") -> str:
+            return "-" if not math.isfinite(v) else format(v, fmt)
+
+        return (
+            f"{label}: catch {f(self.catch_time)} s, balance {f(self.balance_time)} s, "
+            f"max excursion {f(self.max_excursion, '.3f')} {unit} (swing-up {f(self.swingup_excursion, '.3f')}), "
+            f"settle {f(self.settle_time)} s, RMS(phi-pi) in balance {f(self.rms_balance, '.4f')} rad, "
+            f"swing-ups {self.swingups}, falls {self.falls}"
+        )
+
+
+def summarize(run: Run) -> Summary:
+    modes = run.mode
+    t = run.t
+    dev = np.array([abs(wrap_upright(v)) for v in run.x[:, 3]])
+    catch_idx = next((i for i, m in enumerate(modes) if m == Mode.CATCH), None)
+    bal_idx = next((i for i, m in enumerate(modes) if m == Mode.BALANCE), None)
+    in_bal = np.array([m == Mode.BALANCE for m in modes])
+    p = run.x[:, 1]
+    settle = math.nan
+    if run.experiment.steps and bal_idx is not None:
+        ts, value = sorted(run.experiment.steps)[-1]
+        before = reference_at(run.experiment, ts - 1e-9)
+        size = abs(value - before)
+        after = t >= ts
+        if size > 0 and after.any():
+            err = np.abs(p[after] - value)
+            outside = np.where(err > 0.05 * size)[0]
+            if len(outside) == 0:
+                settle = 0.0
+            elif outside[-1] < len(err) - 1:
+                settle = float(t[after][outside[-1] + 1] - ts)
+    settled = math.nan
+    if bal_idx is not None:
+        window = t >= t[bal_idx] + SETTLE_ALLOWANCE
+        if window.any():
+            settled = float(np.max(dev[window]))
+    last = t >= t[-1] - 1.0
+    sse = float(np.mean(run.r[last] - p[last])) if in_bal[last].all() else math.nan
+    swingups = sum(1 for i in range(len(modes)) if modes[i] == Mode.SWINGUP and (i == 0 or modes[i - 1] != Mode.SWINGUP))
+    falls = sum(1 for _t, e in run.events if e == "fallen")
+    return Summary(
+        catch_time=float(t[catch_idx]) if catch_idx is not None else math.nan,
+        balance_time=float(t[bal_idx]) if bal_idx is not None else math.nan,
+        max_excursion=float(np.max(np.abs(p))),
+        swingup_excursion=float(np.max(np.abs(p[: bal_idx or len(p)]))),
+        settle_time=settle,
+        rms_balance=float(np.sqrt(np.mean(dev[in_bal] ** 2))) if in_bal.any() else math.nan,
+        max_dev_after_catch=float(np.max(dev[bal_idx:])) if bal_idx is not None else math.nan,
+        max_dev_settled=settled,
+        left_balance=bal_idx is not None and not all(m == Mode.BALANCE for m in modes[bal_idx:]),
+        swingups=swingups,
+        falls=falls,
+        steady_state_error=sse,
+    )

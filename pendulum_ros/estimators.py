@@ -1,0 +1,205 @@
+"""State estimators (4.1.2) and the combined estimator the graph runs.
+
+Near the upright the thesis's full-order linear observer is used,
+
+    xh' = A xh + B u + L (y - C xh),    y = [phi - pi, p],
+
+with L by pole placement (:func:`place_gain`) or Kalman-Bucy (:func:`kalman_gain`),
+discretized exactly (zero-order hold on u and y) at the sample period. Only
+the unmeasured velocities are taken from it; the measured positions are fed
+back directly (the separation principle still holds, 4.1.2).
+
+The linear observer is wrong far from the upright, and the swing-up laws need
+phi' everywhere, so :class:`ExtendedKalmanFilter` runs on the nonlinear model
+over the whole phase space. :class:`StateEstimator` combines them: the EKF
+always runs; inside the catch region (|phi - pi| < ``linear_region``) the
+linear observer, re-initialized from the EKF on entry, provides the
+velocities (``estimator.kind: ekf`` uses the EKF everywhere).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import expm
+
+from .model import C_OUT, accelerations, design_linearization, wrap_upright
+from .params import ModelCoefficients, RigParams
+from .sim import rk4_step
+
+Array = npt.NDArray[np.float64]
+
+
+def place_gain(A: Array, C: Array, poles: npt.ArrayLike) -> Array:
+    """Observer gain L (4x2) with eig(A - L C) = poles, by pole placement on the dual.
+
+    For two outputs the gain is not unique (``scipy.signal.place_poles`` picks a
+    robust one); only the poles are a specification, not the thesis's printed L.
+    """
+    from scipy.signal import place_poles
+
+    res = place_poles(A.T, C.T, np.asarray(poles, dtype=float))
+    return np.asarray(res.gain_matrix).T
+
+
+def kalman_gain(A: Array, C: Array, Q: Array, R: Array) -> tuple[Array, Array, Array]:
+    """Kalman-Bucy gain L, error covariance P and poles E (``control.lqe`` with G = I)."""
+    import control
+
+    L, P, E = control.lqe(A, np.eye(A.shape[0]), C, Q, R)
+    return np.asarray(L), np.asarray(P), np.asarray(E)
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """A linear observer: continuous gain L, its poles, and the ZOH-discretized matrices.
+
+    xh[k+1] = Phi xh[k] + Gamma_u u[k] + Gamma_y y[k] with y in upright coordinates.
+    """
+
+    L: Array
+    poles: Array
+    Phi: Array
+    Gamma_u: Array
+    Gamma_y: Array
+    kind: str
+
+
+def observer_design(rig: RigParams, kind: str | None = None) -> ObserverDesign:
+    """The linear observer of 4.1.2 (``kind`` "place" or "kalman"; default from the YAML)."""
+    kind = kind or rig.estimator.kind
+    lin = design_linearization(rig)
+    A, B, C = lin.A, lin.B, C_OUT
+    if kind == "place":
+        L = place_gain(A, C, rig.estimator.place_poles)
+    elif kind in ("kalman", "ekf"):
+        L, _P, _E = kalman_gain(A, C, rig.estimator.kalman_Q, rig.estimator.kalman_R)
+        kind = "kalman"
+    else:
+        raise ValueError(f"unknown observer kind {kind!r}")
+    Ao = A - L @ C
+    n, dt = 4, rig.sample_period
+    # exact ZOH of [Ao, [B L]] over one sample
+    M = np.zeros((n + 3, n + 3))
+    M[:n, :n] = Ao
+    M[:n, n:] = np.hstack([B, L])
+    Md = expm(M * dt)
+    Phi, Gam = Md[:n, :n], Md[:n, n:]
+    return ObserverDesign(L=L, poles=np.linalg.eigvals(Ao), Phi=Phi, Gamma_u=Gam[:, :1], Gamma_y=Gam[:, 1:], kind=kind)
+
+
+class LinearObserver:
+    """Discrete full-order observer about the upright; state in coordinates [p', p, phi', phi - pi]."""
+
+    def __init__(self, design: ObserverDesign) -> None:
+        self.d = design
+        self.x = np.zeros(4)
+
+    def reset(self, x_upright: npt.ArrayLike) -> None:
+        self.x = np.array(x_upright, dtype=float)
+
+    def update(self, u: float, y_upright: tuple[float, float]) -> Array:
+        """Advance one sample with the input held over it and the measurement at its start."""
+        d = self.d
+        self.x = d.Phi @ self.x + d.Gamma_u[:, 0] * u + d.Gamma_y @ np.asarray(y_upright)
+        return self.x
+
+
+class ExtendedKalmanFilter:
+    """Discrete EKF on the nonlinear model (2.11)-(2.14), valid over the whole phase space.
+
+    Prediction with one RK4 step of the model (u held), covariance with the
+    Jacobian F = I + dt df/dx; update with y = [phi, p]. Q, R are the
+    continuous densities of the YAML's Kalman-Bucy design, discretized as
+    Q dt and R / dt.
+    """
+
+    def __init__(self, rig: RigParams, coefficients: ModelCoefficients | None = None) -> None:
+        self.c = coefficients or rig.model
+        self.dt = rig.sample_period
+        self.Qd = np.asarray(rig.estimator.kalman_Q) * self.dt
+        self.Rd = np.asarray(rig.estimator.kalman_R) / self.dt
+        self.C = C_OUT
+        self.x = np.zeros(4)
+        self.P = np.diag([1.0, 1e-4, 1.0, 1e-4])
+        self._eye = np.eye(4)
+
+    def reset(self, x: npt.ArrayLike, P: npt.ArrayLike | None = None) -> None:
+        self.x = np.array(x, dtype=float)
+        if P is not None:
+            self.P = np.array(P, dtype=float)
+
+    def _jacobian(self, x: list[float], u: float) -> Array:
+        pd, _p, phid, phi = x
+        h = 1e-6
+        J = np.zeros((4, 4))
+        J[1, 0] = 1.0
+        J[3, 2] = 1.0
+        for col, (dpd, dphid, dphi) in ((0, (h, 0, 0)), (2, (0, h, 0)), (3, (0, 0, h))):
+            a1, b1 = accelerations(pd + dpd, phid + dphid, phi + dphi, u, self.c)
+            a0, b0 = accelerations(pd - dpd, phid - dphid, phi - dphi, u, self.c)
+            J[0, col] = (a1 - a0) / (2 * h)
+            J[2, col] = (b1 - b0) / (2 * h)
+        return J
+
+    def update(self, u_prev: float, y: tuple[float, float]) -> Array:
+        """Predict over the last sample (input u_prev held), correct with y = [phi, p] taken now."""
+        xl = [float(v) for v in self.x]
+        F = self._eye + self.dt * self._jacobian(xl, u_prev)
+        x = np.array(rk4_step(xl, u_prev, self.c, self.dt))
+        P = F @ self.P @ F.T + self.Qd
+        C = self.C
+        S = C @ P @ C.T + self.Rd
+        K = P @ C.T @ np.linalg.inv(S)
+        self.x = x + K @ np.array([y[0] - x[3], y[1] - x[1]])
+        self.P = (self._eye - K @ C) @ P
+        return self.x
+
+
+class StateEstimator:
+    """What the estimator node runs: EKF everywhere, the linear observer near the upright.
+
+    ``update(y, u_prev)`` takes the measurement y = (phi, p) of this sample and
+    the input applied over the previous sample and returns
+    x_hat = [p'_hat, p, phi'_hat, phi] (measured positions, estimated velocities).
+    ``using_linear`` tells which estimator produced the velocities.
+    """
+
+    def __init__(self, rig: RigParams, kind: str | None = None, linear_region: float | None = None) -> None:
+        self.kind = kind or rig.estimator.kind
+        self.ekf = ExtendedKalmanFilter(rig)
+        self.linear = LinearObserver(observer_design(rig, self.kind)) if self.kind != "ekf" else None
+        self.linear_region = linear_region if linear_region is not None else rig.interception.soft_outer
+        self.using_linear = False
+        self._primed = False
+
+    def reset(self, phi: float, p: float) -> None:
+        """Start at rest at the measured positions."""
+        self.ekf.reset([0.0, p, 0.0, phi])
+        self.using_linear = False
+        self._primed = True
+        self._y_prev = (wrap_upright(phi), p)
+
+    def update(self, phi: float, p: float, u_prev: float) -> Array:
+        if not self._primed:
+            self.reset(phi, p)
+            x = self.ekf.x
+        else:
+            x = self.ekf.update(u_prev, (phi, p))
+        d = wrap_upright(phi)
+        if self.linear is not None and abs(d) < self.linear_region:
+            if self.using_linear:
+                self.linear.update(u_prev, self._y_prev)
+            else:
+                self.linear.reset([x[0], x[1], x[2], wrap_upright(x[3])])
+                self.using_linear = True
+            xl = self.linear.x
+            out = np.array([xl[0], p, xl[2], phi])
+        else:
+            self.using_linear = False
+            out = np.array([x[0], p, x[2], phi])
+        self._y_prev = (d, p)
+        return out

@@ -1,0 +1,220 @@
+"""The swing-up supervisor as a pure state machine (no ROS, no clocks of its own).
+
+Modes::
+
+    IDLE --start--> SWINGUP --|phi-pi| < catch--> CATCH --held in full region--> BALANCE
+                      ^  ^                          |  (missed: |phi-pi| > fall)     |
+                      |  +--------------------------+                               |
+                      +---- fallen_hold, auto_reswing ---- FALLEN <--|phi-pi| > fall-+
+    any --travel limit / no balance controller alive / fault()--> FAULT --rearm--> IDLE
+
+Per sample the caller runs :meth:`Supervisor.update` (mode transitions from
+the estimate; tells the controllers whether to integrate and when to reset),
+then the controllers, then :meth:`Supervisor.command` (the applied u from the
+swing-up law, the interception blend and the active controller).
+
+u is 0 in IDLE, FALLEN and FAULT. The LQ integrator runs only in BALANCE
+(4.1.1); entering CATCH resets every balance controller. The active balance
+controller can be changed at any time (:meth:`select`); the inactive one
+tracks the applied u, so the swap is bumpless; if the active controller's
+output is missing the other one takes over, and with none alive the
+supervisor goes to FAULT.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Mapping
+
+from .model import wrap_upright
+from .params import RigParams
+from .swingup import Interception, SwingUpLaw, make_law
+
+CONTROLLERS = ("lqr", "dynamic")
+
+
+class Mode(str, Enum):
+    IDLE = "idle"
+    SWINGUP = "swingup"
+    CATCH = "catch"
+    BALANCE = "balance"
+    FALLEN = "fallen"
+    FAULT = "fault"
+
+
+#: Modes in which a balance controller's output reaches the rig.
+CONTROLLED = (Mode.CATCH, Mode.BALANCE)
+
+
+@dataclass
+class Flags:
+    """What :meth:`Supervisor.update` tells the balance controllers this sample."""
+
+    mode: Mode
+    integrate: bool
+    reset: bool
+    events: list[str] = field(default_factory=list)
+
+
+class Supervisor:
+    """Mode machine of the swing-up supervisor.
+
+    Parameters
+    ----------
+    rig : rig parameters (interception regions, supervisor section, travel limit)
+    law : the swing-up law for the first swing-up (a name or a law object)
+    interception : ``"hard"`` or ``"soft"``
+    active : the balance controller in charge, ``"lqr"`` or ``"dynamic"``
+    """
+
+    def __init__(self, rig: RigParams, law: str | SwingUpLaw, interception: str = "hard", active: str = "lqr") -> None:
+        self.rig = rig
+        self.cfg = rig.supervisor
+        self.first_law = make_law(rig, law) if isinstance(law, str) else law
+        self.reswing_law = make_law(rig, self.cfg.reswing_law)
+        self.law = self.first_law
+        self.interception = Interception.from_rig(rig, interception)
+        if active not in CONTROLLERS:
+            raise ValueError(f"unknown controller {active!r}; expected one of {', '.join(CONTROLLERS)}")
+        self.active = active
+        self.mode = Mode.IDLE
+        self.fault_reason = ""
+        self.swingups = 0
+        self._since = 0.0  # time the current mode (or hold) started
+        self._held_since: float | None = None
+        self._full_authority = False  # the balance controller has had alpha = 1 since CATCH began
+        self._pending: list[str] = []
+
+    # ----------------------------------------------------------------- commands
+    def start(self, t: float) -> None:
+        """Begin a swing-up (from IDLE only; FAULT needs :meth:`rearm` first)."""
+        if self.mode == Mode.IDLE:
+            self._enter(Mode.SWINGUP, t)
+
+    def stop(self, t: float) -> None:
+        """Back to IDLE (u = 0) from anywhere but FAULT."""
+        if self.mode != Mode.FAULT:
+            self._enter(Mode.IDLE, t)
+
+    def fault(self, t: float, reason: str) -> None:
+        """Latch FAULT (u = 0) until :meth:`rearm`."""
+        if self.mode != Mode.FAULT:
+            self.fault_reason = reason
+            self._enter(Mode.FAULT, t)
+            self._pending.append(f"fault: {reason}")
+
+    def rearm(self, t: float) -> None:
+        """Clear a FAULT; the supervisor waits in IDLE for the next start."""
+        if self.mode == Mode.FAULT:
+            self.fault_reason = ""
+            self._enter(Mode.IDLE, t)
+
+    def select(self, name: str) -> None:
+        """Make ``name`` the active balance controller (any time, any mode)."""
+        if name not in CONTROLLERS:
+            raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+        if name != self.active:
+            self._pending.append(f"swap: {self.active} -> {name}")
+            self.active = name
+
+    # ----------------------------------------------------------------- per sample
+    def _enter(self, mode: Mode, t: float) -> None:
+        self.mode = mode
+        self._since = t
+        self._held_since = None
+        self._full_authority = False
+        if mode == Mode.SWINGUP:
+            self.law = self.first_law if self.swingups == 0 else self.reswing_law
+            self.law.reset(t)
+            self.swingups += 1
+
+    def update(self, t: float, x_hat: tuple[float, float, float, float]) -> Flags:
+        """Mode transitions from the estimate at time t [s]."""
+        events, self._pending = self._pending, []
+        before = self.mode
+        _pd, p, _phid, phi = x_hat
+        finite = all(math.isfinite(v) for v in x_hat)
+        if not finite and self.mode not in (Mode.IDLE, Mode.FAULT):
+            self.fault(t, "non-finite state estimate")
+            events.extend(self._pending)
+            self._pending = []
+        elif finite and abs(p) > self.rig.travel_limit and self.mode not in (Mode.IDLE, Mode.FAULT):
+            self.fault(t, f"travel limit: |p| = {abs(p):.3f} > {self.rig.travel_limit}")
+            events.extend(self._pending)
+            self._pending = []
+        d = abs(wrap_upright(phi)) if finite else math.inf
+        m = self.mode
+        if m == Mode.SWINGUP:
+            if d < self.interception.catch_angle:
+                self._enter(Mode.CATCH, t)
+        elif m == Mode.CATCH:
+            if d < self.interception.full_angle:
+                self._full_authority = True
+            if d > self.cfg.fall_angle:
+                self._enter(Mode.SWINGUP, t)
+                events.append("missed catch")
+            elif d < self.interception.full_angle:
+                if self._held_since is None:
+                    self._held_since = t
+                if t - self._held_since >= self.cfg.catch_hold - 1e-12:
+                    self._enter(Mode.BALANCE, t)
+            else:
+                self._held_since = None
+        elif m == Mode.BALANCE:
+            if d > self.cfg.fall_angle:
+                self._enter(Mode.FALLEN, t)
+                events.append("fallen")
+        elif m == Mode.FALLEN:
+            if t - self._since >= self.cfg.fallen_hold - 1e-12:
+                self._enter(Mode.SWINGUP if self.cfg.auto_reswing else Mode.IDLE, t)
+        if self.mode != before:
+            events.append(f"mode: {before.value} -> {self.mode.value}")
+        return Flags(
+            mode=self.mode,
+            integrate=self.mode == Mode.BALANCE,
+            reset=self.mode == Mode.CATCH and before != Mode.CATCH,
+            events=events,
+        )
+
+    def command(self, t: float, x_hat: tuple[float, float, float, float], outputs: Mapping[str, float | None]) -> float:
+        """The u to apply now. ``outputs`` holds each balance controller's u, or None if not alive."""
+        m = self.mode
+        if m in (Mode.IDLE, Mode.FALLEN, Mode.FAULT):
+            return 0.0
+        if m == Mode.SWINGUP:
+            return self._limit(self.law(t, x_hat))
+        u_ctrl = outputs.get(self.active)
+        if u_ctrl is None or not math.isfinite(u_ctrl):
+            other = next((c for c in CONTROLLERS if c != self.active and outputs.get(c) is not None
+                          and math.isfinite(outputs[c])), None)  # type: ignore[arg-type]
+            if other is None:
+                self.fault(t, f"no balance controller alive (active {self.active})")
+                return 0.0
+            self._pending.append(f"fallback: {self.active} -> {other}")
+            self.active = other
+            u_ctrl = outputs[other]
+        a = self.alpha(x_hat[3])
+        if a >= 1.0:
+            return self._limit(u_ctrl)  # type: ignore[arg-type]
+        return self._limit((1.0 - a) * self.law(t, x_hat) + a * u_ctrl)  # type: ignore[operator]
+
+    def alpha(self, phi: float) -> float:
+        """Weight of the balance controller in the applied u.
+
+        0 in swing-up; in CATCH the interception's alpha(phi) (3.10) until the
+        pendulum first reaches the full-control region, 1 from then on (and in
+        BALANCE): a controller that has caught the pendulum keeps it until a
+        fall is detected, rather than handing a pendulum that overshoots the
+        region's edge back to the swing-up law.
+        """
+        if self.mode == Mode.BALANCE or (self.mode == Mode.CATCH and self._full_authority):
+            return 1.0
+        if self.mode == Mode.CATCH:
+            return self.interception.alpha(phi)
+        return 0.0
+
+    def _limit(self, u: float) -> float:
+        lim = self.rig.input_limit
+        return lim if u > lim else -lim if u < -lim else u

@@ -1,0 +1,30 @@
+"""Names and types of the graph's topics (relative names; see msg_docs/topics.md).
+
+Shared by the nodes, the bag writer and the tools so a simulated run and a
+graph run produce the same bag layout.
+"""
+
+from __future__ import annotations
+
+JOINT_STATES = "joint_states"            # sensor_msgs/JointState, measured positions (driver)
+STATE_ESTIMATE = "state_estimate"        # sensor_msgs/JointState, positions + velocities (estimator)
+COMMAND = "command"                      # std_msgs/Float64, u the driver applies (supervisor)
+REFERENCE = "reference"                  # std_msgs/Float64, cart/arm position reference
+MODE = "supervisor/mode"                 # std_msgs/String, the supervisor's mode
+GROUND_TRUTH = "sim/ground_truth"        # sensor_msgs/JointState, true state (sim driver only)
+LQR_COMMAND = "lqr/command"              # std_msgs/Float64, the LQ controller's u
+DYNAMIC_COMMAND = "dynamic/command"      # std_msgs/Float64, the dynamic controller's u
+
+TYPES = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    STATE_ESTIMATE: "sensor_msgs/msg/JointState",
+    COMMAND: "std_msgs/msg/Float64",
+    REFERENCE: "std_msgs/msg/Float64",
+    MODE: "std_msgs/msg/String",
+    GROUND_TRUTH: "sensor_msgs/msg/JointState",
+    LQR_COMMAND: "std_msgs/msg/Float64",
+    DYNAMIC_COMMAND: "std_msgs/msg/Float64",
+}
+
+#: How often the mode is repeated when it does not change [s].
+MODE_REPEAT_PERIOD = 1.0

@@ -1,0 +1,141 @@
+"""The supervisor's mode machine on its own: transitions, safe outputs, fallbacks, faults."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pendulum_ros.supervisor_logic import Mode, Supervisor
+from pendulum_ros.swingup import Interception, make_law
+
+UP = (0.0, 0.0, 0.0, math.pi)
+DOWN = (0.0, 0.0, 0.0, 0.0)
+
+
+def at(phi: float, p: float = 0.0, phid: float = 0.0):
+    return (0.0, p, phid, phi)
+
+
+def test_idle_until_started_and_safe_output(rig) -> None:
+    sup = Supervisor(rig, "energy")
+    assert sup.update(0.0, DOWN).mode == Mode.IDLE
+    assert sup.command(0.0, DOWN, {"lqr": 0.7}) == 0.0
+    sup.start(0.0)
+    assert sup.update(0.0, DOWN).mode == Mode.SWINGUP
+    assert sup.command(0.0, DOWN, {}) != 0.0  # the first push
+
+
+def test_catch_then_balance_after_the_hold_time(rig) -> None:
+    sup = Supervisor(rig, "energy", "hard")
+    sup.start(0.0)
+    f = sup.update(0.0, at(math.pi - 0.4))
+    assert f.mode == Mode.CATCH and f.reset and not f.integrate
+    dt = rig.sample_period
+    t = 0.0
+    while sup.mode == Mode.CATCH:
+        t += dt
+        f = sup.update(t, at(math.pi - 0.1))
+        assert not f.reset
+        assert t < 1.0
+    assert f.mode == Mode.BALANCE and f.integrate
+    assert t == pytest.approx(rig.supervisor.catch_hold, abs=2 * dt)
+    assert sup.command(t, at(math.pi - 0.1), {"lqr": 0.3}) == 0.3
+
+
+def test_missed_catch_goes_back_to_swing_up_with_the_reswing_law(rig) -> None:
+    sup = Supervisor(rig, "sine")
+    sup.start(0.0)
+    sup.update(0.0, at(math.pi - 0.4))
+    f = sup.update(0.01, at(math.pi - 1.2))
+    assert f.mode == Mode.SWINGUP and "missed catch" in f.events
+    assert sup.law.name == rig.supervisor.reswing_law
+
+
+def test_fall_holds_zero_then_swings_up_again(rig) -> None:
+    sup = Supervisor(rig, "energy")
+    sup.start(0.0)
+    sup.update(0.0, at(math.pi - 0.1))
+    sup.update(0.5, at(math.pi))
+    sup.update(0.5 + rig.supervisor.catch_hold, at(math.pi))
+    assert sup.mode == Mode.BALANCE
+    f = sup.update(2.0, at(math.pi - 1.2))
+    assert f.mode == Mode.FALLEN and "fallen" in f.events
+    assert sup.command(2.0, at(math.pi - 1.2), {"lqr": 0.9}) == 0.0
+    sup.update(2.0 + rig.supervisor.fallen_hold / 2, DOWN)
+    assert sup.mode == Mode.FALLEN
+    sup.update(2.0 + rig.supervisor.fallen_hold, DOWN)
+    assert sup.mode == Mode.SWINGUP and sup.swingups == 2
+
+
+def _balancing(rig, active: str = "lqr") -> Supervisor:
+    sup = Supervisor(rig, "energy", active=active)
+    sup.start(0.0)
+    sup.update(0.0, at(math.pi - 0.1))
+    sup.update(0.5, UP)
+    sup.update(0.5 + rig.supervisor.catch_hold, UP)
+    assert sup.mode == Mode.BALANCE
+    return sup
+
+
+def test_fallback_to_the_other_controller_and_fault_when_none_is_alive(rig) -> None:
+    sup = _balancing(rig)
+    assert sup.command(1.0, UP, {"lqr": None, "dynamic": 0.2}) == 0.2
+    assert sup.active == "dynamic"
+    assert any("fallback: lqr -> dynamic" in e for e in sup.update(1.01, UP).events)
+    assert sup.command(1.02, UP, {"lqr": None, "dynamic": float("nan")}) == 0.0
+    assert sup.mode == Mode.FAULT and "no balance controller alive" in sup.fault_reason
+
+
+def test_fault_latches_until_rearm(rig) -> None:
+    sup = _balancing(rig)
+    sup.fault(1.0, "operator e-stop")
+    assert sup.command(1.0, UP, {"lqr": 0.5}) == 0.0
+    sup.start(1.1)
+    sup.stop(1.1)
+    assert sup.update(1.2, UP).mode == Mode.FAULT
+    sup.rearm(1.3)
+    assert sup.mode == Mode.IDLE
+    sup.start(1.4)
+    assert sup.mode == Mode.SWINGUP
+
+
+def test_travel_limit_and_non_finite_estimate_fault(rig) -> None:
+    sup = _balancing(rig)
+    f = sup.update(1.1, at(math.pi, p=rig.travel_limit * 1.01))
+    assert f.mode == Mode.FAULT and "travel limit" in sup.fault_reason
+    sup = _balancing(rig)
+    f = sup.update(1.1, (float("nan"), 0.0, 0.0, math.pi))
+    assert f.mode == Mode.FAULT and "non-finite" in sup.fault_reason
+
+
+def test_select_and_invalid_names(rig) -> None:
+    sup = _balancing(rig)
+    sup.select("dynamic")
+    assert sup.active == "dynamic"
+    assert sup.command(1.0, UP, {"dynamic": -0.4}) == -0.4
+    with pytest.raises(ValueError, match="unknown controller"):
+        sup.select("pid")
+    with pytest.raises(ValueError, match="unknown controller"):
+        Supervisor(rig, "energy", active="pid")
+    with pytest.raises(ValueError, match="unknown interception"):
+        Supervisor(rig, "energy", "medium")
+    with pytest.raises(ValueError, match="unknown swing-up law"):
+        make_law(rig, "pump")
+
+
+def test_command_is_within_the_input_limit(rig) -> None:
+    sup = _balancing(rig)
+    assert sup.command(1.0, UP, {"lqr": 7.0}) == rig.input_limit
+    assert sup.command(1.0, UP, {"lqr": -7.0}) == -rig.input_limit
+
+
+def test_soft_switch_blend_follows_3_10(rig) -> None:
+    ic = Interception.from_rig(rig, "soft")
+    assert ic.alpha(math.pi - math.pi / 6) == pytest.approx(0.0, abs=1e-12)
+    assert ic.alpha(math.pi + math.pi / 12) == pytest.approx(1.0)
+    for d in (0.3, 0.4, 0.5):
+        assert ic.alpha(math.pi + d) == pytest.approx(2 - 12 / math.pi * d)
+    assert ic.blend(math.pi + 0.4, 1.0, -1.0) == pytest.approx((1 - ic.alpha(math.pi + 0.4)) - ic.alpha(math.pi + 0.4))
+    hard = Interception.from_rig(rig, "hard")
+    assert hard.alpha(math.pi + 0.5) == 1.0 and hard.alpha(math.pi + 0.53) == 0.0
