@@ -9,7 +9,7 @@
     joints: [cart, pendulum]        # position joint (m), pendulum joint (rad)
     sample_period: 0.001            # s, thesis 2.1
     input_limit: 1.0                # |u| <= 1, normalized motor voltage
-    travel_limit: 2.0               # m either side of the start; assumption
+    travel_limit: 1.0               # m either side of the start; assumption (no rail length in the thesis)
 
     encoder:
       position_per_count: 2.0e-5    # m per count; assumption (thesis gives none)
