@@ -2,13 +2,14 @@
 
 One sample of the loop, in the order the graph runs it:
 
-1. the rig reports y = (phi, p) (quantized, noisy as configured);
-2. the estimator turns y and the previous u into x_hat;
-3. the supervisor updates its mode (catch, balance, fall ...);
-4. both balance controllers run: the active one computes u, the other tracks
-   the applied u so a swap is bumpless;
-5. the supervisor forms the applied u (swing-up law, blend, controller);
-6. the rig holds u for one sample.
+1. the rig reports y = (phi, p) (quantized, noisy as configured) and the u it held;
+2. the estimator turns y and that u into x_hat;
+3. both balance controllers run (:class:`~pendulum_ros.balance.BalanceRunner`) on
+   x_hat with the supervisor's mode and reference of the previous sample, as the
+   controller nodes do;
+4. the supervisor updates its mode (catch, balance, fall ...) and forms the
+   applied u (swing-up law, blend, active controller);
+5. the rig holds u for one sample.
 
 :func:`run_experiment` returns every signal of the run (:class:`Run`) and
 :func:`summarize` the figures of 4.3 (catch time, excursion, settle time, RMS).
@@ -23,6 +24,7 @@ from typing import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from .balance import BalanceRunner
 from .dynamic import DynamicController
 from .estimators import StateEstimator
 from .lqr import LqController
@@ -109,7 +111,10 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     law = make_law(rig, exp.law, u_max=exp.u_max, frequency=freq if isinstance(freq, float) else None)
     sim = RigSimulator(rig, exp.x0, quantized=exp.quantized, noise=exp.noise, seed=exp.seed)
     est = StateEstimator(rig, kind=exp.estimator)
-    ctrls = {"lqr": LqController(rig, exp.weights), "dynamic": DynamicController(rig)}
+    runners = {
+        "lqr": BalanceRunner(LqController(rig, exp.weights), rig.input_limit),
+        "dynamic": BalanceRunner(DynamicController(rig), rig.input_limit),
+    }
     sup = Supervisor(rig, law, exp.interception, active=exp.controller)
     n = int(round(exp.duration / rig.sample_period))
     dt = rig.sample_period
@@ -123,6 +128,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     kicks = sorted(exp.disturbances)
     sup.start(0.0)
     u_prev = 0.0
+    mode_prev, r_prev = sup.mode, 0.0
     meas = sim.measure()
     for k in range(n):
         t = k * dt
@@ -131,23 +137,12 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
         X[k] = sim.state
         Y[k] = (meas.angle, meas.position)
         xh = est.update(meas.angle, meas.position, u_prev)
+        outputs = {name: runner.step(xh, u_prev, mode_prev, r_prev) for name, runner in runners.items()}
         r = reference_at(exp, t)
         flags = sup.update(t, xh)
         for ev in flags.events:
             events.append((t, ev))
-        if flags.mode in (Mode.CATCH, Mode.BALANCE):
-            if flags.reset:
-                for c in ctrls.values():
-                    c.reset(xh, r, u_prev)
-            for c in ctrls.values():
-                c.integrating = flags.integrate
-            name = sup.active
-            u = sup.command(t, xh, {name: ctrls[name].compute(xh, r)})
-            for other, c in ctrls.items():
-                if other != sup.active:
-                    c.track(u, xh, r)
-        else:
-            u = sup.command(t, xh, {})
+        u = sup.command(t, xh, outputs)
         XH[k], U[k], R[k] = xh, u, r
         AL[k] = sup.alpha(xh[3])
         modes.append(sup.mode)
@@ -156,6 +151,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
             sim.kick(kicks.pop(0)[1])
         meas = sim.step(u)
         u_prev = sim.last_u
+        mode_prev, r_prev = sup.mode, r
     return Run(rig, exp, T, X, Y, XH, U, R, modes, AL, active, events)
 
 

@@ -200,19 +200,40 @@ class DynamicController:
     def reset(self, x_hat: npt.ArrayLike, r: float = 0.0, u: float = 0.0) -> None:
         """Start at the catch: prefilter settled at the current position, loop states
         from the estimated plant state (``DynamicDesign.init_gain``)."""
-        pd, p, phid, phi = (float(v) for v in x_hat)  # type: ignore[union-attr]
+        p = float(np.asarray(x_hat)[1])
         self.f.set_steady(p)
-        z = self.design.init_gain @ np.array([pd, 0.0, phid, wrap_upright(phi)])
+        self._initialize(x_hat, p)
+
+    def get_state(self) -> tuple[Array, Array, Array]:
+        """The three blocks' states, for :class:`BalanceRunner`."""
+        return (self.f.z.copy(), self.c_x.z.copy(), self.c_phi.z.copy())
+
+    def set_state(self, state: tuple[Array, Array, Array]) -> None:
+        self.f.z, self.c_x.z, self.c_phi.z = (z.copy() for z in state)
+
+    def _initialize(self, x_hat: npt.ArrayLike, r_f: float) -> None:
+        pd, p, phid, phi = (float(v) for v in x_hat)  # type: ignore[union-attr]
+        z = self.design.init_gain @ np.array([pd, p - r_f, phid, wrap_upright(phi)])
         nx = len(self.c_x.z)
         self.c_x.z = z[:nx].copy()
         self.c_phi.z = z[nx:].copy()
 
     def track(self, u_applied: float, x_hat: npt.ArrayLike, r: float) -> None:
-        """Follow the applied u while another controller is active, then advance one sample."""
+        """Follow the applied u while another controller is active, then advance one sample.
+
+        The loop states are set as at a catch (``init_gain``: as if this controller had
+        been in the loop), then C_phi's state is corrected by the least-norm amount
+        that makes its output the applied u exactly.
+        """
         _pd, p, _phid, phi = x_hat  # type: ignore[misc]
-        e_x = self.f.output(r) - p
-        self.c_x.set_output(wrap_upright(phi), e_x)
-        self.c_phi.set_output(u_applied, 0.0)
+        r_f = self.f.output(r)
+        e_x = r_f - p
+        self._initialize(x_hat, r_f)
+        w = self.c_x.output(e_x)
+        e_phi = w - wrap_upright(phi)
+        C = self.c_phi.ss.C
+        miss = u_applied - self.c_phi.output(e_phi)
+        self.c_phi.z = self.c_phi.z + C * (miss / float(C @ C))
         self.f.advance(r)
         self.c_x.advance(e_x)
-        self.c_phi.advance(0.0)
+        self.c_phi.advance(e_phi)

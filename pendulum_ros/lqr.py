@@ -125,6 +125,13 @@ class LqController:
             self.x_i -= self.dt * self._last_error
         return u
 
+    def get_state(self) -> tuple[float, float]:
+        """The controller's memory (integrator, rate-limited reference), for :class:`BalanceRunner`."""
+        return (self.x_i, self.reference.y)
+
+    def set_state(self, state: tuple[float, float]) -> None:
+        self.x_i, self.reference.y = state
+
     def track(self, u_applied: float, x_hat: npt.ArrayLike, r: float) -> None:
         """Set x_I so that the law would have output ``u_applied`` now (bumpless transfer)."""
         r_lim = self.reference.step(r)

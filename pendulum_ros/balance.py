@@ -1,0 +1,78 @@
+"""What a balance-controller node runs per state estimate (the core of lqr/dynamic_controller).
+
+A controller node only sees, per sample k: the estimate x_hat(k), the input u(k-1)
+the driver applied over the previous sample (carried in the estimate), and the
+supervisor's mode and reference as last published (those of sample k-1). From
+that, :class:`BalanceRunner` decides what the controller does:
+
+- mode not CATCH/BALANCE: restart the controller from the estimate (it is
+  computed, its output ignored), so it is fresh at the catch;
+- CATCH: run freely, integrator frozen;
+- BALANCE and its own previous output was the applied u: run, integrator on;
+- BALANCE and another u was applied (the other controller is active): re-run the
+  previous sample in tracking mode (its state is set so its output would have
+  been the applied u), then compute; a swap to it is then bumpless.
+
+The closed-loop simulation (``closed_loop.py``) uses this same class, so a
+lockstep graph run and a core run follow the same arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol
+
+import numpy.typing as npt
+
+from .supervisor_logic import Mode
+
+
+class BalanceController(Protocol):
+    integrating: bool
+
+    def reset(self, x_hat: npt.ArrayLike, r: float = 0.0, u: float = 0.0) -> None: ...
+
+    def compute(self, x_hat: npt.ArrayLike, r: float) -> float: ...
+
+    def track(self, u_applied: float, x_hat: npt.ArrayLike, r: float) -> None: ...
+
+    def get_state(self) -> Any: ...
+
+    def set_state(self, state: Any) -> None: ...
+
+
+class BalanceRunner:
+    """Runs one balance controller sample by sample (see the module docstring)."""
+
+    def __init__(self, controller: BalanceController, input_limit: float) -> None:
+        self.controller = controller
+        self.limit = input_limit
+        self._last_out: float | None = None
+        self._snapshot: Any = None
+        self._prev: tuple[npt.ArrayLike, float] | None = None
+
+    def _clip(self, u: float) -> float:
+        return self.limit if u > self.limit else -self.limit if u < -self.limit else u
+
+    def step(self, x_hat: npt.ArrayLike, u_applied_prev: float, mode_prev: Mode, r: float) -> float:
+        c = self.controller
+        if mode_prev not in (Mode.CATCH, Mode.BALANCE):
+            c.reset(x_hat, r, u_applied_prev if math.isfinite(u_applied_prev) else 0.0)
+            c.integrating = False
+            self._snapshot = None
+        elif mode_prev == Mode.CATCH:
+            c.integrating = False
+            self._snapshot = None
+        else:
+            applied_mine = self._last_out is not None and self._clip(self._last_out) == u_applied_prev
+            if not applied_mine and self._snapshot is not None and self._prev is not None:
+                c.set_state(self._snapshot)
+                c.track(u_applied_prev, *self._prev)
+                c.integrating = False
+            else:
+                c.integrating = True
+            self._snapshot = c.get_state()
+        out = c.compute(x_hat, r)
+        self._last_out = out
+        self._prev = (x_hat, r)
+        return out
