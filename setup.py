@@ -13,7 +13,9 @@ HERE = Path(__file__).resolve().parent
 _spec = importlib.util.spec_from_file_location("_pendulum_main", HERE / PACKAGE / "__main__.py")
 _main = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_main)
-console_scripts = [f"{name} = {module}:main" for name, module in sorted(_main.EXECUTABLES.items())]
+console_scripts = [
+    f"{name} = {target if ':' in target else target + ':main'}" for name, target in sorted(_main.EXECUTABLES.items())
+]
 
 setup(
     name=PACKAGE,

@@ -10,6 +10,12 @@ EXECUTABLES: dict[str, str] = {
     "demo": "pendulum_ros.cli.demo",
     "design": "pendulum_ros.cli.design",
     "simulate": "pendulum_ros.cli.simulate",
+    "supervisor": "pendulum_ros.nodes.supervisor",
+    "driver": "pendulum_ros.nodes.driver",
+    "estimator": "pendulum_ros.nodes.estimator",
+    "lqr_controller": "pendulum_ros.nodes.controllers:main_lqr",
+    "dynamic_controller": "pendulum_ros.nodes.controllers:main_dynamic",
+    "recorder": "pendulum_ros.nodes.recorder",
 }
 
 
@@ -22,9 +28,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in EXECUTABLES:
         print(f"error: unknown executable {name!r}; known: {', '.join(sorted(EXECUTABLES))}", file=sys.stderr)
         return 2
-    module = importlib.import_module(EXECUTABLES[name])
+    module_name, _, func = EXECUTABLES[name].partition(":")
+    module = importlib.import_module(module_name)
     sys.argv = [f"pendulum_ros {name}", *rest]
-    return int(module.main(rest) or 0)
+    return int(getattr(module, func or "main")(rest) or 0)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""The ROS 2 nodes: thin rclpy wrappers over the core (the only package that imports rclpy)."""

@@ -1,0 +1,96 @@
+"""lqr_controller and dynamic_controller: one balance controller each (core: BalanceRunner).
+
+Per ``state_estimate`` the node runs its controller with the supervisor's last
+``supervisor/mode`` and ``reference`` and publishes its u twice: ``<name>/command``
+(std_msgs/Float64, for people and plots) and ``<name>/command_stamped``
+(sensor_msgs/JointState, ``effort = [u]``, stamped with the estimate it answers,
+which the supervisor pairs with that sample). Gains come from the rig YAML at
+start-up.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+
+from .. import topics
+from ..balance import BalanceRunner
+from ..dynamic import DynamicController
+from ..lqr import LqController
+from ..supervisor_logic import Mode
+from .common import SAMPLE_QOS, STATE_QOS, choice_validator, descriptor, run_nodes
+from .conversions import BadMessage, estimate_from, float64, float_from, joint_state
+from .rig_parameters import declare_rig
+
+MODES = {m.value: m for m in Mode}
+
+
+class ControllerNode(Node):
+    def __init__(self, name: str, make: Callable, **kwargs) -> None:
+        super().__init__(f"{name}_controller", **kwargs)
+        self.rig = declare_rig(self)
+        self.controller_name = name
+        self._make = make
+        self.runner = BalanceRunner(make(self), self.rig.input_limit)
+        self.mode = Mode.IDLE
+        self.reference = 0.0
+        self.bad = 0
+        self.joint = [self.rig.joints[0]]
+        # mode and reference first: when they and an estimate are ready together, they are taken first
+        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS)
+        self.create_subscription(Float64, topics.REFERENCE, self._on_reference, SAMPLE_QOS)
+        self.pub = self.create_publisher(Float64, f"{name}/command", SAMPLE_QOS)
+        self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", SAMPLE_QOS)
+        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+
+    def _on_mode(self, msg: String) -> None:
+        mode = MODES.get(msg.data.split()[0] if msg.data else "")
+        if mode is not None:
+            self.mode = mode
+
+    def _on_reference(self, msg: Float64) -> None:
+        try:
+            self.reference = float_from(msg)
+        except BadMessage:
+            self.bad += 1
+
+    def _on_estimate(self, msg: JointState) -> None:
+        try:
+            t, x, u_prev = estimate_from(msg)
+        except BadMessage as exc:
+            self.bad += 1
+            if self.bad == 1 or self.bad % 1000 == 0:
+                self.get_logger().warning(f"ignored state_estimate ({self.bad} so far): {exc}")
+            return
+        u = self.runner.step(x, u_prev, self.mode, self.reference)
+        self.pub_stamped.publish(joint_state(t, self.joint, (), (), (u,)))
+        self.pub.publish(float64(u))
+
+
+class LqrControllerNode(ControllerNode):
+    def __init__(self, **kwargs) -> None:
+        def make(node: Node) -> LqController:
+            weights = node.declare_parameter("weights", "standard", descriptor(
+                "LQ weight set of the rig YAML", read_only=True, constraints="standard, conservative")).value
+            if weights not in ("standard", "conservative"):
+                raise ValueError(f"parameter 'weights': must be standard or conservative, got {weights!r}")
+            choice_validator(node, {})
+            return LqController(node.rig, weights)
+
+        super().__init__("lqr", make, **kwargs)
+
+
+class DynamicControllerNode(ControllerNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("dynamic", lambda node: DynamicController(node.rig), **kwargs)
+
+
+def main_lqr(argv: Sequence[str] | None = None) -> int:
+    return run_nodes([LqrControllerNode], argv)
+
+
+def main_dynamic(argv: Sequence[str] | None = None) -> int:
+    return run_nodes([DynamicControllerNode], argv)

@@ -1,0 +1,89 @@
+"""The one place where messages become core values and back (design: nodes only move data)."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+
+
+class BadMessage(ValueError):
+    """A message that must not reach the core (non-finite, wrong sizes ...)."""
+
+
+def to_time(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def from_time(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def joint_state(t: float, names: Sequence[str], position: Sequence[float], velocity: Sequence[float] = (),
+                effort: Sequence[float] = ()) -> JointState:
+    msg = JointState()
+    msg.header.stamp = to_time(t)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def measurement_from(msg: JointState) -> tuple[float, float, float, float]:
+    """(t, p, phi, u_held) of a driver ``joint_states`` message; BadMessage if unusable."""
+    if len(msg.position) != 2:
+        raise BadMessage(f"joint_states needs 2 positions, got {len(msg.position)}")
+    p, phi = float(msg.position[0]), float(msg.position[1])
+    u = float(msg.effort[0]) if len(msg.effort) >= 1 else 0.0
+    if not (math.isfinite(p) and math.isfinite(phi) and math.isfinite(u)):
+        raise BadMessage("joint_states holds a non-finite value")
+    return from_time(msg.header.stamp), p, phi, u
+
+
+def estimate_from(msg: JointState) -> tuple[float, tuple[float, float, float, float], float]:
+    """(t, x_hat = (p', p, phi', phi), u_held) of a ``state_estimate`` message."""
+    if len(msg.position) != 2 or len(msg.velocity) != 2:
+        raise BadMessage(f"state_estimate needs 2 positions and 2 velocities, got {len(msg.position)}, {len(msg.velocity)}")
+    x = (float(msg.velocity[0]), float(msg.position[0]), float(msg.velocity[1]), float(msg.position[1]))
+    u = float(msg.effort[0]) if len(msg.effort) >= 1 else 0.0
+    if not all(math.isfinite(v) for v in x) or not math.isfinite(u):
+        raise BadMessage("state_estimate holds a non-finite value")
+    return from_time(msg.header.stamp), x, u
+
+
+def command_stamped_from(msg: JointState) -> tuple[int, float]:
+    """(stamp in ns, u) of a controller's ``*/command_stamped``."""
+    if len(msg.effort) != 1:
+        raise BadMessage(f"command_stamped needs 1 effort, got {len(msg.effort)}")
+    u = float(msg.effort[0])
+    if not math.isfinite(u):
+        raise BadMessage("command_stamped holds a non-finite value")
+    return stamp_ns(msg.header.stamp), u
+
+
+def float64(value: float) -> Float64:
+    msg = Float64()
+    msg.data = float(value)
+    return msg
+
+
+def float_from(msg: Float64) -> float:
+    v = float(msg.data)
+    if not math.isfinite(v):
+        raise BadMessage(f"non-finite value {v}")
+    return v
+
+
+def string(value: str) -> String:
+    msg = String()
+    msg.data = value
+    return msg

@@ -1,0 +1,58 @@
+"""estimator: turns each ``joint_states`` sample into a ``state_estimate`` (core: StateEstimator).
+
+The EKF runs everywhere; near the upright the linear observer (``estimator.kind``
+of the rig YAML, or the ``kind`` parameter) provides the velocities. The
+estimate carries the measured positions, the estimated velocities and, in
+``effort[0]``, the u held over the sample (forwarded from the driver).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from .. import topics
+from ..estimators import StateEstimator
+from .common import SAMPLE_QOS, choice_validator, descriptor, run_nodes
+from .conversions import BadMessage, joint_state, measurement_from
+from .rig_parameters import declare_rig
+
+KINDS = ("yaml", "kalman", "place", "ekf")
+
+
+class EstimatorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("estimator", **kwargs)
+        self.rig = declare_rig(self)
+        kind = self.declare_parameter("kind", "yaml", descriptor(
+            "linear observer near upright: yaml (the rig file's), kalman, place, or ekf everywhere",
+            read_only=True, constraints=", ".join(KINDS))).value
+        if kind not in KINDS:
+            raise ValueError(f"parameter 'kind': must be one of {', '.join(KINDS)}, got {kind!r}")
+        choice_validator(self, {})
+        self.core = StateEstimator(self.rig, kind=None if kind == "yaml" else kind)
+        self.names = list(self.rig.joints)
+        self.bad = 0
+        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, SAMPLE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        try:
+            t, p, phi, u = measurement_from(msg)
+        except BadMessage as exc:
+            self.bad += 1
+            if self.bad == 1 or self.bad % 1000 == 0:
+                self.get_logger().warning(f"ignored joint_states ({self.bad} so far): {exc}")
+            return
+        x = self.core.update(phi, p, u)
+        self.pub.publish(joint_state(t, self.names, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_nodes([EstimatorNode], argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,297 @@
+"""supervisor: swing-up laws, interception, mode machine, routing of the active balance controller.
+
+Per ``state_estimate`` sample it updates the mode machine (core: ``Supervisor``),
+waits for the active controller's answer to that sample (``*/command_stamped``;
+at most ``controller_timeout`` wall seconds), and publishes ``reference``,
+``supervisor/mode`` (on change and once a second of rig time) and ``command``.
+If the active controller has not answered, the other one takes over when it is
+alive (answered within the last 3 samples), else the supervisor goes to fault
+(u = 0). ``active_controller`` may be set at any time; services ``start``,
+``stop``, ``rearm`` (std_srvs/Trigger).
+
+``python -m pendulum_ros supervisor`` runs the whole graph in one process
+(driver, estimator, both controllers, supervisor, and a recorder with
+``record:=DIR``); ``standalone:=true`` runs the supervisor alone against nodes
+started as separate processes.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Sequence
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from .. import topics
+from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
+from ..swingup import INTERCEPTIONS, LAWS
+from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
+from .conversions import BadMessage, command_stamped_from, estimate_from, float64, string
+from .rig_parameters import declare_rig
+
+STALE_SAMPLES = 3
+
+
+def parse_steps(items: Sequence[str]) -> list[tuple[float, float]]:
+    """["VALUE@T", ...] -> [(T, VALUE)]; ValueError naming the bad item."""
+    steps = []
+    for item in items:
+        try:
+            value, t = item.split("@")
+            steps.append((float(t), float(value)))
+        except ValueError:
+            raise ValueError(f"parameter 'reference_steps': {item!r} is not VALUE@T") from None
+        if not all(math.isfinite(v) for v in steps[-1]):
+            raise ValueError(f"parameter 'reference_steps': {item!r} is not finite")
+    return sorted(steps)
+
+
+class SupervisorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("supervisor", **kwargs)
+        self.rig = declare_rig(self)
+        dp = self.declare_parameter
+        law = dp("swingup_law", "energy", descriptor("swing-up law (chapter 3)", read_only=True, constraints=", ".join(LAWS))).value
+        interception = dp("interception", "hard", descriptor("hard or soft switch (3.3)", read_only=True, constraints="hard, soft")).value
+        active = dp("active_controller", "lqr", descriptor("balance controller in charge; may change at any time", constraints="lqr, dynamic")).value
+        self.reference = dp("reference", 0.0, descriptor("cart [m] / arm [rad] position reference", low=-1e3, high=1e3)).value
+        steps = dp("reference_steps", [""], descriptor("scripted reference steps VALUE@T (T in rig seconds from the start)", read_only=True)).value
+        self.autostart = dp("autostart", True, descriptor("start the swing-up by itself", read_only=True)).value
+        self.duration = dp("duration", 0.0, descriptor("end the run after this much rig time [s]; 0: run until Ctrl-C", read_only=True, low=0.0, high=1e6)).value
+        dp("standalone", False, descriptor("run the supervisor alone (other nodes as separate processes)", read_only=True))
+        dp("record", "", descriptor("record the run to this bag folder (composed graph only)", read_only=True))
+        self.lockstep = dp("lockstep", False, descriptor("the driver runs in lockstep", read_only=True)).value
+        default_wait = 1.0 if self.lockstep else 0.5 * self.rig.sample_period
+        self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
+            "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
+        if law not in LAWS:
+            raise ValueError(f"parameter 'swingup_law': must be one of {', '.join(LAWS)}, got {law!r}")
+        if interception not in INTERCEPTIONS:
+            raise ValueError(f"parameter 'interception': must be hard or soft, got {interception!r}")
+        if active not in CONTROLLERS:
+            raise ValueError(f"parameter 'active_controller': must be lqr or dynamic, got {active!r}")
+        self.steps = parse_steps([s for s in steps if s])
+        self.core = Supervisor(self.rig, law, interception, active=active)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.pub_cmd = self.create_publisher(Float64, topics.COMMAND, SAMPLE_QOS)
+        self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, SAMPLE_QOS)
+        self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
+        self.latest: dict[str, tuple[int, float]] = {}
+        for name in CONTROLLERS:
+            self.create_subscription(JointState, f"{name}/command_stamped",
+                                     lambda msg, n=name: self._on_controller(n, msg), SAMPLE_QOS)
+        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.create_service(Trigger, "start", self._srv(lambda t: self.core.start(t), "swing-up started"))
+        self.create_service(Trigger, "stop", self._srv(lambda t: self.core.stop(t), "stopped (u = 0)"))
+        self.create_service(Trigger, "rearm", self._srv(lambda t: self.core.rearm(t), "re-armed; idle"))
+        self.create_timer(0.005, self._watchdog)
+        self.t0: float | None = None
+        self.t_rel = 0.0
+        self.pending: tuple | None = None
+        self.last_mode_text = ""
+        self.last_mode_t = -math.inf
+        self.samples = 0
+        self.bad = 0
+        self.finished = False
+        self._setting_active = False
+        self._publish_mode(force=True)
+
+    # ------------------------------------------------------------ parameters & services
+    def _on_set(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "active_controller" and p.value not in CONTROLLERS:
+                return SetParametersResult(successful=False, reason=f"active_controller must be lqr or dynamic, got {p.value!r}")
+            if p.name == "reference" and not (isinstance(p.value, float) and math.isfinite(p.value)):
+                return SetParametersResult(successful=False, reason=f"reference must be a finite number, got {p.value!r}")
+            if p.name == "controller_timeout" and not (isinstance(p.value, float) and p.value >= 0):
+                return SetParametersResult(successful=False, reason="controller_timeout must be >= 0")
+        for p in params:
+            if p.name == "active_controller" and not self._setting_active:
+                self.core.select(p.value)
+                self.get_logger().info(f"active controller: {p.value}")
+            elif p.name == "reference":
+                self.reference = p.value
+            elif p.name == "controller_timeout":
+                self.controller_timeout = p.value
+        return SetParametersResult(successful=True)
+
+    def _srv(self, action, text):
+        def handle(_req, resp):
+            action(self.t_rel)
+            resp.success = True
+            resp.message = f"{text}; mode {self.core.mode.value}"
+            self._publish_mode(force=True)
+            return resp
+
+        return handle
+
+    # ------------------------------------------------------------ per sample
+    def _on_controller(self, name: str, msg: JointState) -> None:
+        try:
+            stamp, u = command_stamped_from(msg)
+        except BadMessage:
+            self.bad += 1
+            return
+        self.latest[name] = (stamp, u)
+        if self.pending is not None and stamp == self.pending[0]:
+            self._try_finish()
+
+    def _on_estimate(self, msg: JointState) -> None:
+        try:
+            t, x, _u = estimate_from(msg)
+        except BadMessage as exc:
+            self.bad += 1
+            if self.bad == 1 or self.bad % 1000 == 0:
+                self.get_logger().warning(f"ignored state_estimate ({self.bad} so far): {exc}")
+            return
+        if self.pending is not None:
+            self._try_finish(force=True)
+        if self.t0 is None:
+            self.t0 = t
+            if self.autostart:
+                self.core.start(0.0)
+        self.t_rel = t - self.t0
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        flags = self.core.update(self.t_rel, x)
+        for ev in flags.events:
+            self.get_logger().info(f"t={self.t_rel:.3f}: {ev}")
+        r = self.reference
+        for ts, value in self.steps:
+            if self.t_rel >= ts - 1e-9:
+                r = value
+        self.pending = (stamp, self.t_rel, x, r, time.monotonic() + self.controller_timeout)
+        self._try_finish()
+
+    def _try_finish(self, force: bool = False) -> None:
+        stamp, t, x, r, deadline = self.pending  # type: ignore[misc]
+        active = self.core.active
+        dt_ns = int(round(self.rig.sample_period * 1e9))
+
+        def answered(name: str) -> bool:
+            return self.latest.get(name, (None,))[0] == stamp
+
+        def alive(name: str) -> bool:
+            s_u = self.latest.get(name)
+            return s_u is not None and stamp - s_u[0] <= STALE_SAMPLES * dt_ns
+
+        # lockstep: wait for every live controller (their state must not depend on
+        # scheduling); real time: only for the active one, and only when it acts
+        if self.lockstep:
+            waiting = [n for n in CONTROLLERS if (alive(n) or n == active and self.core.mode in CONTROLLED) and not answered(n)]
+        else:
+            waiting = [active] if self.core.mode in CONTROLLED and not answered(active) else []
+        if waiting and not force and time.monotonic() < deadline:
+            return
+        outputs: dict[str, float | None] = {}
+        for name in CONTROLLERS:
+            s_u = self.latest.get(name)
+            if s_u is None:
+                outputs[name] = None
+            elif name == active:
+                outputs[name] = s_u[1] if s_u[0] == stamp else None
+            else:
+                outputs[name] = s_u[1] if alive(name) else None
+        before = (self.core.mode, self.core.active)
+        u = self.core.command(t, x, outputs)  # may fall back or fault
+        if (self.core.mode, self.core.active) != before:
+            note = f"fallback: {before[1]} -> {self.core.active}" if self.core.active != before[1] else self.core.fault_reason
+            self.get_logger().warning(f"t={t:.3f}: {note}")
+            if self.core.active != before[1]:
+                self._setting_active = True
+                self.set_parameters([Parameter("active_controller", Parameter.Type.STRING, self.core.active)])
+                self._setting_active = False
+        self.pending = None
+        self.samples += 1
+        self.pub_ref.publish(float64(r))
+        self._publish_mode()
+        self.pub_cmd.publish(float64(u))
+        if self.duration and t >= self.duration - 1e-9:
+            self.finished = True
+
+    def _publish_mode(self, force: bool = False) -> None:
+        text = f"{self.core.mode.value} {self.core.active}"
+        if self.core.mode == Mode.FAULT and self.core.fault_reason:
+            text += f" ({self.core.fault_reason})"
+        if force or text != self.last_mode_text or self.t_rel - self.last_mode_t >= topics.MODE_REPEAT_PERIOD - 1e-9:
+            self.pub_mode.publish(string(text))
+            self.last_mode_text, self.last_mode_t = text, self.t_rel
+
+    def _watchdog(self) -> None:
+        if self.pending is not None and time.monotonic() >= self.pending[4]:
+            self._try_finish(force=True)
+
+    def report(self) -> str:
+        """What happened, for the person who started the run."""
+        return (f"supervisor: {self.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {self.core.swingups}, "
+                f"mode {self.core.mode.value}, active {self.core.active}")
+
+    def zero_command(self) -> None:
+        """Ctrl-C / end of run: u = 0 to the driver before the process exits."""
+        self.core.stop(self.t_rel)
+        for _ in range(3):
+            self.pub_cmd.publish(float64(0.0))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    # decide composition from the parameters the supervisor will see
+    standalone = _flag(args, "standalone")
+    record = _value(args, "record")
+    holder: dict[str, Node] = {}
+
+    def make_supervisor() -> Node:
+        holder["sup"] = SupervisorNode()
+        return holder["sup"]
+
+    factories = [make_supervisor]
+    if not standalone:
+        from .controllers import DynamicControllerNode, LqrControllerNode
+        from .driver import DriverNode
+        from .estimator import EstimatorNode
+
+        def make_driver() -> Node:
+            holder["drv"] = DriverNode()
+            return holder["drv"]
+
+        factories = [EstimatorNode, LqrControllerNode, DynamicControllerNode, make_supervisor, make_driver]
+        if record:
+            from .recorder import RecorderNode
+
+            factories.insert(0, RecorderNode)
+
+    def finished() -> bool:
+        sup = holder.get("sup")
+        drv = holder.get("drv")
+        return bool(sup is not None and (sup.finished or (drv is not None and drv.finished)))
+
+    def on_exit() -> None:
+        if "drv" in holder:
+            holder["drv"].stop_motor()  # type: ignore[attr-defined]
+        sup = holder.get("sup")
+        if sup is not None:
+            print(sup.report())  # type: ignore[attr-defined]
+            sup.zero_command()  # type: ignore[attr-defined]
+
+    return run_nodes(factories, args, until=finished, on_exit=on_exit)
+
+
+def _value(args: Sequence[str], name: str) -> str:
+    for a in args:
+        if a.startswith(f"{name}:="):
+            return a.split(":=", 1)[1]
+    return ""
+
+
+def _flag(args: Sequence[str], name: str) -> bool:
+    return _value(args, name).lower() in ("true", "1", "yes")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,191 @@
+"""Starting graph processes in tests: isolated ROS domain, loopback only, hard kill deadlines."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+_domains = itertools.count((os.getpid() % 50) * 2 + 100)
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+def new_domain() -> int:
+    return next(_domains) % 230
+
+
+class Proc:
+    """A process of the graph, in its own process group; always killed by ``stop()``."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
+        self.log_path = log
+        self._log = open(log, "w")
+        self.p = subprocess.Popen([sys.executable, "-m", "pendulum_ros", *args], cwd=REPO, env=env,
+                                  stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def signal(self, sig: int) -> None:
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, grace: float = 5.0) -> int:
+        """SIGINT, then SIGKILL after ``grace`` seconds (a spinning rclpy process may ignore signals)."""
+        if self.p.poll() is None:
+            self.signal(signal.SIGINT)
+            if self.wait(grace) is None:
+                self.signal(signal.SIGKILL)
+                self.p.wait(timeout=10)
+        self._log.close()
+        return self.p.returncode
+
+    def output(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text()
+
+
+class Graph:
+    """Context manager over the processes of one test; kills all of them on exit."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.domain = new_domain()
+        self.env = ros_env(self.domain)
+        self.procs: list[Proc] = []
+
+    def start(self, name: str, *args: str) -> Proc:
+        proc = Proc(list(args), self.env, self.tmp / f"{name}.log")
+        self.procs.append(proc)
+        return proc
+
+    def __enter__(self) -> "Graph":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in self.procs:
+            p.stop()
+
+
+def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class Observer:
+    """An rclpy node in the test process: watches the mode topic and sets parameters.
+
+    Spins in a background thread; ``close()`` (always called by the context
+    manager) stops it without calling shutdown from another thread mid-spin.
+    """
+
+    def __init__(self, domain: int, namespace: str = "") -> None:
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+
+        from pendulum_ros.nodes.common import STATE_QOS
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("test_observer", context=self.ctx, namespace=namespace or "/")
+        from std_msgs.msg import Float64
+
+        from pendulum_ros.nodes.common import SAMPLE_QOS
+
+        self.modes: list[str] = []
+        self.commands: list[float] = []
+        self.node.create_subscription(String, "supervisor/mode", lambda m: self.modes.append(m.data), STATE_QOS)
+        self.node.create_subscription(Float64, "command", lambda m: self.commands.append(m.data), SAMPLE_QOS)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._run = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._run:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    @property
+    def mode(self) -> str:
+        return self.modes[-1] if self.modes else ""
+
+    def set_parameter(self, node: str, name: str, value) -> tuple[bool, str]:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"{node}/set_parameters")
+        try:
+            if not client.wait_for_service(timeout_sec=10.0):
+                raise AssertionError(f"no parameter service {node}/set_parameters")
+            req = SetParameters.Request()
+            req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+            fut = client.call_async(req)
+            end = time.monotonic() + 10.0
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done():
+                raise AssertionError(f"set_parameters on {node} did not answer")
+            res = fut.result().results[0]
+            return res.successful, res.reason
+        finally:
+            self.node.destroy_client(client)
+
+    def get_parameter(self, node: str, name: str):
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        client = self.node.create_client(GetParameters, f"{node}/get_parameters")
+        try:
+            if not client.wait_for_service(timeout_sec=10.0):
+                raise AssertionError(f"no parameter service {node}/get_parameters")
+            fut = client.call_async(GetParameters.Request(names=[name]))
+            end = time.monotonic() + 10.0
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            return parameter_value_to_python(fut.result().values[0])
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._run = False
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+    def __enter__(self) -> "Observer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
