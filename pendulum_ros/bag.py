@@ -28,6 +28,19 @@ def _typestore():
     return get_typestore(Stores.ROS2_KILTED)
 
 
+def new_writer(path: str | Path, storage: str = "mcap"):
+    """An unopened rosbags Writer for a new bag at ``path``; BagError if it exists or storage is unknown."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    path = Path(path)
+    if path.exists():
+        raise BagError(f"{path}: exists already; refusing to overwrite a recording")
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
+    if plugin is None:
+        raise BagError(f"unknown storage {storage!r}; expected 'mcap' or 'sqlite3'")
+    return Writer(path, version=9, storage_plugin=plugin)
+
+
 def full_name(namespace: str, topic: str) -> str:
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{topic}"
@@ -40,14 +53,8 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
     reference, supervisor/mode (on change and every MODE_REPEAT_PERIOD),
     sim/ground_truth. Time stamps are the simulation time.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
     path = Path(path)
-    if path.exists():
-        raise BagError(f"{path}: exists already; refusing to overwrite a recording")
-    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
-    if plugin is None:
-        raise BagError(f"unknown storage {storage!r}; expected 'mcap' or 'sqlite3'")
+    writer = new_writer(path, storage)
     ts = _typestore()
     JointState = ts.types["sensor_msgs/msg/JointState"]
     Header = ts.types["std_msgs/msg/Header"]
@@ -61,7 +68,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
     def stamp(t_ns: int):
         return Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
 
-    with Writer(path, version=9, storage_plugin=plugin) as w:
+    with writer as w:
         conns = {
             topic: w.add_connection(full_name(namespace, topic), topics.TYPES[topic], typestore=ts)
             for topic in (topics.JOINT_STATES, topics.STATE_ESTIMATE, topics.COMMAND, topics.REFERENCE,
@@ -81,7 +88,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
             w.write(conns[topics.STATE_ESTIMATE], t_ns, ser(JointState(
                 header=h, name=names, position=np.array([xh[1], xh[3]]), velocity=np.array([xh[0], xh[2]]), effort=empty),
                 "sensor_msgs/msg/JointState"))
-            mode = run.mode[k].value
+            mode = f"{run.mode[k].value} {run.active[k]}"
             if mode != last_mode or run.t[k] - last_mode_t >= topics.MODE_REPEAT_PERIOD - 1e-9:
                 w.write(conns[topics.MODE], t_ns, ser(String(data=mode), "std_msgs/msg/String"))
                 last_mode, last_mode_t = mode, run.t[k]
@@ -147,3 +154,45 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
 def _pad(values: Any) -> list[float]:
     vals = [float(v) for v in values][:2]
     return vals + [math.nan] * (2 - len(vals))
+
+
+def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
+    """What happened in a recorded (or simulated) run, from its topics alone.
+
+    Keys: ``samples``, ``duration`` [s], ``modes`` (the sequence of distinct modes),
+    ``catch_time``/``balance_time`` [s from the first sample] (NaN if never),
+    ``max_excursion`` (max |p|), ``final_upright_error`` (max |phi - pi| over the last
+    second, ground truth where recorded, else the measurement), ``final_position`` and
+    ``final_reference`` (means over the last second).
+    """
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    bag = read_bag(path)
+    need = [f"{ns}/{topics.JOINT_STATES}", f"{ns}/{topics.MODE}"]
+    missing = [t for t in need if t not in bag or len(bag[t]) == 0]
+    if missing:
+        raise BagError(f"{path}: no messages on {', '.join(missing)}")
+    js = bag.get(f"{ns}/{topics.GROUND_TRUTH}") or bag[f"{ns}/{topics.JOINT_STATES}"]
+    t0 = bag[f"{ns}/{topics.JOINT_STATES}"].t[0]
+    t = js.t - t0
+    pos = js.fields["position"]
+    mode_t = bag[f"{ns}/{topics.MODE}"].t - t0
+    modes = [m.split()[0] for m in bag[f"{ns}/{topics.MODE}"].fields["data"]]
+    distinct = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+
+    def first(mode: str) -> float:
+        return next((float(mt) for mt, m in zip(mode_t, modes) if m == mode), math.nan)
+
+    last = t >= t[-1] - 1.0
+    err = np.abs(np.remainder(pos[last, 1], 2 * math.pi) - math.pi)
+    ref = bag.get(f"{ns}/{topics.REFERENCE}")
+    return {
+        "samples": len(t),
+        "duration": float(t[-1]),
+        "modes": distinct,
+        "catch_time": first("catch"),
+        "balance_time": first("balance"),
+        "max_excursion": float(np.max(np.abs(pos[:, 0]))),
+        "final_upright_error": float(np.max(err)),
+        "final_position": float(np.mean(pos[last, 0])),
+        "final_reference": float(np.mean(ref.fields["data"][ref.t - t0 >= t[-1] - 1.0])) if ref is not None and len(ref) else math.nan,
+    }

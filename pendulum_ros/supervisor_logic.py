@@ -9,16 +9,17 @@ Modes::
     any --travel limit / no balance controller alive / fault()--> FAULT --rearm--> IDLE
 
 Per sample the caller runs :meth:`Supervisor.update` (mode transitions from
-the estimate; tells the controllers whether to integrate and when to reset),
-then the controllers, then :meth:`Supervisor.command` (the applied u from the
-swing-up law, the interception blend and the active controller).
+the estimate; the returned flags say whether this is a catch and whether
+integrators may run), then :meth:`Supervisor.command` (the applied u from the
+swing-up law, the interception blend and the active controller's output).
+The balance controllers themselves follow the published mode through
+:class:`~pendulum_ros.balance.BalanceRunner` (restarted outside CATCH/BALANCE,
+integrating only in BALANCE, 4.1.1).
 
-u is 0 in IDLE, FALLEN and FAULT. The LQ integrator runs only in BALANCE
-(4.1.1); entering CATCH resets every balance controller. The active balance
-controller can be changed at any time (:meth:`select`); the inactive one
-tracks the applied u, so the swap is bumpless; if the active controller's
-output is missing the other one takes over, and with none alive the
-supervisor goes to FAULT.
+u is 0 in IDLE, FALLEN and FAULT. The active balance controller can be changed
+at any time (:meth:`select`); the inactive one tracks the applied u, so the
+swap is bumpless; if the active controller's output is missing the other one
+takes over, and with none alive the supervisor goes to FAULT.
 """
 
 from __future__ import annotations

@@ -44,5 +44,6 @@ if [ "$RELOCK" = 1 ] || [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; t
 fi
 
 if [ "$RUN" = 1 ]; then
+  export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
   exec "$VENV/bin/python" -m pendulum_ros demo
 fi

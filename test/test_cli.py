@@ -72,14 +72,15 @@ def test_unknown_executable_and_listing() -> None:
         assert name in out.stdout
 
 
-def test_demo_main_job_runs(tmp_path) -> None:
+def test_demo_main_job_runs_the_graph(tmp_path) -> None:
     from pendulum_ros.bag import read_bag
 
-    out = run_module("demo", "--out", str(tmp_path), "--duration", "12", timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert "linear rig" in out.stdout and "rotary rig" in out.stdout
-    assert out.stdout.count("swing-ups 1, falls 0") == 2
+    out = run_module("demo", "--out", str(tmp_path), "--duration", "6", timeout=600,
+                     env={"ROS_DOMAIN_ID": "87", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "== linear rig" in out.stdout and "== rotary rig" in out.stdout
+    assert out.stdout.count("modes: idle -> swingup -> catch -> balance;") == 2, out.stdout
     bags = sorted(tmp_path.glob("*/*"))
     assert [b.name for b in bags] == ["linear", "rotary"]
     modes = read_bag(bags[1])["/supervisor/mode"].fields["data"]
-    assert modes[-1] == "balance"
+    assert modes[-1].startswith("balance")

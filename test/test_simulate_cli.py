@@ -23,7 +23,7 @@ def test_simulate_writes_a_bag_with_every_topic(tmp_path, storage) -> None:
     for topic in ("/joint_states", "/state_estimate", "/command", "/reference", "/sim/ground_truth"):
         assert len(bag[topic]) == n, topic
     assert bag["/joint_states"].fields["name"] == ["arm", "pendulum"]
-    modes = bag["/supervisor/mode"].fields["data"]
+    modes = [m.split()[0] for m in bag["/supervisor/mode"].fields["data"]]
     assert modes[0] == "swingup" and "balance" in modes
     u = bag["/command"].fields["data"]
     assert np.all(np.abs(u) <= 1.0)

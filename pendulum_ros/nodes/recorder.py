@@ -16,6 +16,7 @@ from typing import Sequence
 from rclpy.node import Node
 
 from .. import topics
+from ..bag import new_writer
 from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
 
 MSG_CLASSES = {
@@ -41,17 +42,11 @@ class RecorderNode(Node):
         self.stamp_source = self.declare_parameter("stamp_source", "rig", descriptor("rig (joint_states stamps) or wall", read_only=True)).value
         if not out:
             raise ValueError("parameter 'record': a bag folder is needed")
-        from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
         path = Path(out)
-        if path.exists():
-            raise ValueError(f"{path}: exists already; refusing to overwrite a recording")
-        plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
-        if plugin is None:
-            raise ValueError(f"parameter 'storage': must be mcap or sqlite3, got {storage!r}")
+        self.writer = new_writer(path, storage)  # BagError (a ValueError) if it exists or storage is unknown
         ts = get_typestore(Stores.ROS2_KILTED)
-        self.writer = Writer(path, version=9, storage_plugin=plugin)
         self.writer.open()
         self.path = path
         self.t_ns = 0

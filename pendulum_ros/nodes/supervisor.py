@@ -68,7 +68,7 @@ class SupervisorNode(Node):
         dp("standalone", False, descriptor("run the supervisor alone (other nodes as separate processes)", read_only=True))
         dp("record", "", descriptor("record the run to this bag folder (composed graph only)", read_only=True))
         self.lockstep = dp("lockstep", False, descriptor("the driver runs in lockstep", read_only=True)).value
-        default_wait = 1.0 if self.lockstep else 0.5 * self.rig.sample_period
+        default_wait = 1.0 if self.lockstep else 0.8 * self.rig.sample_period
         self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
             "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
         if law not in LAWS:
@@ -98,6 +98,7 @@ class SupervisorNode(Node):
         self.last_mode_text = ""
         self.last_mode_t = -math.inf
         self.samples = 0
+        self.late_answers = 0
         self.bad = 0
         self.finished = False
         self._setting_active = False
@@ -189,15 +190,10 @@ class SupervisorNode(Node):
             waiting = [active] if self.core.mode in CONTROLLED and not answered(active) else []
         if waiting and not force and time.monotonic() < deadline:
             return
-        outputs: dict[str, float | None] = {}
-        for name in CONTROLLERS:
-            s_u = self.latest.get(name)
-            if s_u is None:
-                outputs[name] = None
-            elif name == active:
-                outputs[name] = s_u[1] if s_u[0] == stamp else None
-            else:
-                outputs[name] = s_u[1] if alive(name) else None
+        # a late answer is bridged with the controller's latest u for up to STALE_SAMPLES
+        # samples; after that it counts as gone and the supervisor falls back
+        outputs: dict[str, float | None] = {n: (self.latest[n][1] if alive(n) else None) for n in CONTROLLERS}
+        self.late_answers += 0 if not waiting else 1
         before = (self.core.mode, self.core.active)
         u = self.core.command(t, x, outputs)  # may fall back or fault
         if (self.core.mode, self.core.active) != before:
@@ -230,7 +226,7 @@ class SupervisorNode(Node):
     def report(self) -> str:
         """What happened, for the person who started the run."""
         return (f"supervisor: {self.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {self.core.swingups}, "
-                f"mode {self.core.mode.value}, active {self.core.active}")
+                f"mode {self.core.mode.value}, active {self.core.active}, late controller answers {self.late_answers}")
 
     def zero_command(self) -> None:
         """Ctrl-C / end of run: u = 0 to the driver before the process exits."""
