@@ -10,6 +10,8 @@ EXECUTABLES: dict[str, str] = {
     "demo": "pendulum_ros.cli.demo",
     "design": "pendulum_ros.cli.design",
     "simulate": "pendulum_ros.cli.simulate",
+    "experiment": "pendulum_ros.cli.experiment",
+    "identify": "pendulum_ros.cli.identify",
     "supervisor": "pendulum_ros.nodes.supervisor",
     "driver": "pendulum_ros.nodes.driver",
     "estimator": "pendulum_ros.nodes.estimator",

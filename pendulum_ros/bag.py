@@ -196,3 +196,78 @@ def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
         "final_position": float(np.mean(pos[last, 0])),
         "final_reference": float(np.mean(ref.fields["data"][ref.t - t0 >= t[-1] - 1.0])) if ref is not None and len(ref) else math.nan,
     }
+
+
+def write_record(record: Any, rig: Any, path: str | Path, truth: np.ndarray | None = None, storage: str = "mcap") -> Path:
+    """Write an identification record as the driver would publish it: joint_states
+    (positions, ``effort[0]`` = u held), command, and sim/ground_truth where known."""
+    path = Path(path)
+    writer = new_writer(path, storage)
+    ts = _typestore()
+    JointState = ts.types["sensor_msgs/msg/JointState"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Float64 = ts.types["std_msgs/msg/Float64"]
+    names = list(rig.joints)
+    empty = np.array([], dtype=np.float64)
+    ser = ts.serialize_cdr
+    with writer as w:
+        c_js = w.add_connection(f"/{topics.JOINT_STATES}", topics.TYPES[topics.JOINT_STATES], typestore=ts)
+        c_cmd = w.add_connection(f"/{topics.COMMAND}", topics.TYPES[topics.COMMAND], typestore=ts)
+        c_gt = w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=ts) if truth is not None else None
+        u_prev = 0.0
+        for k in range(len(record.t)):
+            t_ns = int(round(record.t[k] * 1e9))
+            h = Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
+            w.write(c_js, t_ns, ser(JointState(header=h, name=names, position=np.array([record.p[k], record.phi[k]]),
+                                               velocity=empty, effort=np.array([u_prev, 0.0])), "sensor_msgs/msg/JointState"))
+            if c_gt is not None:
+                x = truth[k]
+                w.write(c_gt, t_ns, ser(JointState(header=h, name=names, position=np.array([x[1], x[3]]),
+                                                   velocity=np.array([x[0], x[2]]), effort=empty), "sensor_msgs/msg/JointState"))
+            w.write(c_cmd, t_ns, ser(Float64(data=float(record.u[k])), "std_msgs/msg/Float64"))
+            u_prev = float(record.u[k])
+    return path
+
+
+def read_record(path: str | Path, namespace: str = "") -> Any:
+    """The identification record of a bag: the driver's ``joint_states`` positions and the
+    input, re-aligned so ``u[k]`` is the u held after sample k (``effort[0]`` of sample k+1).
+
+    Raises IdentificationError naming what is missing.
+    """
+    from rosbags.rosbag2 import Reader
+
+    from .identify import IdentificationError, Record
+
+    path = Path(path)
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    topic = f"{ns}/{topics.JOINT_STATES}"
+    if not path.exists():
+        raise IdentificationError(f"{path}: no such bag")
+    ts = _typestore()
+    t, p, phi, u = [], [], [], []
+    try:
+        reader = Reader(path)
+    except Exception as exc:  # noqa: BLE001 - rosbags' own error types
+        raise IdentificationError(f"{path}: not a readable rosbag2 bag: {exc}") from None
+    with reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            have = ", ".join(sorted(c.topic for c in reader.connections)) or "none"
+            raise IdentificationError(f"{path}: no topic {topic} (the driver's measurements); topics in the bag: {have}")
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            if len(msg.position) != 2:
+                raise IdentificationError(f"{path}: a {topic} message has {len(msg.position)} positions, expected 2")
+            if len(msg.effort) < 1:
+                raise IdentificationError(f"{path}: {topic} carries no input (effort[0]); record the driver's joint_states")
+            t.append(t_ns * 1e-9)
+            p.append(float(msg.position[0]))
+            phi.append(float(msg.position[1]))
+            u.append(float(msg.effort[0]))
+    if not t:
+        raise IdentificationError(f"{path}: {topic} is empty")
+    u_after = np.append(np.array(u[1:]), u[-1] if u else 0.0)
+    t_arr = np.array(t)
+    return Record(t=t_arr - t_arr[0], u=u_after, p=np.array(p), phi=np.array(phi), label=path.name)
