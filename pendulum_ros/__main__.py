@@ -12,6 +12,7 @@ EXECUTABLES: dict[str, str] = {
     "simulate": "pendulum_ros.cli.simulate",
     "experiment": "pendulum_ros.cli.experiment",
     "identify": "pendulum_ros.cli.identify",
+    "plot": "pendulum_ros.cli.plot",
     "supervisor": "pendulum_ros.nodes.supervisor",
     "driver": "pendulum_ros.nodes.driver",
     "estimator": "pendulum_ros.nodes.estimator",
