@@ -125,6 +125,12 @@ class Observer:
         self.commands: list[float] = []
         self.node.create_subscription(String, "supervisor/mode", lambda m: self.modes.append(m.data), STATE_QOS)
         self.node.create_subscription(Float64, "command", lambda m: self.commands.append(m.data), SAMPLE_QOS)
+        from sensor_msgs.msg import JointState
+
+        self.last_stamp = None
+        self.node.create_subscription(JointState, "joint_states",
+                                      lambda m: setattr(self, "last_stamp", m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
+                                      SAMPLE_QOS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._run = True

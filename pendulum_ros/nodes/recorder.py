@@ -3,8 +3,13 @@
 Subscribes (serialized, no decoding) to every topic of ``pendulum_ros.topics``
 under its namespace before the run starts, and writes each message with the
 rig time of the latest ``joint_states`` stamp (lockstep: simulation time) or
-the wall clock (``stamp_source:=wall``). Refuses to overwrite a bag; closes the
-bag when the node is destroyed (end of run, Ctrl-C, SIGTERM).
+the wall clock (``stamp_source:=wall``). Losses are counted from the publishers'
+sequence numbers (a gap is a message DDS did not deliver) and reported in the
+log and in the bag's metadata (``custom_data``). MCAP chunks are closed and
+flushed every ``flush_period`` seconds, so a killed recorder loses at most that
+much (``python -m pendulum_ros recover BAG`` rebuilds such a bag). Refuses to
+overwrite a bag; closes it when the node is destroyed (end of run, Ctrl-C,
+SIGTERM).
 """
 
 from __future__ import annotations
@@ -17,7 +22,12 @@ from rclpy.node import Node
 
 from .. import topics
 from ..bag import new_writer
-from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .common import STATE_QOS, descriptor, run_nodes
+
+#: deep reader queue: bursts are absorbed, not dropped
+RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 MSG_CLASSES = {
     "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
@@ -40,6 +50,8 @@ class RecorderNode(Node):
         out = self.declare_parameter("record", "", descriptor("bag folder to write", read_only=True)).value
         storage = self.declare_parameter("storage", "mcap", descriptor("mcap or sqlite3", read_only=True)).value
         self.stamp_source = self.declare_parameter("stamp_source", "rig", descriptor("rig (joint_states stamps) or wall", read_only=True)).value
+        self.flush_period = self.declare_parameter("flush_period", 1.0, descriptor(
+            "close and flush an MCAP chunk this often [wall s]", read_only=True, low=0.05, high=60.0)).value
         if not out:
             raise ValueError("parameter 'record': a bag folder is needed")
         from rosbags.typesys import Stores, get_typestore
@@ -51,15 +63,31 @@ class RecorderNode(Node):
         self.path = path
         self.t_ns = 0
         self.received = 0
+        self.lost = 0
+        self.per_topic: dict[str, int] = {}
+        self._seq: dict[tuple[str, bytes], int] = {}
+        self._last_flush = time.monotonic()
         ns = self.get_namespace().rstrip("/")
         for topic in RECORDED:
             msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
             conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts)
-            qos = STATE_QOS if topic == topics.MODE else SAMPLE_QOS
-            self.create_subscription(_msg_class(msgtype), topic, lambda raw, c=conn, tp=topic: self._on(c, tp, raw), qos, raw=True)
-        self.get_logger().info(f"recording {len(RECORDED)} topics to {path}")
+            qos = STATE_QOS if topic == topics.MODE else RECORD_QOS
+            self.per_topic[topic] = 0
+            self.create_subscription(_msg_class(msgtype), topic,
+                                     lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)
+        self.get_logger().info(f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
+                               f"rebuild the bag with: python -m pendulum_ros recover {path}")
 
-    def _on(self, conn, topic: str, raw: bytes) -> None:
+    def _on(self, conn, topic: str, raw: bytes, info=None) -> None:
+        if info is not None:
+            seq = info.get("publication_sequence_number")
+            gid = info.get("publisher_gid") or {}
+            if seq:
+                key = (topic, bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"")
+                last = self._seq.get(key)
+                if last is not None and seq > last + 1:
+                    self.lost += seq - last - 1
+                self._seq[key] = seq
         if self.stamp_source == "wall":
             t = time.time_ns()
         else:
@@ -71,13 +99,32 @@ class RecorderNode(Node):
             t = self.t_ns
         self.writer.write(conn, t, raw)
         self.received += 1
+        self.per_topic[topic] += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_period:
+            self._flush()
+            self._last_flush = now
+
+    def _flush(self) -> None:
+        storage = getattr(self.writer, "storage", None)
+        close_chunk, bio = getattr(storage, "close_chunk", None), getattr(storage, "bio", None)
+        chunk = getattr(storage, "chunk", None)
+        if close_chunk is not None and bio is not None and chunk is not None and chunk.msgs:
+            close_chunk()
+            bio.flush()
 
     def destroy_node(self) -> None:
         writer = getattr(self, "writer", None)
         if writer is not None:
+            import json
+
+            writer.set_custom_data("pendulum_ros.received", str(self.received))
+            writer.set_custom_data("pendulum_ros.lost", str(self.lost))
+            writer.set_custom_data("pendulum_ros.per_topic", json.dumps(self.per_topic))
             writer.close()
             self.writer = None
-            self.get_logger().info(f"closed {self.path}: {self.received} messages")
+            level = self.get_logger().warning if self.lost else self.get_logger().info
+            level(f"closed {self.path}: {self.received} messages written, {self.lost} lost")
         super().destroy_node()
 
 

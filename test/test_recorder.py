@@ -1,0 +1,94 @@
+"""The recorder: every message of a 1 kHz run, valid after SIGINT/SIGTERM, recoverable after SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+import yaml
+
+from graph_helpers import Graph, Observer, wait_for
+from pendulum_ros.bag import read_bag
+
+
+def _custom(bag_dir) -> dict:
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return meta["custom_data"]
+
+
+def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
+    bag_dir = tmp_path / "bag"
+    with Graph(tmp_path) as g:
+        p = g.start("graph", "supervisor", "--ros-args", "-p", "system:=linear", "-p", "lockstep:=true",
+                    "-p", "duration:=20.0", "-p", f"record:={bag_dir}", "-p", "reference_steps:=['0.05@8']")
+        assert p.wait(timeout=600) == 0, p.output()
+        out = p.output()
+    n = 20000  # samples of a 20 s run at 1 ms; the driver also published the state after the last one
+    expected = {"joint_states": n + 1, "sim/ground_truth": n + 1, "state_estimate": n + 1, "command": n,
+                "reference": n, "lqr/command": n + 1, "dynamic/command": n + 1, "lqr/command_stamped": n + 1,
+                "dynamic/command_stamped": n + 1}
+    bag = read_bag(bag_dir)
+    counts = {t.lstrip("/"): len(v) for t, v in bag.items()}
+    for topic, count in expected.items():
+        assert counts[topic] == count, (topic, counts[topic], count)
+    custom = _custom(bag_dir)
+    assert custom["pendulum_ros.lost"] == "0"
+    assert json.loads(custom["pendulum_ros.per_topic"])["joint_states"] == n + 1
+    assert "0 lost" in out
+    # an independent reader: the mcap library
+    from mcap.reader import make_reader
+
+    with open(next(bag_dir.glob("*.mcap")), "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    by_channel = {summary.channels[cid].topic: c for cid, c in summary.statistics.channel_message_counts.items()}
+    assert by_channel["/joint_states"] == n + 1 and by_channel["/command"] == n
+    assert summary.statistics.message_count == sum(counts.values())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_recorder_closes_a_valid_bag_on_a_signal(tmp_path, sig) -> None:
+    bag_dir = tmp_path / "bag"
+    args = ["--ros-args", "-p", "system:=rotary", "-p", "lockstep:=true"]
+    with Graph(tmp_path) as g:
+        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
+        g.start("graph", "supervisor", *args)
+        with Observer(g.domain) as obs:
+            wait_for(lambda: obs.mode.startswith("balance"), 120, "balance")
+        rec.signal(sig)
+        assert rec.wait(timeout=20) == 0, rec.output()
+    bag = read_bag(bag_dir)
+    assert (bag_dir / "metadata.yaml").exists()
+    assert len(bag["/joint_states"]) > 100 and "balance" in {m.split()[0] for m in bag["/supervisor/mode"].fields["data"]}
+    assert _custom(bag_dir)["pendulum_ros.lost"] == "0"
+
+
+def test_a_killed_recording_is_recovered_losing_at_most_a_second(tmp_path) -> None:
+    from conftest import run_module
+
+    bag_dir = tmp_path / "bag"
+    with Graph(tmp_path) as g:
+        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}", "-p", "stamp_source:=rig")
+        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary")  # real time: rig time = wall time
+        with Observer(g.domain) as obs:
+            wait_for(lambda: obs.last_stamp is not None and obs.last_stamp > 4.0, 60, "4 s of recording")
+            rec.signal(signal.SIGKILL)
+            killed_at = obs.last_stamp
+            time.sleep(0.2)
+        assert "recover" in rec.output()
+    assert not (bag_dir / "metadata.yaml").exists()
+    out = run_module("recover", str(bag_dir))
+    assert out.returncode == 0, out.stderr
+    bag = read_bag(tmp_path / "bag_recovered")
+    last = bag["/joint_states"].t[-1]
+    print(f"killed at rig time {killed_at:.3f} s, recovered up to {last:.3f} s")
+    assert killed_at - last <= 1.0 + 0.3
+
+
+def test_recorder_refuses_to_overwrite(tmp_path) -> None:
+    (tmp_path / "bag").mkdir()
+    with Graph(tmp_path) as g:
+        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={tmp_path / 'bag'}")
+        assert rec.wait(timeout=30) == 2
+        assert "refusing to overwrite" in rec.output()
