@@ -92,3 +92,20 @@ def test_recorder_refuses_to_overwrite(tmp_path) -> None:
         rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={tmp_path / 'bag'}")
         assert rec.wait(timeout=30) == 2
         assert "refusing to overwrite" in rec.output()
+
+
+def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
+    bag_dir = tmp_path / "bag"
+    with Graph(tmp_path) as g:
+        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "lockstep:=true", "-p", "standalone:=false")
+        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}",
+                      "-p", "topics:=['joint_states', 'supervisor/mode']")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: obs.mode.startswith("balance"), 120, "balance")
+        assert rec.stop() == 0, rec.output()
+        bad = g.start("bad", "recorder", "--ros-args", "-p", f"record:={tmp_path / 'b2'}", "-p", "topics:=['odom']")
+        assert bad.wait(timeout=30) == 2 and "unknown topic(s) odom" in bad.output()
+    assert sorted(read_bag(bag_dir)) == ["/joint_states", "/supervisor/mode"]
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0] for t in meta["topics_with_message_count"]}
+    assert qos["/supervisor/mode"]["durability"] == "transient_local" and qos["/joint_states"]["reliability"] == "reliable"

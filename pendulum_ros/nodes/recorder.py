@@ -37,6 +37,18 @@ MSG_CLASSES = {
 RECORDED = list(topics.TYPES) + [f"{c}/command_stamped" for c in ("lqr", "dynamic")]
 
 
+def _offered_qos(latched: bool):
+    """The QoS the graph's publishers offer (for ``ros2 bag play``): reliable, keep last;
+    transient local for the mode topic."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 10, reliability=QosReliability.RELIABLE,
+               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+               deadline=never, lifespan=never, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=never, avoid_ros_namespace_conventions=False)
+
+
 def _msg_class(msgtype: str):
     import importlib
 
@@ -67,11 +79,17 @@ class RecorderNode(Node):
         self.per_topic: dict[str, int] = {}
         self._seq: dict[tuple[str, bytes], int] = {}
         self._last_flush = time.monotonic()
+        wanted = [t for t in self.declare_parameter("topics", [""], descriptor(
+            "topics to record (relative names); empty: all of the graph's", read_only=True)).value if t]
+        unknown = [t for t in wanted if t not in RECORDED]
+        if unknown:
+            raise ValueError(f"parameter 'topics': unknown topic(s) {', '.join(unknown)}; known: {', '.join(RECORDED)}")
         ns = self.get_namespace().rstrip("/")
-        for topic in RECORDED:
+        for topic in wanted or RECORDED:
             msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
-            conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts)
             qos = STATE_QOS if topic == topics.MODE else RECORD_QOS
+            conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts,
+                                              offered_qos_profiles=[_offered_qos(topic == topics.MODE)])
             self.per_topic[topic] = 0
             self.create_subscription(_msg_class(msgtype), topic,
                                      lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)
