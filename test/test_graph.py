@@ -51,12 +51,13 @@ def test_lockstep_swing_up_catch_balance_and_step(tmp_path, system, step, contro
                                         f"active_controller:={controller}"))
         rc = p.wait(timeout=240)
         assert rc == 0, p.output()
+        assert "0 lockstep timeouts" in p.output()
     bag = read_bag(bag_dir)
     seq = dedup(modes_of(bag))
     assert seq[:3] == ["idle", "swingup", "catch"] and "balance" in seq, seq
     assert seq[-1] == "balance" and "fault" not in seq and "fallen" not in seq
-    n = round(duration / load_system(system).sample_period)
-    assert len(bag["/command"]) == n and len(bag["/joint_states"]) >= n
+    n = round(duration / load_system(system).sample_period) + 1  # t = 0 ... duration
+    assert len(bag["/command"]) == n and len(bag["/joint_states"]) == n
     err = upright_error(bag)
     t = bag["/sim/ground_truth"].t
     assert err[t >= duration - 1.0].max() < 0.05
@@ -78,7 +79,8 @@ def test_lockstep_graph_is_the_core_simulation_bit_for_bit(tmp_path) -> None:
         commands.append(np.array(read_bag(bag_dir)["/command"].fields["data"]))
     np.testing.assert_array_equal(commands[0], commands[1])
     core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
-    np.testing.assert_array_equal(commands[0], core.u)
+    assert len(commands[0]) == len(core.u) + 1  # the graph also answers the sample at t = 5.0
+    np.testing.assert_array_equal(commands[0][: len(core.u)], core.u)
 
 
 def test_runtime_swap_lqr_dynamic_lqr_stays_up(tmp_path) -> None:
@@ -153,7 +155,7 @@ def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
                  for ns, system in (("rig_a", "linear"), ("rig_b", "rotary"))}
         for ns, p in procs.items():
             assert p.wait(timeout=240) == 0, p.output()
-    for ns, joint, n in (("rig_a", "cart", 5000), ("rig_b", "arm", 1000)):
+    for ns, joint, n in (("rig_a", "cart", 5001), ("rig_b", "arm", 1001)):
         bag = read_bag(tmp_path / ns)
         assert all(topic.startswith(f"/{ns}/") for topic in bag)
         assert bag[f"/{ns}/joint_states"].fields["name"] == [joint, "pendulum"]

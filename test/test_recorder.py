@@ -25,17 +25,17 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
                     "-p", "duration:=20.0", "-p", f"record:={bag_dir}", "-p", "reference_steps:=['0.05@8']")
         assert p.wait(timeout=600) == 0, p.output()
         out = p.output()
-    n = 20000  # samples of a 20 s run at 1 ms; the driver also published the state after the last one
-    expected = {"joint_states": n + 1, "sim/ground_truth": n + 1, "state_estimate": n + 1, "command": n,
-                "reference": n, "lqr/command": n + 1, "dynamic/command": n + 1, "lqr/command_stamped": n + 1,
-                "dynamic/command_stamped": n + 1}
+    n = 20001  # samples t = 0 ... 20 s at 1 ms, each answered by every node
+    expected = {"joint_states": n, "sim/ground_truth": n, "state_estimate": n, "command": n,
+                "reference": n, "lqr/command": n, "dynamic/command": n, "lqr/command_stamped": n,
+                "dynamic/command_stamped": n}
     bag = read_bag(bag_dir)
     counts = {t.lstrip("/"): len(v) for t, v in bag.items()}
     for topic, count in expected.items():
         assert counts[topic] == count, (topic, counts[topic], count)
     custom = _custom(bag_dir)
     assert custom["pendulum_ros.lost"] == "0"
-    assert json.loads(custom["pendulum_ros.per_topic"])["joint_states"] == n + 1
+    assert json.loads(custom["pendulum_ros.per_topic"])["joint_states"] == n
     assert "0 lost" in out
     # an independent reader: the mcap library
     from mcap.reader import make_reader
@@ -43,7 +43,7 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
     with open(next(bag_dir.glob("*.mcap")), "rb") as fh:
         summary = make_reader(fh).get_summary()
     by_channel = {summary.channels[cid].topic: c for cid, c in summary.statistics.channel_message_counts.items()}
-    assert by_channel["/joint_states"] == n + 1 and by_channel["/command"] == n
+    assert by_channel["/joint_states"] == n and by_channel["/command"] == n
     assert summary.statistics.message_count == sum(counts.values())
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from typing import Callable, Sequence
 
 import rclpy
@@ -81,6 +82,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         try:
             while rclpy.ok() and not stop["flag"] and not (until is not None and until()):
                 executor.spin_once(timeout_sec=0.05)
+            if until is not None and until() and not stop["flag"]:
+                # end of run: deliver what is still in flight (e.g. to the recorder) before closing
+                end = time.monotonic() + 0.3
+                while rclpy.ok() and time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.02)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return 0

@@ -157,6 +157,10 @@ class DriverNode(Node):
         self.u_cmd = 0.0
         self.backend.close()
 
+    def report(self) -> str:
+        return (f"driver: {self.k} samples, {self.lockstep_timeouts} lockstep timeouts, "
+                f"{self.rejected} non-finite commands rejected")
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     holder: dict[str, DriverNode] = {}
@@ -165,8 +169,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         holder["n"] = DriverNode()
         return holder["n"]
 
-    return run_nodes([make], argv, until=lambda: "n" in holder and holder["n"].finished,
-                     on_exit=lambda: holder["n"].stop_motor() if "n" in holder else None)
+    def on_exit() -> None:
+        if "n" in holder:
+            holder["n"].stop_motor()
+            print(holder["n"].report())
+
+    return run_nodes([make], argv, until=lambda: "n" in holder and holder["n"].finished, on_exit=on_exit)
 
 
 if __name__ == "__main__":

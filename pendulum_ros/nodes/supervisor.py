@@ -270,6 +270,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def on_exit() -> None:
         if "drv" in holder:
             holder["drv"].stop_motor()  # type: ignore[attr-defined]
+            print(holder["drv"].report())  # type: ignore[attr-defined]
         sup = holder.get("sup")
         if sup is not None:
             print(sup.report())  # type: ignore[attr-defined]
