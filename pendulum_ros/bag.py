@@ -28,6 +28,29 @@ def _typestore():
     return get_typestore(Stores.ROS2_KILTED)
 
 
+class _Serializer:
+    """CDR bytes of the graph's message types (rosbags typestore, no ROS needed)."""
+
+    def __init__(self) -> None:
+        self.ts = _typestore()
+        t = self.ts.types
+        self._js, self._header, self._time = t["sensor_msgs/msg/JointState"], t["std_msgs/msg/Header"], t["builtin_interfaces/msg/Time"]
+        self._f64, self._str = t["std_msgs/msg/Float64"], t["std_msgs/msg/String"]
+        self._empty = np.array([], dtype=np.float64)
+
+    def joint_state(self, t_ns: int, names: list[str], position=(), velocity=(), effort=()) -> bytes:
+        h = self._header(stamp=self._time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
+        arr = lambda v: np.asarray(v, dtype=np.float64) if len(v) else self._empty  # noqa: E731
+        msg = self._js(header=h, name=names, position=arr(position), velocity=arr(velocity), effort=arr(effort))
+        return self.ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")
+
+    def float64(self, value: float) -> bytes:
+        return self.ts.serialize_cdr(self._f64(data=float(value)), "std_msgs/msg/Float64")
+
+    def string(self, value: str) -> bytes:
+        return self.ts.serialize_cdr(self._str(data=value), "std_msgs/msg/String")
+
+
 def new_writer(path: str | Path, storage: str = "mcap"):
     """An unopened rosbags Writer for a new bag at ``path``; BagError if it exists or storage is unknown."""
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -55,45 +78,27 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
     """
     path = Path(path)
     writer = new_writer(path, storage)
-    ts = _typestore()
-    JointState = ts.types["sensor_msgs/msg/JointState"]
-    Header = ts.types["std_msgs/msg/Header"]
-    Time = ts.types["builtin_interfaces/msg/Time"]
-    Float64 = ts.types["std_msgs/msg/Float64"]
-    String = ts.types["std_msgs/msg/String"]
+    m = _Serializer()
     names = list(run.rig.joints)
-    empty = np.array([], dtype=np.float64)
-    ser = ts.serialize_cdr
-
-    def stamp(t_ns: int):
-        return Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
-
     with writer as w:
         conns = {
-            topic: w.add_connection(full_name(namespace, topic), topics.TYPES[topic], typestore=ts)
+            topic: w.add_connection(full_name(namespace, topic), topics.TYPES[topic], typestore=m.ts)
             for topic in (topics.JOINT_STATES, topics.STATE_ESTIMATE, topics.COMMAND, topics.REFERENCE,
                           topics.MODE, topics.GROUND_TRUTH)
         }
         last_mode, last_mode_t = None, -math.inf
         for k in range(len(run.t)):
             t_ns = int(round(run.t[k] * 1e9))
-            h = stamp(t_ns)
             y, xh, x = run.y[k], run.x_hat[k], run.x[k]
-            w.write(conns[topics.GROUND_TRUTH], t_ns, ser(JointState(
-                header=h, name=names, position=np.array([x[1], x[3]]), velocity=np.array([x[0], x[2]]), effort=empty),
-                "sensor_msgs/msg/JointState"))
-            w.write(conns[topics.JOINT_STATES], t_ns, ser(JointState(
-                header=h, name=names, position=np.array([y[1], y[0]]), velocity=empty, effort=empty),
-                "sensor_msgs/msg/JointState"))
-            w.write(conns[topics.STATE_ESTIMATE], t_ns, ser(JointState(
-                header=h, name=names, position=np.array([xh[1], xh[3]]), velocity=np.array([xh[0], xh[2]]), effort=empty),
-                "sensor_msgs/msg/JointState"))
+            w.write(conns[topics.GROUND_TRUTH], t_ns, m.joint_state(t_ns, names, (x[1], x[3]), (x[0], x[2])))
+            w.write(conns[topics.JOINT_STATES], t_ns, m.joint_state(t_ns, names, (y[1], y[0])))
+            w.write(conns[topics.STATE_ESTIMATE], t_ns, m.joint_state(t_ns, names, (xh[1], xh[3]), (xh[0], xh[2])))
             mode = f"{run.mode[k].value} {run.active[k]}"
             if mode != last_mode or run.t[k] - last_mode_t >= topics.MODE_REPEAT_PERIOD - 1e-9:
-                w.write(conns[topics.MODE], t_ns, ser(String(data=mode), "std_msgs/msg/String"))
+                w.write(conns[topics.MODE], t_ns, m.string(mode))
                 last_mode, last_mode_t = mode, run.t[k]
-            w.write(conns[topics.REFERENCE], t_ns, ser(Float64(data=float(run.r[k])), "std_msgs/msg/Float64"))
-            w.write(conns[topics.COMMAND], t_ns, ser(Float64(data=float(run.u[k])), "std_msgs/msg/Float64"))
+            w.write(conns[topics.REFERENCE], t_ns, m.float64(run.r[k]))
+            w.write(conns[topics.COMMAND], t_ns, m.float64(run.u[k]))
     return path
 
 
@@ -203,29 +208,20 @@ def write_record(record: Any, rig: Any, path: str | Path, truth: np.ndarray | No
     (positions, ``effort[0]`` = u held), command, and sim/ground_truth where known."""
     path = Path(path)
     writer = new_writer(path, storage)
-    ts = _typestore()
-    JointState = ts.types["sensor_msgs/msg/JointState"]
-    Header = ts.types["std_msgs/msg/Header"]
-    Time = ts.types["builtin_interfaces/msg/Time"]
-    Float64 = ts.types["std_msgs/msg/Float64"]
+    m = _Serializer()
     names = list(rig.joints)
-    empty = np.array([], dtype=np.float64)
-    ser = ts.serialize_cdr
     with writer as w:
-        c_js = w.add_connection(f"/{topics.JOINT_STATES}", topics.TYPES[topics.JOINT_STATES], typestore=ts)
-        c_cmd = w.add_connection(f"/{topics.COMMAND}", topics.TYPES[topics.COMMAND], typestore=ts)
-        c_gt = w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=ts) if truth is not None else None
+        c_js = w.add_connection(f"/{topics.JOINT_STATES}", topics.TYPES[topics.JOINT_STATES], typestore=m.ts)
+        c_cmd = w.add_connection(f"/{topics.COMMAND}", topics.TYPES[topics.COMMAND], typestore=m.ts)
+        c_gt = w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=m.ts) if truth is not None else None
         u_prev = 0.0
         for k in range(len(record.t)):
             t_ns = int(round(record.t[k] * 1e9))
-            h = Header(stamp=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
-            w.write(c_js, t_ns, ser(JointState(header=h, name=names, position=np.array([record.p[k], record.phi[k]]),
-                                               velocity=empty, effort=np.array([u_prev, 0.0])), "sensor_msgs/msg/JointState"))
+            w.write(c_js, t_ns, m.joint_state(t_ns, names, (record.p[k], record.phi[k]), (), (u_prev, 0.0)))
             if c_gt is not None:
                 x = truth[k]
-                w.write(c_gt, t_ns, ser(JointState(header=h, name=names, position=np.array([x[1], x[3]]),
-                                                   velocity=np.array([x[0], x[2]]), effort=empty), "sensor_msgs/msg/JointState"))
-            w.write(c_cmd, t_ns, ser(Float64(data=float(record.u[k])), "std_msgs/msg/Float64"))
+                w.write(c_gt, t_ns, m.joint_state(t_ns, names, (x[1], x[3]), (x[0], x[2])))
+            w.write(c_cmd, t_ns, m.float64(record.u[k]))
             u_prev = float(record.u[k])
     return path
 
