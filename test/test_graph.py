@@ -112,9 +112,7 @@ def test_runtime_swap_lqr_dynamic_lqr_stays_up(tmp_path) -> None:
     err = upright_error(bag)
     assert err[t > first_balance + 3.0].max() < 0.05
     u = np.array(bag["/command"].fields["data"])
-    bal = np.array([False] * len(u))
-    assert np.max(np.abs(np.diff(u[len(u) // 2:]))) < 0.2
-    del bal
+    assert np.max(np.abs(np.diff(u[len(u) // 2:]))) < 0.2  # no bump at either swap
 
 
 def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None:
