@@ -45,6 +45,48 @@ def choice_validator(node: Node, choices: dict[str, Sequence[str]], extra: Calla
     node.add_on_set_parameters_callback(check)
 
 
+def _main_executor():
+    """``rclpy.experimental.EventsExecutor`` (several times cheaper per callback than the
+    SingleThreadedExecutor here); ``PENDULUM_ROS_EXECUTOR=single`` selects the latter."""
+    import os
+
+    if os.environ.get("PENDULUM_ROS_EXECUTOR", "events") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:  # pragma: no cover - older rclpy
+            pass
+    return SingleThreadedExecutor()
+
+
+class _SideExecutor:
+    """Nodes whose callbacks take MessageInfo (the recorder's loss accounting), which the
+    EventsExecutor cannot deliver, spin in a SingleThreadedExecutor on a thread of their own.
+    Stopped by a flag from the main thread; shutdown is never called from here."""
+
+    def __init__(self, nodes) -> None:
+        import threading
+
+        self.executor = SingleThreadedExecutor()
+        for n in nodes:
+            self.executor.add_node(n)
+        self._run = True
+        self.thread = threading.Thread(target=self._spin, name="pendulum_ros-side-executor", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._run and rclpy.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+
+    def stop(self) -> None:
+        self._run = False
+        self.thread.join(timeout=5.0)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
               until: Callable[[], bool] | None = None, on_exit: Callable[[], None] | None = None) -> int:
     """Create the nodes in one process and spin them in one executor.
@@ -76,9 +118,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = _main_executor()
+        side = [n for n in nodes if getattr(n, "needs_message_info", False)]
         for n in nodes:
-            executor.add_node(n)
+            if n not in side:
+                executor.add_node(n)
+        side_loop = _SideExecutor(side) if side else None
         try:
             while rclpy.ok() and not stop["flag"] and not (until is not None and until()):
                 executor.spin_once(timeout_sec=0.05)
@@ -89,6 +134,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
                     executor.spin_once(timeout_sec=0.02)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        finally:
+            if side_loop is not None:
+                side_loop.stop()
         return 0
     finally:
         if on_exit is not None:

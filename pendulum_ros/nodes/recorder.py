@@ -57,6 +57,9 @@ def _msg_class(msgtype: str):
 
 
 class RecorderNode(Node):
+    #: its callbacks take MessageInfo (sequence numbers): run_nodes spins it apart (see common.py)
+    needs_message_info = True
+
     def __init__(self, **kwargs) -> None:
         super().__init__("recorder", **kwargs)
         out = self.declare_parameter("record", "", descriptor("bag folder to write", read_only=True)).value
