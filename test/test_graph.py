@@ -76,9 +76,17 @@ def test_lockstep_graph_is_the_core_simulation_bit_for_bit(tmp_path) -> None:
         with Graph(tmp_path) as g:
             p = g.start(f"graph{i}", *composed("rotary", 5.0, bag_dir))
             assert p.wait(timeout=180) == 0, p.output()
-        commands.append(np.array(read_bag(bag_dir)["/command"].fields["data"]))
+        bag = read_bag(bag_dir)
+        commands.append(np.array(bag["/command"].fields["data"]))
     np.testing.assert_array_equal(commands[0], commands[1])
     core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
+    # the recorder puts every message at the sample it belongs to: mode changes at the core's times
+    texts, times = bag["/supervisor/mode"].fields["data"], bag["/supervisor/mode"].t
+    bag_changes = [(round(t, 6), m.split()[0]) for i, (t, m) in enumerate(zip(times, texts))
+                   if i > 0 and m.split()[0] != texts[i - 1].split()[0] and texts[i - 1].split()[0] != "idle"]
+    core_changes = [(round(core.t[k], 6), core.mode[k].value) for k in range(1, len(core.t)) if core.mode[k] != core.mode[k - 1]]
+    assert bag_changes == core_changes
+    np.testing.assert_allclose(bag["/command"].t[: len(core.t)], core.t, atol=1e-9)
     assert len(commands[0]) == len(core.u) + 1  # the graph also answers the sample at t = 5.0
     np.testing.assert_array_equal(commands[0][: len(core.u)], core.u)
 

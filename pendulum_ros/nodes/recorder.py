@@ -2,8 +2,9 @@
 
 Subscribes (serialized, no decoding) to every topic of ``pendulum_ros.topics``
 under its namespace before the run starts, and writes each message with the
-rig time of the latest ``joint_states`` stamp (lockstep: simulation time) or
-the wall clock (``stamp_source:=wall``). Losses are counted from the publishers'
+rig time of the sample it belongs to: the stamp of the last ``joint_states``
+published before it (by source timestamp; lockstep: simulation time), or the
+wall clock (``stamp_source:=wall``). Losses are counted from the publishers'
 sequence numbers (a gap is a message DDS did not deliver) and reported in the
 log and in the bag's metadata (``custom_data``). MCAP chunks are closed and
 flushed every ``flush_period`` seconds, so a killed recorder loses at most that
@@ -82,6 +83,9 @@ class RecorderNode(Node):
         self.per_topic: dict[str, int] = {}
         self._seq: dict[tuple[str, bytes], int] = {}
         self._last_flush = time.monotonic()
+        self._pending: list[tuple] = []
+        self._js_src: list[int] = []
+        self._js_stamp: list[int] = []
         wanted = [t for t in self.declare_parameter("topics", [""], descriptor(
             "topics to record (relative names); empty: all of the graph's", read_only=True)).value if t]
         unknown = [t for t in wanted if t not in RECORDED]
@@ -100,7 +104,9 @@ class RecorderNode(Node):
                                f"rebuild the bag with: python -m pendulum_ros recover {path}")
 
     def _on(self, conn, topic: str, raw: bytes, info=None) -> None:
+        src = 0
         if info is not None:
+            src = int(info.get("source_timestamp") or 0)
             seq = info.get("publication_sequence_number")
             gid = info.get("publisher_gid") or {}
             if seq:
@@ -110,14 +116,46 @@ class RecorderNode(Node):
                     self.lost += seq - last - 1
                 self._seq[key] = seq
         if self.stamp_source == "wall":
-            t = time.time_ns()
+            self._write(conn, topic, src or time.time_ns(), raw)
+        elif topic == topics.JOINT_STATES and len(raw) >= 12:
+            # CDR: 4-byte encapsulation header, then header.stamp sec (int32), nanosec (uint32)
+            sec = int.from_bytes(raw[4:8], "little", signed=True)
+            nsec = int.from_bytes(raw[8:12], "little")
+            self.t_ns = sec * 1_000_000_000 + nsec
+            self._js_src.append(src)
+            self._js_stamp.append(self.t_ns)
+            if len(self._js_src) > 20_000:
+                del self._js_src[:10_000], self._js_stamp[:10_000]
+            self._write(conn, topic, self.t_ns, raw)
+            if self._pending:
+                still = []
+                for item in self._pending:
+                    if item[2] < src:
+                        self._write(item[0], item[1], self._sample_of(item[2]), item[3])
+                    else:
+                        still.append(item)
+                self._pending = still
+        elif self._js_src and src < self._js_src[-1]:
+            self._write(conn, topic, self._sample_of(src), raw)
         else:
-            if topic == topics.JOINT_STATES and len(raw) >= 12:
-                # CDR: 4-byte encapsulation header, then header.stamp sec (int32), nanosec (uint32)
-                sec = int.from_bytes(raw[4:8], "little", signed=True)
-                nsec = int.from_bytes(raw[8:12], "little")
-                self.t_ns = sec * 1_000_000_000 + nsec
-            t = self.t_ns
+            # published after the newest joint_states seen: wait for the next one
+            self._pending.append((conn, topic, src, raw))
+            if len(self._pending) > 100_000:  # no joint_states coming: do not hold memory forever
+                self._drain_pending()
+
+    def _sample_of(self, src: int) -> int:
+        """Stamp of the last joint_states published before source time ``src``."""
+        import bisect
+
+        i = bisect.bisect_left(self._js_src, src) - 1
+        return self._js_stamp[i] if i >= 0 else (self._js_stamp[0] if self._js_stamp else 0)
+
+    def _drain_pending(self) -> None:
+        for conn, topic, _src, raw in self._pending:
+            self._write(conn, topic, self.t_ns, raw)
+        self._pending = []
+
+    def _write(self, conn, topic: str, t: int, raw: bytes) -> None:
         self.writer.write(conn, t, raw)
         self.received += 1
         self.per_topic[topic] += 1
@@ -139,6 +177,7 @@ class RecorderNode(Node):
         if writer is not None:
             import json
 
+            self._drain_pending()
             writer.set_custom_data("pendulum_ros.received", str(self.received))
             writer.set_custom_data("pendulum_ros.lost", str(self.lost))
             writer.set_custom_data("pendulum_ros.per_topic", json.dumps(self.per_topic))
