@@ -35,7 +35,6 @@ from .supervisor_logic import CONTROLLERS, Mode, Supervisor
 from .swingup import make_law
 
 Array = npt.NDArray[np.float64]
-MODE_CODES = {m: i for i, m in enumerate(Mode)}
 
 #: Time after the first entry into BALANCE that the catch transient may take [s];
 #: ``Summary.max_dev_settled`` is measured from then on.

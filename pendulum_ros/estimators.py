@@ -19,7 +19,6 @@ velocities (``estimator.kind: ekf`` uses the EKF everywhere).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

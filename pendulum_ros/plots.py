@@ -11,8 +11,6 @@ import math
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-
 from . import topics
 from .bag import BagError, read_bag
 
@@ -191,4 +189,4 @@ def plot_compare(paths: Sequence[str | Path], out: str | Path, labels: Sequence[
     return files
 
 
-__all__ = ["plot_run", "plot_compare", "RunData", "np"]
+__all__ = ["plot_run", "plot_compare", "RunData"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -160,4 +159,4 @@ def _format_section(name: str, sec: Any, indent: str = "") -> list[str]:
     return out
 
 
-__all__ = ["design_report", "control_report", "format_report", "complex_pairs", "math"]
+__all__ = ["design_report", "control_report", "format_report", "complex_pairs"]

@@ -22,12 +22,17 @@ def _at(text: str, what: str) -> tuple[float, str]:
         raise argparse.ArgumentTypeError(f"{what} must look like VALUE@T, got {text!r}") from None
 
 
-def step_arg(text: str) -> tuple[float, float]:
-    t, v = _at(text, "--step")
+def _number_at(text: str, option: str, name: str) -> tuple[float, float]:
+    """'NUMBER@T' -> (T, NUMBER) for ``option``."""
+    t, v = _at(text, option)
     try:
         return t, float(v)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--step VALUE must be a number, got {v!r}") from None
+        raise argparse.ArgumentTypeError(f"{option} {name} must be a number, got {v!r}") from None
+
+
+def step_arg(text: str) -> tuple[float, float]:
+    return _number_at(text, "--step", "VALUE")
 
 
 def sine_arg(text: str) -> tuple[float, float, float]:
@@ -40,11 +45,7 @@ def sine_arg(text: str) -> tuple[float, float, float]:
 
 
 def kick_arg(text: str) -> tuple[float, float]:
-    t, v = _at(text, "--disturbance")
-    try:
-        return t, float(v)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--disturbance IMPULSE must be a number, got {v!r}") from None
+    return _number_at(text, "--disturbance", "IMPULSE")
 
 
 def swap_arg(text: str) -> tuple[float, str]:

@@ -8,7 +8,7 @@ import time
 from typing import Callable, Sequence
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,21 +28,6 @@ def descriptor(description: str, *, read_only: bool = False, low: float | None =
     if low is not None and high is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
     return d
-
-
-def choice_validator(node: Node, choices: dict[str, Sequence[str]], extra: Callable | None = None) -> None:
-    """Reject set-parameter requests whose value is not one of the allowed choices (old value stays)."""
-
-    def check(params) -> SetParametersResult:
-        for p in params:
-            if p.name in choices and p.value not in choices[p.name]:
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} must be one of {', '.join(choices[p.name])}, got {p.value!r}")
-        if extra is not None:
-            return extra(params)
-        return SetParametersResult(successful=True)
-
-    node.add_on_set_parameters_callback(check)
 
 
 def _main_executor():

@@ -21,7 +21,7 @@ from ..balance import BalanceRunner
 from ..dynamic import DynamicController
 from ..lqr import LqController
 from ..supervisor_logic import Mode
-from .common import SAMPLE_QOS, STATE_QOS, choice_validator, descriptor, run_nodes
+from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
 from .conversions import BadMessage, estimate_from, float64, float_from, joint_state
 from .rig_parameters import declare_rig
 
@@ -33,7 +33,6 @@ class ControllerNode(Node):
         super().__init__(f"{name}_controller", **kwargs)
         self.rig = declare_rig(self)
         self.controller_name = name
-        self._make = make
         self.runner = BalanceRunner(make(self), self.rig.input_limit)
         self.mode = Mode.IDLE
         self.reference = 0.0
@@ -77,7 +76,6 @@ class LqrControllerNode(ControllerNode):
                 "LQ weight set of the rig YAML", read_only=True, constraints="standard, conservative")).value
             if weights not in ("standard", "conservative"):
                 raise ValueError(f"parameter 'weights': must be standard or conservative, got {weights!r}")
-            choice_validator(node, {})
             return LqController(node.rig, weights)
 
         super().__init__("lqr", make, **kwargs)

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64
 
 from .. import topics
 from ..backends import BACKENDS, make_backend
-from .common import SAMPLE_QOS, choice_validator, descriptor, run_nodes
+from .common import SAMPLE_QOS, descriptor, run_nodes
 from .conversions import joint_state, to_time
 from .rig_parameters import declare_rig
 
@@ -43,7 +43,6 @@ class DriverNode(Node):
         initial_angle = dp("initial_angle", 0.0, descriptor("sim: initial pendulum angle [rad]", read_only=True, low=-10.0, high=10.0)).value
         seed = dp("seed", 0, descriptor("sim: noise seed", read_only=True)).value
         self.duration = dp("duration", 0.0, descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6)).value
-        choice_validator(self, {})
         self.add_on_set_parameters_callback(self._check)
         self.backend = make_backend(self.backend_name, self.rig, initial_angle=initial_angle, seed=seed)
         self.dt = self.rig.sample_period

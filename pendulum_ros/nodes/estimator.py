@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 
 from .. import topics
 from ..estimators import StateEstimator
-from .common import SAMPLE_QOS, choice_validator, descriptor, run_nodes
+from .common import SAMPLE_QOS, descriptor, run_nodes
 from .conversions import BadMessage, joint_state, measurement_from
 from .rig_parameters import declare_rig
 
@@ -31,7 +31,6 @@ class EstimatorNode(Node):
             read_only=True, constraints=", ".join(KINDS))).value
         if kind not in KINDS:
             raise ValueError(f"parameter 'kind': must be one of {', '.join(KINDS)}, got {kind!r}")
-        choice_validator(self, {})
         self.core = StateEstimator(self.rig, kind=None if kind == "yaml" else kind)
         self.names = list(self.rig.joints)
         self.bad = 0
