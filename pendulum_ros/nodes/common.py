@@ -15,8 +15,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..params import ConfigError
 
-#: Per-sample data: reliable (lockstep must not lose a sample), shallow.
+#: Per-sample data, subscribers: reliable (lockstep must not lose a sample), shallow.
 SAMPLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: Per-sample data, publishers: a deep history, so a reliable reader that falls behind for a
+#: while (a recorder in another process) is caught up instead of losing samples.
+PUBLISH_DEPTH = 1000
+PUBLISH_QOS = QoSProfile(depth=PUBLISH_DEPTH, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 #: Mode and other state topics: the last value reaches late joiners.
 STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -21,7 +21,7 @@ from ..balance import BalanceRunner
 from ..dynamic import DynamicController
 from ..lqr import LqController
 from ..supervisor_logic import Mode
-from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
 from .conversions import BadMessage, estimate_from, float64, float_from, joint_state
 from .rig_parameters import declare_rig
 
@@ -41,8 +41,8 @@ class ControllerNode(Node):
         # mode and reference first: when they and an estimate are ready together, they are taken first
         self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS)
         self.create_subscription(Float64, topics.REFERENCE, self._on_reference, SAMPLE_QOS)
-        self.pub = self.create_publisher(Float64, f"{name}/command", SAMPLE_QOS)
-        self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", SAMPLE_QOS)
+        self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
+        self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
         self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
 
     def _on_mode(self, msg: String) -> None:

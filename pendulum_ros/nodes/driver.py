@@ -26,7 +26,7 @@ from std_msgs.msg import Float64
 
 from .. import topics
 from ..backends import BACKENDS, make_backend
-from .common import SAMPLE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_nodes
 from .conversions import joint_state, to_time
 from .rig_parameters import declare_rig
 
@@ -47,9 +47,9 @@ class DriverNode(Node):
         self.backend = make_backend(self.backend_name, self.rig, initial_angle=initial_angle, seed=seed)
         self.dt = self.rig.sample_period
         self.names = list(self.rig.joints)
-        self.pub_js = self.create_publisher(JointState, topics.JOINT_STATES, SAMPLE_QOS)
-        self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, SAMPLE_QOS)
-        self.pub_clock = self.create_publisher(Clock, "clock", SAMPLE_QOS) if self.lockstep else None
+        self.pub_js = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
+        self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
+        self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
         self.create_subscription(Float64, topics.COMMAND, self._on_command, SAMPLE_QOS)
         self.k = 0
         self.u_held = 0.0

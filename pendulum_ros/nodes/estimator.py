@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 
 from .. import topics
 from ..estimators import StateEstimator
-from .common import SAMPLE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_nodes
 from .conversions import BadMessage, joint_state, measurement_from
 from .rig_parameters import declare_rig
 
@@ -34,7 +34,7 @@ class EstimatorNode(Node):
         self.core = StateEstimator(self.rig, kind=None if kind == "yaml" else kind)
         self.names = list(self.rig.joints)
         self.bad = 0
-        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, SAMPLE_QOS)
+        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
 
     def _on_joint_states(self, msg: JointState) -> None:

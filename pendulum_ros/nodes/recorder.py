@@ -25,7 +25,7 @@ from .. import topics
 from ..bag import new_writer
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .common import STATE_QOS, descriptor, run_nodes
+from .common import PUBLISH_DEPTH, STATE_QOS, descriptor, run_nodes
 
 #: deep reader queue: bursts are absorbed, not dropped
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -44,7 +44,7 @@ def _offered_qos(latched: bool):
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
     never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
-    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 10, reliability=QosReliability.RELIABLE,
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else PUBLISH_DEPTH, reliability=QosReliability.RELIABLE,
                durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
                deadline=never, lifespan=never, liveliness=QosLiveliness.AUTOMATIC,
                liveliness_lease_duration=never, avoid_ros_namespace_conventions=False)

@@ -32,7 +32,7 @@ from std_srvs.srv import Trigger
 from .. import topics
 from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
 from ..swingup import INTERCEPTIONS, LAWS
-from .common import SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
 from .conversions import BadMessage, command_stamped_from, estimate_from, float64, string
 from .rig_parameters import declare_rig
 
@@ -80,8 +80,8 @@ class SupervisorNode(Node):
         self.steps = parse_steps([s for s in steps if s])
         self.core = Supervisor(self.rig, law, interception, active=active)
         self.add_on_set_parameters_callback(self._on_set)
-        self.pub_cmd = self.create_publisher(Float64, topics.COMMAND, SAMPLE_QOS)
-        self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, SAMPLE_QOS)
+        self.pub_cmd = self.create_publisher(Float64, topics.COMMAND, PUBLISH_QOS)
+        self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, PUBLISH_QOS)
         self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
         self.latest: dict[str, tuple[int, float]] = {}
         for name in CONTROLLERS:
