@@ -5,8 +5,14 @@ interface, in small): ``sample(u)`` holds the normalized input u for one sample
 period and returns the positions measured at its end. ``initial()`` is the
 measurement before the first sample. ``ground_truth()`` is the true state where
 the backend knows it (simulation), else None. ``close()`` leaves the motor at
-u = 0. A hardware backend (serial bridge, DAQ card) implements the same four
+u = 0. A hardware backend (serial bridge, DAQ card) implements the same
 methods; the sim backend is the default.
+
+Failures: ``sample`` and ``initial`` raise ``BackendError`` when the rig cannot
+be reached (unplugged cable, no reply); the driver then holds u = 0, latches an
+e-stop and calls ``reconnect()`` (True once the rig answers again) until it
+succeeds. ``counters()`` returns the backend's health figures (frames sent,
+lost, garbled, reconnects...) for the driver's diagnostics.
 """
 
 from __future__ import annotations
@@ -22,12 +28,20 @@ from .sim import Measurement, RigSimulator
 BACKENDS = ("sim",)
 
 
+class BackendError(RuntimeError):
+    """The rig's I/O failed (unplugged, no reply, garbled beyond recovery)."""
+
+
 class Backend(Protocol):
     def initial(self) -> Measurement: ...
 
     def sample(self, u: float) -> Measurement: ...
 
     def ground_truth(self) -> np.ndarray | None: ...
+
+    def reconnect(self) -> bool: ...
+
+    def counters(self) -> dict[str, int]: ...
 
     def close(self) -> None: ...
 
@@ -51,6 +65,12 @@ class SimBackend:
 
     def kick(self, phid_impulse: float) -> None:
         self.sim.kick(phid_impulse)
+
+    def reconnect(self) -> bool:
+        return True
+
+    def counters(self) -> dict[str, int]:
+        return {}
 
     def close(self) -> None:
         self.sim.last_u = 0.0
