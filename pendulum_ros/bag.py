@@ -117,8 +117,10 @@ class TopicData:
 def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict[str, TopicData]:
     """Read a rosbag2 bag (mcap or sqlite3). Keys are the full topic names.
 
-    JointState topics give fields ``position`` and ``velocity`` (n x 2 arrays, NaN
-    where absent), Float64 ``data`` (n), String ``data`` (list of str).
+    JointState topics give fields ``position``, ``velocity`` and ``effort`` (n x 2
+    arrays, NaN where absent), Float64 ``data`` (n), String ``data`` (list of str),
+    DiagnosticArray ``status`` (per message a list of dicts: name, level, message,
+    values).
     """
     from rosbags.rosbag2 import Reader
 
@@ -145,12 +147,17 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
             if conn.msgtype == "sensor_msgs/msg/JointState":
                 rec.setdefault("position", []).append(_pad(msg.position))
                 rec.setdefault("velocity", []).append(_pad(msg.velocity))
+                rec.setdefault("effort", []).append(_pad(msg.effort))
                 rec.setdefault("name", msg.name)
+            elif conn.msgtype == "diagnostic_msgs/msg/DiagnosticArray":
+                rec.setdefault("status", []).append([
+                    {"name": st.name, "level": int(st.level[0]) if isinstance(st.level, (bytes, bytearray)) else int(st.level),
+                     "message": st.message, "values": {kv.key: kv.value for kv in st.values}} for st in msg.status])
             else:
                 rec.setdefault("data", []).append(msg.data)
     result = {}
     for topic, rec in out.items():
-        fields = {k: (np.array(v) if k in ("position", "velocity") or types[topic] == "std_msgs/msg/Float64" else v)
+        fields = {k: (np.array(v) if k in ("position", "velocity", "effort") or types[topic] == "std_msgs/msg/Float64" else v)
                   for k, v in rec.items() if k != "t"}
         result[topic] = TopicData(types[topic], np.array(rec["t"]), fields)
     return result

@@ -20,6 +20,10 @@ u is 0 in IDLE, FALLEN and FAULT. The active balance controller can be changed
 at any time (:meth:`select`); the inactive one tracks the applied u, so the
 swap is bumpless; if the active controller's output is missing the other one
 takes over, and with none alive the supervisor goes to FAULT.
+
+After a fault or a fallback the supervisor needs a :meth:`rearm` before it
+swings up again: :meth:`start` is refused and a fall ends in IDLE, not in an
+automatic re-swing (``needs_rearm``).
 """
 
 from __future__ import annotations
@@ -87,12 +91,15 @@ class Supervisor:
         self._held_since: float | None = None
         self._full_authority = False  # the balance controller has had alpha = 1 since CATCH began
         self._pending: list[str] = []
+        self.needs_rearm = ""  # why a re-arm is needed before the next swing-up ("" = armed)
 
     # ----------------------------------------------------------------- commands
-    def start(self, t: float) -> None:
-        """Begin a swing-up (from IDLE only; FAULT needs :meth:`rearm` first)."""
-        if self.mode == Mode.IDLE:
+    def start(self, t: float) -> bool:
+        """Begin a swing-up (from IDLE only, and only when armed); True if started."""
+        if self.mode == Mode.IDLE and not self.needs_rearm:
             self._enter(Mode.SWINGUP, t)
+            return True
+        return False
 
     def stop(self, t: float) -> None:
         """Back to IDLE (u = 0) from anywhere but FAULT."""
@@ -103,11 +110,13 @@ class Supervisor:
         """Latch FAULT (u = 0) until :meth:`rearm`."""
         if self.mode != Mode.FAULT:
             self.fault_reason = reason
+            self.needs_rearm = reason
             self._enter(Mode.FAULT, t)
             self._pending.append(f"fault: {reason}")
 
     def rearm(self, t: float) -> None:
-        """Clear a FAULT; the supervisor waits in IDLE for the next start."""
+        """Clear a FAULT (to IDLE, waiting for the next start) and the need for a re-arm."""
+        self.needs_rearm = ""
         if self.mode == Mode.FAULT:
             self.fault_reason = ""
             self._enter(Mode.IDLE, t)
@@ -169,7 +178,7 @@ class Supervisor:
                 events.append("fallen")
         elif m == Mode.FALLEN:
             if t - self._since >= self.cfg.fallen_hold - 1e-12:
-                self._enter(Mode.SWINGUP if self.cfg.auto_reswing else Mode.IDLE, t)
+                self._enter(Mode.SWINGUP if self.cfg.auto_reswing and not self.needs_rearm else Mode.IDLE, t)
         if self.mode != before:
             events.append(f"mode: {before.value} -> {self.mode.value}")
         return Flags(
@@ -194,6 +203,7 @@ class Supervisor:
                 self.fault(t, f"no balance controller alive (active {self.active})")
                 return 0.0
             self._pending.append(f"fallback: {self.active} -> {other}")
+            self.needs_rearm = f"fallback: {self.active} -> {other}"
             self.active = other
             u_ctrl = outputs[other]
         a = self.alpha(x_hat[3])
@@ -218,4 +228,6 @@ class Supervisor:
 
     def _limit(self, u: float) -> float:
         lim = self.rig.input_limit
+        if u != u:  # NaN (from an absurd estimate): nothing sensible to apply
+            return 0.0
         return lim if u > lim else -lim if u < -lim else u

@@ -14,6 +14,8 @@ MODE = "supervisor/mode"                 # std_msgs/String, the supervisor's mod
 GROUND_TRUTH = "sim/ground_truth"        # sensor_msgs/JointState, true state (sim driver only)
 LQR_COMMAND = "lqr/command"              # std_msgs/Float64, the LQ controller's u
 DYNAMIC_COMMAND = "dynamic/command"      # std_msgs/Float64, the dynamic controller's u
+DRIVER_STATUS = "driver/status"          # std_msgs/String, ok | not homed | estop: why | disconnected: why
+DIAGNOSTICS = "diagnostics"              # diagnostic_msgs/DiagnosticArray, every node once a second
 
 TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -24,7 +26,12 @@ TYPES = {
     GROUND_TRUTH: "sensor_msgs/msg/JointState",
     LQR_COMMAND: "std_msgs/msg/Float64",
     DYNAMIC_COMMAND: "std_msgs/msg/Float64",
+    DRIVER_STATUS: "std_msgs/msg/String",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
 }
+
+#: Topics whose last message reaches late joiners (transient local).
+LATCHED = (MODE, DRIVER_STATUS)
 
 #: How often the mode is repeated when it does not change [s].
 MODE_REPEAT_PERIOD = 1.0

@@ -26,6 +26,49 @@ STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Diagnostics (and heartbeat): one DiagnosticArray per node per second.
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+DIAGNOSTICS_PERIOD = 1.0
+
+
+class Health:
+    """A node's liveness and loop figures on ``diagnostics`` (diagnostic_msgs/DiagnosticArray).
+
+    Once a second (wall time) the node publishes one status named after itself:
+    level OK, WARN or ERROR from ``level()``, the ``LoopStats`` window of its
+    per-sample callback and whatever ``values()`` adds. A status that stops
+    arriving is a dead or frozen node: the diagnostics double as a heartbeat.
+    """
+
+    def __init__(self, node: Node, period: float | None, values: Callable[[], dict] | None = None,
+                 level: Callable[[], tuple[int, str]] | None = None, hardware_id: str = "") -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from ..loopstats import LoopStats
+
+        self.node = node
+        self.stats = LoopStats(period)
+        self.values = values or (lambda: {})
+        self.level = level or (lambda: (0, "ok"))
+        self.hardware_id = hardware_id
+        self._msg_type = DiagnosticArray
+        self.pub = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        node.create_timer(DIAGNOSTICS_PERIOD, self.publish)
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        level, message = self.level()
+        st = DiagnosticStatus(level=bytes([level]), name=self.node.get_fully_qualified_name(),
+                              message=message, hardware_id=self.hardware_id)
+        items = {**self.stats.window(), **self.values()}
+        st.values = [KeyValue(key=k, value=(f"{v:.4g}" if isinstance(v, float) else str(v))) for k, v in items.items()]
+        arr = self._msg_type()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub.publish(arr)
+
+
 def descriptor(description: str, *, read_only: bool = False, low: float | None = None, high: float | None = None,
                constraints: str = "") -> ParameterDescriptor:
     d = ParameterDescriptor(description=description, read_only=read_only, additional_constraints=constraints)

@@ -10,6 +10,7 @@ start-up.
 
 from __future__ import annotations
 
+import time
 from typing import Callable, Sequence
 
 from rclpy.node import Node
@@ -21,7 +22,7 @@ from ..balance import BalanceRunner
 from ..dynamic import DynamicController
 from ..lqr import LqController
 from ..supervisor_logic import Mode
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
 from .conversions import BadMessage, estimate_from, float64, float_from, joint_state
 from .rig_parameters import declare_rig
 
@@ -44,6 +45,8 @@ class ControllerNode(Node):
         self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
         self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "mode": self.mode.value},
+                             lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
 
     def _on_mode(self, msg: String) -> None:
         mode = MODES.get(msg.data.split()[0] if msg.data else "")
@@ -52,11 +55,17 @@ class ControllerNode(Node):
 
     def _on_reference(self, msg: Float64) -> None:
         try:
-            self.reference = float_from(msg)
+            r = float_from(msg)
         except BadMessage:
             self.bad += 1
+            return
+        if abs(r) > 100.0 * self.rig.travel_limit:
+            self.bad += 1  # no rig goes there: a broken publisher
+            return
+        self.reference = r
 
     def _on_estimate(self, msg: JointState) -> None:
+        self.health.stats.tick(time.monotonic())
         try:
             t, x, u_prev = estimate_from(msg)
         except BadMessage as exc:
@@ -67,6 +76,7 @@ class ControllerNode(Node):
         u = self.runner.step(x, u_prev, self.mode, self.reference)
         self.pub_stamped.publish(joint_state(t, self.joint, (), (), (u,)))
         self.pub.publish(float64(u))
+        self.health.stats.done(time.monotonic())
 
 
 class LqrControllerNode(ControllerNode):

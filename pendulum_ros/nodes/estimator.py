@@ -8,6 +8,8 @@ estimate carries the measured positions, the estimated velocities and, in
 
 from __future__ import annotations
 
+import math
+import time
 from typing import Sequence
 
 from rclpy.node import Node
@@ -15,7 +17,7 @@ from sensor_msgs.msg import JointState
 
 from .. import topics
 from ..estimators import StateEstimator
-from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, Health, descriptor, run_nodes
 from .conversions import BadMessage, joint_state, measurement_from
 from .rig_parameters import declare_rig
 
@@ -31,22 +33,38 @@ class EstimatorNode(Node):
             read_only=True, constraints=", ".join(KINDS))).value
         if kind not in KINDS:
             raise ValueError(f"parameter 'kind': must be one of {', '.join(KINDS)}, got {kind!r}")
-        self.core = StateEstimator(self.rig, kind=None if kind == "yaml" else kind)
+        self.kind = None if kind == "yaml" else kind
+        self.core = StateEstimator(self.rig, kind=self.kind)
         self.names = list(self.rig.joints)
         self.bad = 0
+        self.restarts = 0
+        #: measurements beyond this are not a rig's (fuzz, a broken bridge): dropped like non-finite ones
+        self.plausible = (100.0 * self.rig.travel_limit, 1e4)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
+        self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "restarts": self.restarts},
+                             lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
 
     def _on_joint_states(self, msg: JointState) -> None:
+        self.health.stats.tick(time.monotonic())
         try:
             t, p, phi, u = measurement_from(msg)
+            if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > 1e3:
+                raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
         except BadMessage as exc:
             self.bad += 1
             if self.bad == 1 or self.bad % 1000 == 0:
                 self.get_logger().warning(f"ignored joint_states ({self.bad} so far): {exc}")
             return
         x = self.core.update(phi, p, u)
+        if not all(math.isfinite(v) for v in x):
+            # the filter diverged: start it afresh from this measurement rather than publish garbage
+            self.restarts += 1
+            self.get_logger().error(f"estimate diverged at t={t:.3f}; estimator restarted ({self.restarts} so far)")
+            self.core = StateEstimator(self.rig, kind=self.kind)
+            x = self.core.update(phi, p, u)
         self.pub.publish(joint_state(t, self.names, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
+        self.health.stats.done(time.monotonic())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

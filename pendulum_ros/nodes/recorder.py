@@ -34,6 +34,7 @@ MSG_CLASSES = {
     "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
     "std_msgs/msg/Float64": ("std_msgs.msg", "Float64"),
     "std_msgs/msg/String": ("std_msgs.msg", "String"),
+    "diagnostic_msgs/msg/DiagnosticArray": ("diagnostic_msgs.msg", "DiagnosticArray"),
 }
 RECORDED = list(topics.TYPES) + [f"{c}/command_stamped" for c in ("lqr", "dynamic")]
 
@@ -94,9 +95,10 @@ class RecorderNode(Node):
         ns = self.get_namespace().rstrip("/")
         for topic in wanted or RECORDED:
             msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
-            qos = STATE_QOS if topic == topics.MODE else RECORD_QOS
+            latched = topic in topics.LATCHED
+            qos = STATE_QOS if latched else RECORD_QOS
             conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts,
-                                              offered_qos_profiles=[_offered_qos(topic == topics.MODE)])
+                                              offered_qos_profiles=[_offered_qos(latched)])
             self.per_topic[topic] = 0
             self.create_subscription(_msg_class(msgtype), topic,
                                      lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)

@@ -9,6 +9,14 @@ alive (answered within the last 3 samples), else the supervisor goes to fault
 (u = 0). ``active_controller`` may be set at any time; services ``start``,
 ``stop``, ``rearm`` (std_srvs/Trigger).
 
+Health: the supervisor also watches ``joint_states`` and ``driver/status``. It
+goes to fault (u = 0, published at once) when the estimator falls more than 3
+samples behind the driver (dead or frozen estimator), when no ``joint_states``
+came for ``driver_timeout`` wall seconds (dead or frozen driver), and when the
+driver reports anything but ``ok`` (e-stop, disconnected, not homed). After a
+fault or a controller fallback it swings up only after ``rearm``, which is
+refused while the driver is not ``ok``.
+
 ``python -m pendulum_ros supervisor`` runs the whole graph in one process
 (driver, estimator, both controllers, supervisor, and a recorder with
 ``record:=DIR``); ``standalone:=true`` runs the supervisor alone against nodes
@@ -32,8 +40,8 @@ from std_srvs.srv import Trigger
 from .. import topics
 from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
 from ..swingup import INTERCEPTIONS, LAWS
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
-from .conversions import BadMessage, command_stamped_from, estimate_from, float64, string
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
+from .conversions import BadMessage, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
 STALE_SAMPLES = 3
@@ -71,6 +79,8 @@ class SupervisorNode(Node):
         default_wait = 1.0 if self.lockstep else 0.8 * self.rig.sample_period
         self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
             "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
+        self.driver_timeout = dp("driver_timeout", 5.0 if self.lockstep else 0.1, descriptor(
+            "fault when no joint_states came for this many wall seconds", low=0.001, high=600.0)).value
         if law not in LAWS:
             raise ValueError(f"parameter 'swingup_law': must be one of {', '.join(LAWS)}, got {law!r}")
         if interception not in INTERCEPTIONS:
@@ -88,10 +98,18 @@ class SupervisorNode(Node):
             self.create_subscription(JointState, f"{name}/command_stamped",
                                      lambda msg, n=name: self._on_controller(n, msg), SAMPLE_QOS)
         self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
-        self.create_service(Trigger, "start", self._srv(lambda t: self.core.start(t), "swing-up started"))
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
+        self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
+        self.create_service(Trigger, "start", self._srv(self._start, "swing-up started"))
         self.create_service(Trigger, "stop", self._srv(lambda t: self.core.stop(t), "stopped (u = 0)"))
-        self.create_service(Trigger, "rearm", self._srv(lambda t: self.core.rearm(t), "re-armed; idle"))
+        self.create_service(Trigger, "rearm", self._srv(self._rearm, "re-armed; idle"))
         self.create_timer(0.005, self._watchdog)
+        self.health = Health(self, self.rig.sample_period, self._diag_values, self._diag_level, hardware_id=self.rig.system)
+        self.dt_ns = int(round(self.rig.sample_period * 1e9))
+        self.est_stamp: int | None = None
+        self.js_stamp: int | None = None
+        self.js_wall: float | None = None
+        self.driver_status = ""
         self.t0: float | None = None
         self.t_rel = 0.0
         self.pending: tuple | None = None
@@ -125,13 +143,53 @@ class SupervisorNode(Node):
 
     def _srv(self, action, text):
         def handle(_req, resp):
-            action(self.t_rel)
-            resp.success = True
-            resp.message = f"{text}; mode {self.core.mode.value}"
+            refused = action(self.t_rel)
+            resp.success = not refused
+            resp.message = f"{refused or text}; mode {self.core.mode.value}"
             self._publish_mode(force=True)
             return resp
 
         return handle
+
+    def _start(self, t: float) -> str:
+        if self.core.start(t):
+            return ""
+        if self.core.needs_rearm:
+            return f"refused: re-arm first ({self.core.needs_rearm})"
+        return f"refused: start needs mode idle, not {self.core.mode.value}"
+
+    def _rearm(self, t: float) -> str:
+        if self.driver_status and self.driver_status != "ok":
+            return f"refused: the driver reports '{self.driver_status}' (driver/reset or driver/home first)"
+        self.core.rearm(t)
+        return ""
+
+    # ------------------------------------------------------------ health
+    def _health_fault(self, reason: str) -> None:
+        """Fault from a health check: u = 0 to the driver now, not at the next estimate."""
+        if self.core.mode == Mode.FAULT or self.finished:
+            return
+        self.core.fault(self.t_rel, reason)
+        self.get_logger().error(f"t={self.t_rel:.3f}: fault: {reason}")
+        self.pending = None
+        self._publish_mode(force=True)
+        self.pub_cmd.publish(float64(0.0))
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        try:
+            measurement_from(msg)
+        except BadMessage:
+            return  # the estimator counts and reports these
+        self.js_stamp = stamp_ns(msg.header.stamp)
+        self.js_wall = time.monotonic()
+        if self.est_stamp is not None and self.js_stamp - self.est_stamp > STALE_SAMPLES * self.dt_ns:
+            self._health_fault(f"estimator stalled: last state_estimate {(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} "
+                               f"samples behind joint_states")
+
+    def _on_driver_status(self, msg: String) -> None:
+        self.driver_status = msg.data
+        if msg.data != "ok":
+            self._health_fault(f"driver {msg.data}")
 
     # ------------------------------------------------------------ per sample
     def _on_controller(self, name: str, msg: JointState) -> None:
@@ -154,6 +212,8 @@ class SupervisorNode(Node):
             return
         if self.pending is not None:
             self._try_finish(force=True)
+        self.health.stats.tick(time.monotonic())
+        self.est_stamp = stamp_ns(msg.header.stamp)
         if self.t0 is None:
             self.t0 = t
             if self.autostart:
@@ -169,6 +229,7 @@ class SupervisorNode(Node):
                 r = value
         self.pending = (stamp, self.t_rel, x, r, time.monotonic() + self.controller_timeout)
         self._try_finish()
+        self.health.stats.done(time.monotonic())
 
     def _try_finish(self, force: bool = False) -> None:
         stamp, t, x, r, deadline = self.pending  # type: ignore[misc]
@@ -220,8 +281,22 @@ class SupervisorNode(Node):
             self.last_mode_text, self.last_mode_t = text, self.t_rel
 
     def _watchdog(self) -> None:
-        if self.pending is not None and time.monotonic() >= self.pending[4]:
+        now = time.monotonic()
+        if self.pending is not None and now >= self.pending[4]:
             self._try_finish(force=True)
+        if self.js_wall is not None and now - self.js_wall > self.driver_timeout:
+            self._health_fault(f"driver silent: no joint_states for {now - self.js_wall:.3f} s")
+
+    def _diag_values(self) -> dict:
+        return {"mode": self.core.mode.value, "active_controller": self.core.active,
+                "fault_reason": self.core.fault_reason, "needs_rearm": self.core.needs_rearm,
+                "driver_status": self.driver_status, "swingups": self.core.swingups,
+                "late_controller_answers": self.late_answers, "bad_messages": self.bad}
+
+    def _diag_level(self) -> tuple[int, str]:
+        if self.core.mode == Mode.FAULT:
+            return 2, f"fault: {self.core.fault_reason}"
+        return 0, self.core.mode.value
 
     def report(self) -> str:
         """What happened, for the person who started the run."""
