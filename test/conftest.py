@@ -42,3 +42,26 @@ def run_module(*args: str, timeout: float = 120.0, cwd: Path | None = None, env:
         cwd=cwd or REPO,
         env=full_env,
     )
+
+
+# ---------------------------------------------------------------- figures
+#: Figures the fault-injection and safety tests measure (reaction times, runs survived,
+#: inputs tried, messages lost). Printed at the end of the run, so they can be quoted.
+FIGURES: list[str] = []
+
+
+@pytest.fixture
+def figure(request):
+    """``figure("text")`` adds a line, prefixed with the test's name, to the end-of-run report."""
+
+    def add(text: str) -> None:
+        FIGURES.append(f"{request.node.name}: {text}")
+
+    return add
+
+
+def pytest_terminal_summary(terminalreporter):
+    if FIGURES:
+        terminalreporter.section("measured figures")
+        for line in FIGURES:
+            terminalreporter.write_line(line)
