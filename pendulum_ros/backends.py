@@ -25,7 +25,7 @@ import numpy as np
 from .params import RigParams
 from .sim import Measurement, RigSimulator
 
-BACKENDS = ("sim",)
+BACKENDS = ("sim", "serial")
 
 
 class BackendError(RuntimeError):
@@ -76,7 +76,16 @@ class SimBackend:
         self.sim.last_u = 0.0
 
 
-def make_backend(name: str, rig: RigParams, **options: float) -> Backend:
+def make_backend(name: str, rig: RigParams, **options: float | str) -> Backend:
     if name == "sim":
         return SimBackend(rig, initial_angle=float(options.get("initial_angle", 0.0)), seed=int(options.get("seed", 0)))
+    if name == "serial":
+        from .serial_backend import DEFAULT_BAUD, SerialBackend
+
+        return SerialBackend(
+            rig,
+            str(options.get("device", "")),
+            int(options.get("baud", DEFAULT_BAUD)),
+            float(options.get("timeout", 0.0)) or None,  # 0: the default for the rig's period
+        )
     raise ValueError(f"unknown backend {name!r}; expected one of {', '.join(BACKENDS)}")
