@@ -1,0 +1,299 @@
+"""An emulated microcontroller bridge: the nonlinear model behind a pseudo-terminal.
+
+``BridgeEmulator`` speaks the ``serial_link`` protocol on the master side of a
+pty and publishes the slave's path as a symlink at a fixed ``link`` path, so a
+``SerialBackend`` talks to it through a real tty device file; ``unplug()`` and
+``replug()`` make the link disappear and come back with a new pty.
+
+It is host-clocked: each new COMMAND steps a ``RigSimulator`` by exactly one
+sample period with that u and the STATE reply carries the counts at the end of
+the hold (the sim backend's semantics, hence deterministic). A COMMAND that
+repeats the previous frame's type and seq is a retry: the latched reply is sent
+again and nothing is applied twice. The bridge's watchdog (a firmware
+requirement, msg_docs/serial.md) sets u = 0 and the WATCHDOG status bit when no
+COMMAND came for ``watchdog`` wall seconds; in the emulator, where time only
+advances on a COMMAND, it shows as ``applied_u`` and the status bit.
+
+Run alone: ``python -m pendulum_ros bridge_emulator --system rotary --link /tmp/ttyRIG``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import signal
+import threading
+import time
+import tty
+from pathlib import Path
+from typing import Sequence
+
+from . import serial_link as link
+from .cli.common import add_rig_arguments, load_from_args, parse, run_tool
+from .params import RigParams
+from .sim import RigSimulator
+
+
+class BridgeEmulator:
+    """The bridge firmware over ``RigSimulator``, served on a pty linked at ``link``.
+
+    Parameters
+    ----------
+    rig : the rig to simulate
+    link : path of the symlink to the pty slave (what the driver opens)
+    initial_angle : initial pendulum angle [rad]; the counters read it (as if homed hanging)
+    noise : add the YAML's encoder noise before counting
+    seed : noise seed
+    watchdog : wall seconds without a COMMAND after which u = 0 [s]
+    """
+
+    def __init__(
+        self,
+        rig: RigParams,
+        link_path: str | os.PathLike[str],
+        *,
+        initial_angle: float = 0.0,
+        noise: bool = False,
+        seed: int = 0,
+        watchdog: float = 0.1,
+    ) -> None:
+        if not watchdog > 0:
+            raise ValueError(f"watchdog must be > 0 s, got {watchdog}")
+        self.rig = rig
+        self.link = Path(link_path)
+        self.watchdog = float(watchdog)
+        self.sim = RigSimulator(rig, [0.0, 0.0, 0.0, initial_angle], quantized=False, noise=noise, seed=seed)
+        self.applied_u = 0.0
+        self.commands = 0
+        self.watchdog_trips = 0
+        self.device = ""
+        self._k = (rig.encoder.position_per_count, rig.encoder.angle_per_count)
+        self._offset = [0, 0]
+        self._status = link.STATUS_RESET
+        self._last: tuple[int, int, bytes] | None = None
+        self._watchdog_deadline: float | None = None
+        self._parser = link.FrameParser()
+        self._drop = 0
+        self._corrupt = 0
+        self._lock = threading.Lock()
+        self._master = self._slave = -1
+        self._generation = 0
+        self._wake_r, self._wake_w = os.pipe()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> BridgeEmulator:
+        """Create the pty, publish the link and serve in a background thread."""
+        with self._lock:
+            self._plug()
+        self._thread = threading.Thread(target=self._serve, name="bridge_emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving, close the pty and remove the link."""
+        self._stop.set()
+        os.write(self._wake_w, b"x")
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        with self._lock:
+            self._unplug()
+        os.close(self._wake_r)
+        os.close(self._wake_w)
+
+    def __enter__(self) -> BridgeEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ fault injection
+
+    def drop_replies(self, n: int) -> None:
+        """Do not send the next n replies (they stay latched for a retry)."""
+        with self._lock:
+            self._drop += n
+
+    def corrupt_replies(self, n: int) -> None:
+        """Flip one payload bit of each of the next n replies (their CRC fails)."""
+        with self._lock:
+            self._corrupt += n
+
+    def send_garbage(self, data: bytes) -> None:
+        """Write raw bytes to the host now (line noise)."""
+        with self._lock:
+            os.write(self._master, data)
+
+    def unplug(self) -> None:
+        """Pull the cable: close the pty (the host sees a hang-up) and remove the link."""
+        with self._lock:
+            self._unplug()
+        os.write(self._wake_w, b"x")
+
+    def replug(self, reset: bool = False) -> None:
+        """Plug in again: a new pty at the same link; ``reset`` also restarts the firmware."""
+        with self._lock:
+            if reset:
+                self._reset()
+            self._plug()
+        os.write(self._wake_w, b"x")
+
+    # ------------------------------------------------------------------ firmware
+
+    def counts(self) -> tuple[int, int]:
+        """The encoder counters now (after ZERO offsets)."""
+        m = self.sim.measure()
+        return round(m.position / self._k[0]) - self._offset[0], round(m.angle / self._k[1]) - self._offset[1]
+
+    def _reset(self) -> None:
+        raw = self.counts()
+        self._offset = [self._offset[0] + raw[0], self._offset[1] + raw[1]]
+        self._status = link.STATUS_RESET
+        self._last = None
+        self._watchdog_deadline = None
+        self.applied_u = 0.0
+
+    def _handle(self, frame: link.Frame) -> None:
+        if self._last is not None and self._last[:2] == (frame.type, frame.seq):
+            self._send(self._last[2])
+            return
+        if frame.type == link.COMMAND:
+            self.sim.step(link.decode_command(frame.payload))
+            self.applied_u = self.sim.last_u
+            self.commands += 1
+            self._watchdog_deadline = time.monotonic() + self.watchdog
+        elif frame.type == link.ZERO:
+            mask = link.decode_zero(frame.payload)
+            pos, ang = self.counts()
+            if mask & link.ZERO_POSITION:
+                self._offset[0] += pos
+            if mask & link.ZERO_ANGLE:
+                self._offset[1] += ang
+        elif frame.type != link.PING:
+            return  # a STATE sent to the bridge: not for us
+        reply = link.encode_state(frame.seq, *self.counts(), self._status)
+        self._status = 0
+        self._last = (frame.type, frame.seq, reply)
+        self._send(reply)
+
+    def _send(self, reply: bytes) -> None:
+        if self._drop:
+            self._drop -= 1
+            return
+        if self._corrupt:
+            self._corrupt -= 1
+            damaged = bytearray(reply)
+            damaged[link.HEADER_SIZE] ^= 0x01
+            reply = bytes(damaged)
+        try:
+            os.write(self._master, reply)
+        except BlockingIOError:
+            pass  # host not reading: a UART would overrun too
+
+    def _check_watchdog(self) -> float | None:
+        """Trip the watchdog if due; the seconds until it is due (None: not armed)."""
+        if self._watchdog_deadline is None:
+            return None
+        left = self._watchdog_deadline - time.monotonic()
+        if left > 0:
+            return left
+        self.applied_u = 0.0
+        self.sim.last_u = 0.0
+        self._status |= link.STATUS_WATCHDOG
+        self.watchdog_trips += 1
+        self._watchdog_deadline = None
+        return None
+
+    def _serve(self) -> None:
+        poller = select.poll()
+        poller.register(self._wake_r, select.POLLIN)
+        registered = -1
+        while not self._stop.is_set():
+            with self._lock:
+                wait = self._check_watchdog()
+                generation, master = self._generation, self._master
+                if master != registered:
+                    if registered >= 0:
+                        poller.unregister(registered)
+                    if master >= 0:
+                        poller.register(master, select.POLLIN)
+                    registered = master
+            events = poller.poll(None if wait is None else wait * 1e3 + 1.0)
+            with self._lock:
+                if generation != self._generation:
+                    continue  # unplugged/replugged while waiting: the fd may be another one now
+                for fd, _ev in events:
+                    if fd == self._wake_r:
+                        os.read(self._wake_r, 64)
+                    elif fd == master:
+                        self._receive()
+
+    def _receive(self) -> None:
+        try:
+            data = os.read(self._master, 4096)
+        except OSError:
+            return
+        garbled = self._parser.garbled
+        for frame in self._parser.feed(data):
+            self._handle(frame)
+        if self._parser.garbled != garbled:
+            self._status |= link.STATUS_RX_ERROR
+
+    # ------------------------------------------------------------------ pty
+
+    def _plug(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.device = os.ttyname(slave)
+        self._generation += 1
+        self._parser.reset()
+        tmp = self.link.with_name(self.link.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        os.symlink(self.device, tmp)
+        os.replace(tmp, self.link)
+
+    def _unplug(self) -> None:
+        if self._master < 0:
+            return
+        if self.link.is_symlink() and os.readlink(self.link) == self.device:
+            self.link.unlink()
+        os.close(self._master)
+        os.close(self._slave)
+        self._master = self._slave = -1
+        self._generation += 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="pendulum_ros bridge_emulator", description=__doc__.split("\n")[0])
+    add_rig_arguments(parser)
+    parser.add_argument("--link", required=True, help="symlink path the driver opens, e.g. /tmp/ttyRIG")
+    parser.add_argument("--initial-angle", type=float, default=0.0, help="initial pendulum angle [rad]")
+    parser.add_argument("--watchdog", type=float, default=0.1, help="u = 0 after this many seconds without a command")
+    parser.add_argument("--noise", action="store_true", help="add the YAML's encoder noise")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed")
+    args = parse(parser, argv)
+
+    def body() -> int:
+        rig = load_from_args(args)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        bridge = BridgeEmulator(
+            rig, args.link, initial_angle=args.initial_angle, noise=args.noise, seed=args.seed, watchdog=args.watchdog
+        )
+        with bridge:
+            print(f"bridge_emulator: {rig.system} rig on {bridge.link} -> {bridge.device}", flush=True)
+            stop.wait()
+        print(f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips", flush=True)
+        return 0
+
+    return run_tool(body)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
