@@ -141,6 +141,11 @@ class BridgeEmulator:
             self._plug()
         os.write(self._wake_w, b"x")
 
+    def reset(self) -> None:
+        """Restart the firmware with the port open (brown-out): counters 0, u = 0, RESET bit."""
+        with self._lock:
+            self._reset()
+
     # ------------------------------------------------------------------ firmware
 
     def counts(self) -> tuple[int, int]:
@@ -155,6 +160,7 @@ class BridgeEmulator:
         self._last = None
         self._watchdog_deadline = None
         self.applied_u = 0.0
+        self.sim.last_u = 0.0
 
     def _handle(self, frame: link.Frame) -> None:
         if self._last is not None and self._last[:2] == (frame.type, frame.seq):

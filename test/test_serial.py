@@ -1,0 +1,317 @@
+"""The serial bridge protocol, and the serial backend end-to-end through a real pty."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pendulum_ros import serial_link as link
+from pendulum_ros.backends import BackendError, make_backend
+from pendulum_ros.bridge_emulator import BridgeEmulator
+from pendulum_ros.params import load_system
+from pendulum_ros.serial_backend import SerialBackend
+from pendulum_ros.sim import RigSimulator
+
+REPO = Path(__file__).resolve().parent.parent
+TIMEOUT = 0.2  # s per reply; generous: the machines are shared and noisy
+
+
+# --------------------------------------------------------------------------- framing
+
+
+def test_crc_is_ccitt_false() -> None:
+    assert link.crc16(b"123456789") == 0x29B1
+
+
+@pytest.mark.parametrize(
+    "frame, decoded",
+    [
+        (link.encode_command(7, -0.25), (link.COMMAND, 7, link.command_counts(-0.25))),
+        (link.encode_zero(65535, link.ZERO_POSITION | link.ZERO_ANGLE), (link.ZERO, 65535, 3)),
+        (link.encode_ping(0), (link.PING, 0, None)),
+        (link.encode_state(65536 + 3, -(2**31), 2**31 - 1, link.STATUS_WATCHDOG), (link.STATE, 3, None)),
+    ],
+)
+def test_frame_round_trip(frame: bytes, decoded: tuple) -> None:
+    parser = link.FrameParser()
+    (out,) = parser.feed(frame)
+    assert (out.type, out.seq) == decoded[:2]
+    if out.type == link.COMMAND:
+        assert link.decode_command(out.payload) == link.command_u(decoded[2])
+    elif out.type == link.ZERO:
+        assert link.decode_zero(out.payload) == decoded[2]
+    elif out.type == link.STATE:
+        assert link.decode_state(out.payload) == (-(2**31), 2**31 - 1, link.STATUS_WATCHDOG)
+    assert parser.garbled == 0 and parser.skipped_bytes == 0
+
+
+def test_command_scaling_is_exact_at_the_limits() -> None:
+    assert link.command_u(link.command_counts(1.0)) == 1.0
+    assert link.command_u(link.command_counts(-1.0)) == -1.0
+    assert link.command_counts(0.0) == 0
+
+
+def test_crc_rejects_every_flipped_bit() -> None:
+    frame = link.encode_state(42, 123456, -789, 0)
+    for i in range(len(link.SYNC), len(frame)):
+        for bit in range(8):
+            damaged = bytearray(frame)
+            damaged[i] ^= 1 << bit
+            parser = link.FrameParser()
+            assert parser.feed(bytes(damaged)) == [], (i, bit)
+            assert parser.garbled == 1, (i, bit)
+
+
+def test_parser_resyncs_after_garbage_and_counts_garbled() -> None:
+    good = [link.encode_state(s, s * 10, -s, 0) for s in range(5)]
+    damaged = bytearray(link.encode_state(99, 1, 2, 0))
+    damaged[-1] ^= 0xFF
+    stream = b"\x00\xaa\x13\x55garbage" + good[0] + good[1] + bytes(damaged) + b"\xaa\xaa" + good[2] + good[3] + good[4]
+    parser = link.FrameParser()
+    rng = random.Random(1)
+    frames = []
+    i = 0
+    while i < len(stream):  # arbitrary chunking, including a SYNC split across chunks
+        n = rng.randint(1, 7)
+        frames += parser.feed(stream[i : i + n])
+        i += n
+    assert [f.seq for f in frames] == [0, 1, 2, 3, 4]
+    assert [link.decode_state(f.payload).position_counts for f in frames] == [0, 10, 20, 30, 40]
+    assert parser.garbled == 1
+    assert parser.skipped_bytes == len(stream) - 5 * len(good[0])
+
+
+def test_parser_rejects_a_wrong_length_without_waiting_for_it() -> None:
+    bad = bytearray(link.encode_command(1, 0.5))
+    bad[5] = 200  # LEN of a COMMAND must be 2
+    parser = link.FrameParser()
+    frames = parser.feed(bytes(bad) + link.encode_ping(2))
+    assert [f.seq for f in frames] == [2]
+    assert parser.garbled == 1
+
+
+@pytest.mark.parametrize("u", [math.nan, math.inf, -math.inf, 1.0000001, -1.5, 2.0])
+def test_encoder_refuses_bad_u(u: float) -> None:
+    with pytest.raises(ValueError):
+        link.encode_command(1, u)
+
+
+# --------------------------------------------------------------------------- through a pty
+
+
+@pytest.fixture
+def bridge(tmp_path, request):
+    """A rotary (or ``request.param``) bridge emulator on ``tmp_path/ttyRIG``, stopped afterwards."""
+    system = getattr(request, "param", "rotary")
+    em = BridgeEmulator(load_system(system), tmp_path / "ttyRIG", watchdog=5.0).start()
+    try:
+        yield em
+    finally:
+        em.stop()
+
+
+def _backend(em: BridgeEmulator, **kw) -> SerialBackend:
+    kw.setdefault("timeout", TIMEOUT)
+    return SerialBackend(em.rig, str(em.link), **kw)
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("bridge", ["linear", "rotary"], indirect=True)
+def test_serial_backend_matches_the_simulator(bridge: BridgeEmulator) -> None:
+    rig = bridge.rig
+    backend = make_backend("serial", rig, device=str(bridge.link), timeout=TIMEOUT)
+    ref = RigSimulator(rig, noise=False)
+    rng = random.Random(3)
+    try:
+        first = backend.initial()
+        assert (first.position, first.angle) == (0.0, 0.0)
+        most = [0.0, 0.0]
+        for k in range(200):
+            # a square wave of two periods plus noise: both joints move by many counts
+            u = max(-1.0, min(1.0, math.copysign(0.8, math.sin(2 * math.pi * k / 100)) + rng.uniform(-0.2, 0.2)))
+            m = backend.sample(u)
+            r = ref.step(link.command_u(link.command_counts(u)))
+            assert m.position == pytest.approx(r.position, abs=1e-12)
+            assert m.angle == pytest.approx(r.angle, abs=1e-12)
+            most = [max(most[0], abs(m.position)), max(most[1], abs(m.angle))]
+        assert most[0] > 100 * rig.encoder.position_per_count and most[1] > 20 * abs(rig.encoder.angle_per_count)
+        c = backend.counters()
+        assert (c["frames_sent"], c["replies"], c["lost"], c["garbled"], c["stale"]) == (201, 201, 0, 0, 0)
+        assert backend.ground_truth() is None
+    finally:
+        backend.close()
+    assert bridge.commands == 201 and bridge.applied_u == 0.0  # close() left the motor at u = 0
+
+
+@pytest.mark.timeout(30)
+def test_dropped_replies_are_lost_then_recovered_without_double_steps(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge, max_failures=3)
+    ref = RigSimulator(bridge.rig, noise=False)
+    try:
+        backend.initial()
+        for k in range(30):
+            if k == 10:
+                bridge.drop_replies(2)
+            m = backend.sample(0.5)
+            r = ref.step(link.command_u(link.command_counts(0.5)))
+            assert (m.position, m.angle) == pytest.approx((r.position, r.angle), abs=1e-12)
+        c = backend.counters()
+        assert c["lost"] == 2 and c["retries"] == 2 and c["garbled"] == 0
+        assert bridge.commands == 30  # the retries were not applied again
+        bridge.drop_replies(3)
+        with pytest.raises(BackendError):
+            backend.sample(0.0)
+        assert backend.counters()["lost"] == 5
+        assert backend.sample(0.0) is not None  # the next request works again
+    finally:
+        backend.close()
+
+
+@pytest.mark.timeout(30)
+def test_corrupted_replies_are_garbled_and_retried(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge)
+    ref = RigSimulator(bridge.rig, noise=False)
+    try:
+        backend.initial()
+        bridge.corrupt_replies(2)
+        for _ in range(5):
+            m = backend.sample(-0.3)
+            r = ref.step(link.command_u(link.command_counts(-0.3)))
+            assert (m.position, m.angle) == pytest.approx((r.position, r.angle), abs=1e-12)
+        bridge.send_garbage(b"\x00\xff\xaa\x55\x81junk")
+        assert backend.sample(0.0) is not None
+        c = backend.counters()
+        assert c["garbled"] == 3 and c["retries"] >= 2 and c["lost"] == 0
+        assert bridge.commands == 6
+    finally:
+        backend.close()
+
+
+@pytest.mark.timeout(30)
+def test_unplug_raises_and_reconnect_succeeds_after_replug(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge)
+    try:
+        backend.initial()
+        before = backend.sample(0.4)
+        bridge.unplug()
+        t0 = time.monotonic()
+        with pytest.raises(BackendError):
+            backend.sample(0.4)
+        assert time.monotonic() - t0 < backend.max_failures * backend.timeout + 0.5
+        assert not os.path.exists(bridge.link)
+        assert backend.reconnect() is False
+        bridge.replug()
+        assert backend.reconnect() is True
+        after = backend.sample(0.0)
+        assert after.position != 0.0 and after.position == pytest.approx(before.position, abs=0.1)
+        assert backend.counters()["reconnects"] == 1
+    finally:
+        backend.close()
+
+
+@pytest.mark.timeout(30)
+def test_bridge_reset_is_counted_and_fails_a_sample(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge)
+    try:
+        backend.initial()
+        for _ in range(20):
+            backend.sample(0.5)
+        bridge.unplug()
+        bridge.replug(reset=True)
+        assert backend.reconnect() is True
+        assert backend.initial().position == 0.0  # the firmware started counting again
+        assert backend.counters()["bridge_resets"] == 2  # power-up and the reset
+        backend.sample(0.5)
+        bridge.reset()  # firmware restart with the cable in: positions are no longer valid
+        with pytest.raises(BackendError):
+            backend.sample(0.5)
+        assert backend.counters()["bridge_resets"] == 3
+    finally:
+        backend.close()
+
+
+@pytest.mark.timeout(30)
+def test_bridge_watchdog_sets_u_to_zero_when_the_host_stops(tmp_path: Path) -> None:
+    rig = load_system("rotary")
+    with BridgeEmulator(rig, tmp_path / "ttyRIG", watchdog=0.05) as em:
+        backend = SerialBackend(rig, str(em.link), timeout=TIMEOUT)
+        try:
+            backend.initial()
+            backend.sample(0.7)
+            deadline = time.monotonic() + 5.0
+            while em.watchdog_trips == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert em.watchdog_trips == 1 and em.applied_u == 0.0
+            backend.initial()  # the next reply carries the watchdog bit
+            assert backend.counters()["bridge_watchdog_trips"] == 1
+        finally:
+            backend.close()
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("bridge", ["linear"], indirect=True)
+def test_home_zeroes_the_position(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge)
+    try:
+        backend.initial()
+        for _ in range(100):
+            m = backend.sample(0.8)
+        assert m.position > 100 * bridge.rig.encoder.position_per_count
+        homed = backend.home()
+        assert homed.position == 0.0 and homed.angle == m.angle
+        assert backend.initial().position == 0.0
+        assert backend.sample(0.0).position > 0.0  # still moving right, now from 0
+    finally:
+        backend.close()
+
+
+def test_bad_arguments_are_refused(rotary_rig) -> None:
+    with pytest.raises(ValueError):
+        SerialBackend(rotary_rig, "/dev/null", baud=12345)
+    with pytest.raises(ValueError):
+        SerialBackend(rotary_rig, "/dev/null", timeout=0.0)
+    with pytest.raises(ValueError):
+        SerialBackend(rotary_rig, "")
+
+
+@pytest.mark.timeout(30)
+def test_missing_device_is_a_backend_error(rotary_rig, tmp_path: Path) -> None:
+    backend = SerialBackend(rotary_rig, str(tmp_path / "nothing"), timeout=TIMEOUT)
+    with pytest.raises(BackendError):
+        backend.initial()
+    assert backend.reconnect() is False
+    backend.close()
+
+
+@pytest.mark.timeout(30)
+def test_bridge_emulator_executable(tmp_path: Path) -> None:
+    dev = tmp_path / "ttyRIG"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pendulum_ros", "bridge_emulator", "--system", "rotary", "--link", str(dev)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        banner = proc.stdout.readline()
+        assert str(dev) in banner and dev.is_symlink()
+        backend = SerialBackend(load_system("rotary"), str(dev), timeout=1.0)
+        backend.initial()
+        backend.sample(0.2)
+        backend.close()
+        proc.terminate()
+        _out, _err = proc.communicate(timeout=10)
+        assert proc.returncode == 0, _err
+        assert not dev.exists()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
