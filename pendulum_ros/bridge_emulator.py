@@ -163,6 +163,8 @@ class BridgeEmulator:
         self.sim.last_u = 0.0
 
     def _handle(self, frame: link.Frame) -> None:
+        if frame.type == link.COMMAND:
+            self._watchdog_deadline = time.monotonic() + self.watchdog
         if self._last is not None and self._last[:2] == (frame.type, frame.seq):
             self._send(self._last[2])
             return
@@ -170,7 +172,6 @@ class BridgeEmulator:
             self.sim.step(link.decode_command(frame.payload))
             self.applied_u = self.sim.last_u
             self.commands += 1
-            self._watchdog_deadline = time.monotonic() + self.watchdog
         elif frame.type == link.ZERO:
             mask = link.decode_zero(frame.payload)
             pos, ang = self.counts()

@@ -154,13 +154,10 @@ class SerialBackend:
     def close(self) -> None:
         """Send u = 0 (best effort, one try) and close the port."""
         if self._fd >= 0:
-            self.max_failures, tries = 1, self.max_failures
             try:
-                self._request(link.COMMAND, link.command_payload(0.0))
+                self._request(link.COMMAND, link.command_payload(0.0), tries=1)
             except BackendError:
                 pass
-            finally:
-                self.max_failures = tries
         self._close_fd()
 
     # ------------------------------------------------------------------ I/O
@@ -187,14 +184,15 @@ class SerialBackend:
             os.close(self._fd)
             self._fd = -1
 
-    def _request(self, frame_type: int, payload: bytes = b"") -> link.State:
+    def _request(self, frame_type: int, payload: bytes = b"", tries: int | None = None) -> link.State:
         """Send one request (a new seq), resend it on a lost/garbled reply; the STATE reply."""
+        tries = self.max_failures if tries is None else tries
         if self._fd < 0:
             raise BackendError(f"serial device {self.device} is not open")
         self._seq = (self._seq + 1) % link.SEQ_MODULO
         frame = link.encode(frame_type, self._seq, payload)
         try:
-            for attempt in range(self.max_failures):
+            for attempt in range(tries):
                 if attempt:
                     self.retries += 1
                 self._write(frame)
@@ -205,7 +203,7 @@ class SerialBackend:
             self._close_fd()
             raise BackendError(f"serial device {self.device} failed: {exc.strerror or exc}") from exc
         raise BackendError(
-            f"no valid reply from the serial bridge on {self.device} to {self.max_failures} tries "
+            f"no valid reply from the serial bridge on {self.device} to {tries} tries "
             f"of {self.timeout * 1e3:.1f} ms"
         )
 

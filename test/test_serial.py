@@ -315,3 +315,15 @@ def test_bridge_emulator_executable(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.timeout(30)
+def test_a_second_backend_cannot_take_the_port(bridge: BridgeEmulator) -> None:
+    first, second = _backend(bridge), _backend(bridge)
+    try:
+        first.initial()
+        with pytest.raises(BackendError, match="in use"):
+            second.initial()
+    finally:
+        first.close()
+        second.close()
