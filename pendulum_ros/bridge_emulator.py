@@ -36,13 +36,13 @@ from .sim import RigSimulator
 
 
 class BridgeEmulator:
-    """The bridge firmware over ``RigSimulator``, served on a pty linked at ``link``.
+    """The bridge firmware over ``RigSimulator``, served on a pty linked at ``link_path``.
 
     Parameters
     ----------
     rig : the rig to simulate
-    link : path of the symlink to the pty slave (what the driver opens)
-    initial_angle : initial pendulum angle [rad]; the counters read it (as if homed hanging)
+    link_path : path of the symlink to the pty slave (what the driver opens)
+    initial_angle : initial pendulum angle [rad]; the counters read it (zero is hanging down)
     noise : add the YAML's encoder noise before counting
     seed : noise seed
     watchdog : wall seconds without a COMMAND after which u = 0 [s]
