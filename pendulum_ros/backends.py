@@ -13,6 +13,11 @@ be reached (unplugged cable, no reply); the driver then holds u = 0, latches an
 e-stop and calls ``reconnect()`` (True once the rig answers again) until it
 succeeds. ``counters()`` returns the backend's health figures (frames sent,
 lost, garbled, reconnects...) for the driver's diagnostics.
+
+``measurement_lag`` (class attribute) is how many samples the measurement that
+``sample(u)`` returns lags the end of u's hold: 0 here (the end of u's own
+hold), 1 for the serial bridge (the measurement taken when u started to be
+held, i.e. the end of the previous hold).
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ class Backend(Protocol):
 
 class SimBackend:
     """The nonlinear model with quantized encoders and seeded noise (``RigSimulator``)."""
+
+    measurement_lag = 0
 
     def __init__(self, rig: RigParams, *, initial_angle: float = 0.0, seed: int = 0, noise: bool = True) -> None:
         if not math.isfinite(initial_angle):

@@ -5,14 +5,19 @@ pty and publishes the slave's path as a symlink at a fixed ``link`` path, so a
 ``SerialBackend`` talks to it through a real tty device file; ``unplug()`` and
 ``replug()`` make the link disappear and come back with a new pty.
 
-It is host-clocked: each new COMMAND steps a ``RigSimulator`` by exactly one
-sample period with that u and the STATE reply carries the counts at the end of
-the hold (the sim backend's semantics, hence deterministic). A COMMAND that
-repeats the previous frame's type and seq is a retry: the latched reply is sent
-again and nothing is applied twice. The bridge's watchdog (a firmware
-requirement, msg_docs/serial.md) sets u = 0 and the WATCHDOG status bit when no
-COMMAND came for ``watchdog`` wall seconds; in the emulator, where time only
-advances on a COMMAND, it shows as ``applied_u`` and the status bit.
+It is host-clocked, deterministic and never sleeps. A new COMMAND(u_k) is
+answered, like the firmware does (msg_docs/serial.md), with the counts latched
+as it arrives: those of the model's current state, x(t_k), the state after all
+previous steps; then the ``RigSimulator`` is stepped one sample period with u_k
+(the hold that the next COMMAND ends), so the model is at x(t_{k+1}) when the
+reply has been sent. ``SerialBackend.sample(u_k)`` therefore returns y(t_k),
+one sample behind ``RigSimulator.step(u_k)``. PING replies with the current
+counts and steps nothing. A frame that repeats the previous frame's type and
+seq is a retry: the latched reply is sent again and nothing is applied twice.
+The bridge's watchdog (a firmware requirement) sets u = 0 and the WATCHDOG
+status bit when no COMMAND came for ``watchdog`` wall seconds; in the emulator,
+where the model only advances on a COMMAND, it shows as ``applied_u`` and the
+status bit.
 
 Run alone: ``python -m pendulum_ros bridge_emulator --system rotary --link /tmp/ttyRIG``.
 """
@@ -168,20 +173,22 @@ class BridgeEmulator:
         if self._last is not None and self._last[:2] == (frame.type, frame.seq):
             self._send(self._last[2])
             return
+        if frame.type not in (link.COMMAND, link.ZERO, link.PING):
+            return  # a STATE sent to the bridge: not for us
+        latched = self.counts()  # COMMAND: y(t_k), the end of the previous hold; PING: now
         if frame.type == link.COMMAND:
-            self.sim.step(link.decode_command(frame.payload))
+            self.sim.step(link.decode_command(frame.payload))  # the hold of u_k, up to t_{k+1}
             self.applied_u = self.sim.last_u
             self.commands += 1
         elif frame.type == link.ZERO:
             mask = link.decode_zero(frame.payload)
-            pos, ang = self.counts()
+            pos, ang = latched
             if mask & link.ZERO_POSITION:
                 self._offset[0] += pos
             if mask & link.ZERO_ANGLE:
                 self._offset[1] += ang
-        elif frame.type != link.PING:
-            return  # a STATE sent to the bridge: not for us
-        reply = link.encode_state(frame.seq, *self.counts(), self._status)
+            latched = self.counts()
+        reply = link.encode_state(frame.seq, *latched, self._status)
         self._status = 0
         self._last = (frame.type, frame.seq, reply)
         self._send(reply)

@@ -1,9 +1,15 @@
 """The driver's serial backend: a microcontroller bridge behind a tty (``backend:=serial``).
 
-``sample(u)`` sends one COMMAND frame (``serial_link``) and waits for the STATE
-reply with the same sequence number: the encoder counts at the end of the hold
-of u, converted with the rig's encoder constants exactly like ``sim.quantize``
-(position = counts * position_per_count, angle = counts * angle_per_count).
+The bridge is host-clocked and never blocks the host for a sample period:
+``sample(u)`` sends one COMMAND frame (``serial_link``) at the sample instant;
+the bridge latches both encoder counters, starts applying u (held until the
+next COMMAND) and replies at once with a STATE carrying the latched counts and
+the same sequence number. So ``sample(u_k)`` returns the measurement at t_k, the
+end of the hold of the previous command u_{k-1}, within a fraction of a
+millisecond plus the link's latency (``measurement_lag = 1``; the sim backend's
+is 0). Counts are converted with the rig's encoder constants exactly like
+``sim.quantize`` (position = counts * position_per_count, angle = counts *
+angle_per_count).
 A reply that does not come within ``timeout`` is counted ``lost``, a damaged
 one ``garbled``; either way the same frame (same seq) is sent again, which the
 bridge answers without applying it twice. ``max_failures`` consecutive failures,
@@ -57,11 +63,15 @@ class SerialBackend:
     rig : the rig (sample period and encoder constants)
     device : tty path, e.g. ``/dev/ttyACM0`` or the emulator's link
     baud : line rate [bit/s]; must be a termios speed (ignored by USB-CDC and ptys)
-    timeout : wait for one reply [s]; default 2 sample periods + 2 ms
+    timeout : wait for one reply [s]; default one sample period + 2 ms
     max_failures : consecutive lost/garbled replies of one request before ``BackendError``
 
     The port is opened by ``initial()`` (or ``reconnect()``), not here.
     """
+
+    #: sample(u) returns the measurement taken when u started to be held (the
+    #: end of the previous hold), not at the end of u's own hold
+    measurement_lag = 1
 
     def __init__(
         self,
@@ -76,7 +86,7 @@ class SerialBackend:
             raise ValueError("the serial backend needs a device path")
         if not hasattr(termios, f"B{baud}"):
             raise ValueError(f"baud {baud} is not a termios speed on this system")
-        timeout = 2.0 * rig.sample_period + 0.002 if timeout is None else float(timeout)
+        timeout = rig.sample_period + 0.002 if timeout is None else float(timeout)
         if not (math.isfinite(timeout) and timeout > 0):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout}")
         if max_failures < 1:
@@ -105,13 +115,18 @@ class SerialBackend:
     # ------------------------------------------------------------------ Backend
 
     def initial(self) -> Measurement:
-        """Open the port if needed and report the counts without moving the rig (PING)."""
+        """Open the port if needed and report the counts now, without moving the rig (PING)."""
         if self._fd < 0:
             self._open()
         return self._measurement(self._request(link.PING))
 
     def sample(self, u: float) -> Measurement:
-        """Apply u (|u| <= 1, else ValueError) for one sample period; the counts at its end."""
+        """Start holding u (|u| <= 1, else ValueError) until the next sample; the counts latched as it started.
+
+        Does not wait for the hold: the reply is the measurement at this sample
+        instant, i.e. at the end of the previous command's hold (for the first
+        sample, the counts ``initial()`` saw if the rig was at rest).
+        """
         state = self._request(link.COMMAND, link.command_payload(u))
         if state.status & link.STATUS_RESET:
             raise BackendError(f"serial bridge on {self.device} restarted: encoder counts began again at 0")

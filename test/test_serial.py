@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from pendulum_ros import serial_link as link
-from pendulum_ros.backends import BackendError, make_backend
+from pendulum_ros.backends import BackendError, SimBackend, make_backend
 from pendulum_ros.bridge_emulator import BridgeEmulator
 from pendulum_ros.params import load_system
 from pendulum_ros.serial_backend import SerialBackend
@@ -122,9 +122,21 @@ def _backend(em: BridgeEmulator, **kw) -> SerialBackend:
     return SerialBackend(em.rig, str(em.link), **kw)
 
 
+def _step(ref: RigSimulator, u: float) -> tuple[float, float]:
+    """The reference's measurement at this sample instant, then its hold of u (as sent: 16-bit)."""
+    m = ref.measure()
+    ref.step(link.command_u(link.command_counts(u)))
+    return m.position, m.angle
+
+
+def test_measurement_lag_is_declared() -> None:
+    assert SerialBackend.measurement_lag == 1
+    assert SimBackend.measurement_lag == 0
+
+
 @pytest.mark.timeout(30)
 @pytest.mark.parametrize("bridge", ["linear", "rotary"], indirect=True)
-def test_serial_backend_matches_the_simulator(bridge: BridgeEmulator) -> None:
+def test_serial_backend_matches_the_simulator_one_sample_behind(bridge: BridgeEmulator) -> None:
     rig = bridge.rig
     backend = make_backend("serial", rig, device=str(bridge.link), timeout=TIMEOUT)
     ref = RigSimulator(rig, noise=False)
@@ -137,17 +149,35 @@ def test_serial_backend_matches_the_simulator(bridge: BridgeEmulator) -> None:
             # a square wave of two periods plus noise: both joints move by many counts
             u = max(-1.0, min(1.0, math.copysign(0.8, math.sin(2 * math.pi * k / 100)) + rng.uniform(-0.2, 0.2)))
             m = backend.sample(u)
-            r = ref.step(link.command_u(link.command_counts(u)))
-            assert m.position == pytest.approx(r.position, abs=1e-12)
-            assert m.angle == pytest.approx(r.angle, abs=1e-12)
+            # exactly y(t_k), the measurement before u_k's hold (quantized counts times the same constants)
+            assert (m.position, m.angle) == _step(ref, u), k
             most = [max(most[0], abs(m.position)), max(most[1], abs(m.angle))]
         assert most[0] > 100 * rig.encoder.position_per_count and most[1] > 20 * abs(rig.encoder.angle_per_count)
+        last = backend.initial()  # PING: the end of the last hold, nothing stepped
+        assert (last.position, last.angle) == (ref.measure().position, ref.measure().angle)
+        assert bridge.sim.steps == 200 and bridge.sim.state == pytest.approx(ref.state, abs=1e-12)
         c = backend.counters()
-        assert (c["frames_sent"], c["replies"], c["lost"], c["garbled"], c["stale"]) == (201, 201, 0, 0, 0)
+        assert (c["frames_sent"], c["replies"], c["lost"], c["garbled"], c["stale"]) == (202, 202, 0, 0, 0)
         assert backend.ground_truth() is None
     finally:
         backend.close()
     assert bridge.commands == 201 and bridge.applied_u == 0.0  # close() left the motor at u = 0
+
+
+@pytest.mark.timeout(30)
+def test_reply_is_latched_before_the_hold_and_ping_does_not_step(bridge: BridgeEmulator) -> None:
+    backend = _backend(bridge)
+    try:
+        start = backend.initial()
+        assert backend.sample(1.0) == start  # the first sample reports t_0: nothing was held yet
+        assert bridge.sim.steps == 1 and bridge.applied_u == bridge.rig.input_limit
+        moved = backend.initial()
+        assert moved != start  # the model is at t_1 once sample() returned
+        assert backend.initial() == moved and bridge.sim.steps == 1  # PINGs step nothing
+        assert backend.sample(0.0) == moved  # the next sample reports the end of the u = 1 hold
+        assert bridge.sim.steps == 2 and bridge.applied_u == 0.0
+    finally:
+        backend.close()
 
 
 @pytest.mark.timeout(30)
@@ -160,11 +190,10 @@ def test_dropped_replies_are_lost_then_recovered_without_double_steps(bridge: Br
             if k == 10:
                 bridge.drop_replies(2)
             m = backend.sample(0.5)
-            r = ref.step(link.command_u(link.command_counts(0.5)))
-            assert (m.position, m.angle) == pytest.approx((r.position, r.angle), abs=1e-12)
+            assert (m.position, m.angle) == _step(ref, 0.5), k  # a retry neither re-latches nor steps twice
         c = backend.counters()
         assert c["lost"] == 2 and c["retries"] == 2 and c["garbled"] == 0
-        assert bridge.commands == 30  # the retries were not applied again
+        assert bridge.commands == 30 and bridge.sim.steps == 30  # the retries were not applied again
         bridge.drop_replies(3)
         with pytest.raises(BackendError):
             backend.sample(0.0)
@@ -181,15 +210,15 @@ def test_corrupted_replies_are_garbled_and_retried(bridge: BridgeEmulator) -> No
     try:
         backend.initial()
         bridge.corrupt_replies(2)
-        for _ in range(5):
+        for k in range(5):
             m = backend.sample(-0.3)
-            r = ref.step(link.command_u(link.command_counts(-0.3)))
-            assert (m.position, m.angle) == pytest.approx((r.position, r.angle), abs=1e-12)
+            assert (m.position, m.angle) == _step(ref, -0.3), k
         bridge.send_garbage(b"\x00\xff\xaa\x55\x81junk")
-        assert backend.sample(0.0) is not None
+        m = backend.sample(0.0)
+        assert (m.position, m.angle) == _step(ref, 0.0)
         c = backend.counters()
         assert c["garbled"] == 3 and c["retries"] >= 2 and c["lost"] == 0
-        assert bridge.commands == 6
+        assert bridge.commands == 6 and bridge.sim.steps == 6
     finally:
         backend.close()
 
@@ -197,20 +226,24 @@ def test_corrupted_replies_are_garbled_and_retried(bridge: BridgeEmulator) -> No
 @pytest.mark.timeout(30)
 def test_unplug_raises_and_reconnect_succeeds_after_replug(bridge: BridgeEmulator) -> None:
     backend = _backend(bridge)
+    ref = RigSimulator(bridge.rig, noise=False)
     try:
         backend.initial()
-        before = backend.sample(0.4)
+        for _ in range(10):
+            backend.sample(0.4)
+            _step(ref, 0.4)
         bridge.unplug()
         t0 = time.monotonic()
         with pytest.raises(BackendError):
-            backend.sample(0.4)
+            backend.sample(0.4)  # never reaches the bridge: nothing is held or stepped
         assert time.monotonic() - t0 < backend.max_failures * backend.timeout + 0.5
         assert not os.path.exists(bridge.link)
         assert backend.reconnect() is False
         bridge.replug()
         assert backend.reconnect() is True
-        after = backend.sample(0.0)
-        assert after.position != 0.0 and after.position == pytest.approx(before.position, abs=0.1)
+        after = backend.sample(0.0)  # the end of the 10th hold: the counts survived the unplug
+        assert after.position != 0.0 and (after.position, after.angle) == _step(ref, 0.0)
+        assert bridge.sim.steps == 11
         assert backend.counters()["reconnects"] == 1
     finally:
         backend.close()
@@ -262,12 +295,15 @@ def test_home_zeroes_the_position(bridge: BridgeEmulator) -> None:
     try:
         backend.initial()
         for _ in range(100):
-            m = backend.sample(0.8)
+            backend.sample(0.8)
+        m = backend.initial()  # the end of the 100th hold
         assert m.position > 100 * bridge.rig.encoder.position_per_count
         homed = backend.home()
         assert homed.position == 0.0 and homed.angle == m.angle
         assert backend.initial().position == 0.0
+        assert backend.sample(0.0).position == 0.0  # latched before the hold: still where it was homed
         assert backend.sample(0.0).position > 0.0  # still moving right, now from 0
+        assert bridge.sim.steps == 102
     finally:
         backend.close()
 
