@@ -13,6 +13,11 @@ be reached (unplugged cable, no reply); the driver then holds u = 0, latches an
 e-stop and calls ``reconnect()`` (True once the rig answers again) until it
 succeeds. ``counters()`` returns the backend's health figures (frames sent,
 lost, garbled, reconnects...) for the driver's diagnostics.
+
+``measurement_lag`` (class attribute) is how many samples the measurement that
+``sample(u)`` returns lags the end of u's hold: 0 here (the end of u's own
+hold), 1 for the serial bridge (the measurement taken when u started to be
+held, i.e. the end of the previous hold).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import numpy as np
 from .params import RigParams
 from .sim import Measurement, RigSimulator
 
-BACKENDS = ("sim",)
+BACKENDS = ("sim", "serial")
 
 
 class BackendError(RuntimeError):
@@ -48,6 +53,8 @@ class Backend(Protocol):
 
 class SimBackend:
     """The nonlinear model with quantized encoders and seeded noise (``RigSimulator``)."""
+
+    measurement_lag = 0
 
     def __init__(self, rig: RigParams, *, initial_angle: float = 0.0, seed: int = 0, noise: bool = True) -> None:
         if not math.isfinite(initial_angle):
@@ -76,7 +83,16 @@ class SimBackend:
         self.sim.last_u = 0.0
 
 
-def make_backend(name: str, rig: RigParams, **options: float) -> Backend:
+def make_backend(name: str, rig: RigParams, **options: float | str) -> Backend:
     if name == "sim":
         return SimBackend(rig, initial_angle=float(options.get("initial_angle", 0.0)), seed=int(options.get("seed", 0)))
+    if name == "serial":
+        from .serial_backend import DEFAULT_BAUD, SerialBackend
+
+        return SerialBackend(
+            rig,
+            str(options.get("device", "")),
+            int(options.get("baud", DEFAULT_BAUD)),
+            float(options.get("timeout", 0.0)) or None,  # 0: the default for the rig's period
+        )
     raise ValueError(f"unknown backend {name!r}; expected one of {', '.join(BACKENDS)}")
