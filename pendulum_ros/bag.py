@@ -118,7 +118,7 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
     """Read a rosbag2 bag (mcap or sqlite3). Keys are the full topic names.
 
     JointState topics give fields ``position``, ``velocity`` and ``effort`` (n x 2
-    arrays, NaN where absent), Float64 ``data`` (n), String ``data`` (list of str),
+    arrays, NaN where absent), ``stamp`` (header stamps [s]) and ``frame_id`` (list of str), Float64 ``data`` (n), String ``data`` (list of str),
     DiagnosticArray ``status`` (per message a list of dicts: name, level, message,
     values).
     """
@@ -148,6 +148,8 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
                 rec.setdefault("position", []).append(_pad(msg.position))
                 rec.setdefault("velocity", []).append(_pad(msg.velocity))
                 rec.setdefault("effort", []).append(_pad(msg.effort))
+                rec.setdefault("frame_id", []).append(msg.header.frame_id)
+                rec.setdefault("stamp", []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
                 rec.setdefault("name", msg.name)
             elif conn.msgtype == "diagnostic_msgs/msg/DiagnosticArray":
                 rec.setdefault("status", []).append([
@@ -157,7 +159,7 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
                 rec.setdefault("data", []).append(msg.data)
     result = {}
     for topic, rec in out.items():
-        fields = {k: (np.array(v) if k in ("position", "velocity", "effort") or types[topic] == "std_msgs/msg/Float64" else v)
+        fields = {k: (np.array(v) if k in ("position", "velocity", "effort", "stamp") or types[topic] == "std_msgs/msg/Float64" else v)
                   for k, v in rec.items() if k != "t"}
         result[topic] = TopicData(types[topic], np.array(rec["t"]), fields)
     return result

@@ -31,6 +31,7 @@ import signal
 import threading
 import time
 import tty
+from collections import deque
 from pathlib import Path
 from typing import Sequence
 
@@ -71,6 +72,8 @@ class BridgeEmulator:
         self.sim = RigSimulator(rig, [0.0, 0.0, 0.0, initial_angle], quantized=False, noise=noise, seed=seed)
         self.applied_u = 0.0
         self.commands = 0
+        #: (wall time, u) of every COMMAND applied, the latest 100,000: what the motor got
+        self.history: deque[tuple[float, float]] = deque(maxlen=100_000)
         self.watchdog_trips = 0
         self.device = ""
         self._k = (rig.encoder.position_per_count, rig.encoder.angle_per_count)
@@ -180,6 +183,7 @@ class BridgeEmulator:
             self.sim.step(link.decode_command(frame.payload))  # the hold of u_k, up to t_{k+1}
             self.applied_u = self.sim.last_u
             self.commands += 1
+            self.history.append((time.monotonic(), self.applied_u))
         elif frame.type == link.ZERO:
             mask = link.decode_zero(frame.payload)
             pos, ang = latched

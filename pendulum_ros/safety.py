@@ -22,8 +22,10 @@ with the measured position afterwards. Commands go through
 Travel range: the e-stop latches when ``|p|`` or the point where the cart/arm
 would coast to with u = 0 leaves ``travel_limit - margin``. The coasting
 distance under u = 0 of ``p'' = -b p' - mu sgn(p')`` from speed v is
-``v/b - mu/b^2 ln(1 + b v / mu)`` (v/b without Coulomb friction); the
-pendulum's push on the cart/arm (K1 terms) is what ``margin`` is for.
+``v/b - mu/b^2 ln(1 + b v / mu)`` (v/b without Coulomb friction), taken from
+the speed the cart/arm may reach before u = 0 acts (two samples of full input
+on top of the estimate); the pendulum's push on the cart/arm (K1 terms) is
+what ``margin`` is for.
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ class DriverSafety:
         self._p_hist: list[float] = []
         self.position = 0.0
         self.velocity = 0.0
+        self._dt = self.rig.sample_period
 
     # ------------------------------------------------------------------ inputs
     @property
@@ -177,14 +180,23 @@ class DriverSafety:
         if len(h) > 3:
             del h[0]
         self.position = position
+        self._dt = dt
         self.velocity = (h[-1] - h[0]) / (dt * (len(h) - 1)) if len(h) > 1 else 0.0
         if self.homed and not self._inside():
             self.estop(f"travel limit: position {position:.3f}, coasting to {position + self._coast():.3f}, "
                        f"soft limit +-{self.soft_limit:.3f}")
 
     def _coast(self) -> float:
+        """Where the cart/arm may still get to: the coasting distance from the current speed,
+        plus what the estimate's lag (one sample) and the u already held (one more sample,
+        at most full input) may add."""
         m = self.rig.model
-        return coast_distance(self.velocity, m.b, m.mu)
+        v = self.velocity
+        if v == 0.0:
+            return 0.0
+        dt = self._dt
+        v_worst = v + math.copysign(2.0 * m.K * self.rig.input_limit * dt, v)
+        return v * dt + coast_distance(v_worst, m.b, m.mu)
 
     def _inside(self) -> bool:
         lim = self.soft_limit

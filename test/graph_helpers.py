@@ -131,6 +131,12 @@ class Observer:
         self.node.create_subscription(JointState, "joint_states",
                                       lambda m: setattr(self, "last_stamp", m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
                                       SAMPLE_QOS)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.statuses: list[str] = []
+        self.diagnostics: dict[str, object] = {}  # node name -> its latest DiagnosticStatus
+        self.node.create_subscription(String, "driver/status", lambda m: self.statuses.append(m.data), STATE_QOS)
+        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, 10)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._run = True
@@ -140,6 +146,39 @@ class Observer:
     def _spin(self) -> None:
         while self._run:
             self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_diagnostics(self, msg) -> None:
+        for st in msg.status:
+            self.diagnostics[st.name] = st
+
+    def diag_value(self, node: str, key: str) -> str | None:
+        st = self.diagnostics.get(node)
+        if st is None:
+            return None
+        return next((kv.value for kv in st.values if kv.key == key), None)  # type: ignore[attr-defined]
+
+    @property
+    def status(self) -> str:
+        return self.statuses[-1] if self.statuses else ""
+
+    def call(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
+        """Call a std_srvs/Trigger service; (success, message)."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise AssertionError(f"no service {service}")
+            fut = client.call_async(Trigger.Request())
+            end = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done():
+                raise AssertionError(f"{service} did not answer")
+            res = fut.result()
+            return res.success, res.message
+        finally:
+            self.node.destroy_client(client)
 
     @property
     def mode(self) -> str:

@@ -161,10 +161,10 @@ def _adversarial_run(rig, rng) -> tuple[float, bool]:
             u = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 1.0))
         elif strategy == 2:
             u = direction if k % 400 < 300 else -direction
-        if rng.random() < 0.01:
+        if rng.random() < dt:  # about one knock on the pendulum a second
             sim.kick(float(rng.normal(0, 5)))
-        if rng.random() < 0.005:
-            s.reset()  # an operator who keeps pressing reset
+        if rng.random() < 2 * dt:  # an operator who keeps pressing reset, twice a second
+            s.reset()
         s.accept(u)
         meas = sim.step(s.output())
         s.observe(meas.position, dt)

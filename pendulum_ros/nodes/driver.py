@@ -50,7 +50,8 @@ class DriverNode(Node):
         self.backend_name = dp("backend", "sim", descriptor("rig I/O backend", read_only=True, constraints=", ".join(BACKENDS))).value
         device = dp("device", "/dev/ttyACM0", descriptor("serial: the bridge's device file", read_only=True)).value
         baud = dp("baud", 1_000_000, descriptor("serial: baud rate", read_only=True)).value
-        serial_timeout = dp("serial_timeout", dt, descriptor("serial: wall seconds to wait for the bridge's reply", read_only=True, low=1e-4, high=1.0)).value
+        serial_timeout = dp("serial_timeout", 0.0, descriptor(
+            "serial: wall seconds to wait for the bridge's reply; 0: one sample period + 2 ms", read_only=True, low=0.0, high=1.0)).value
         self.lockstep = dp("lockstep", False, descriptor("step the backend only when the graph answered", read_only=True)).value
         self.lockstep_timeout = dp("lockstep_timeout", 1.0, descriptor("wall seconds to wait for an answer in lockstep", low=0.001, high=60.0)).value
         watchdog = dp("watchdog_periods", max(3, math.ceil(0.01 / dt - 1e-9)), descriptor(
@@ -64,6 +65,8 @@ class DriverNode(Node):
         self.duration = dp("duration", 0.0, descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6)).value
         if not isinstance(watchdog, int) or watchdog < 1:
             raise ValueError(f"parameter 'watchdog_periods': must be an integer >= 1, got {watchdog!r}")
+        if self.lockstep and self.backend_name != "sim":
+            raise ValueError(f"parameter 'lockstep': needs backend sim (a real rig runs in real time), got backend {self.backend_name!r}")
         self.add_on_set_parameters_callback(self._check)
         self.safety = DriverSafety(self.rig, watchdog_periods=watchdog, margin=float(margin), require_homing=bool(homing))
         self.backend = make_backend(self.backend_name, self.rig, initial_angle=initial_angle, seed=seed,
@@ -155,8 +158,6 @@ class DriverNode(Node):
             self.connected = True
             if self._guard(self._read_initial):
                 self.get_logger().info("backend reconnected; e-stop stays latched until driver/reset")
-                if self._ready or not self.lockstep:
-                    self._publish()
 
     def _update_status(self) -> None:
         if not self.connected:
@@ -187,7 +188,11 @@ class DriverNode(Node):
 
     def _srv_home(self, _req, resp):
         ok, text = self.safety.home()
-        if ok and self._meas is not None:
+        if ok and hasattr(self.backend, "home"):
+            # the bridge zeroes its counter: the zero survives a driver restart
+            self._guard(self.backend.home)
+            self.offset = 0.0
+        elif ok and self._meas is not None:
             self.offset = self._meas.position
         resp.success, resp.message = ok, text
         self._update_status()
@@ -199,7 +204,7 @@ class DriverNode(Node):
         return self.k * self.dt
 
     def _publish(self) -> None:
-        stamp_t = self.t
+        stamp_t = (self.k - self.lag) * self.dt if self.k >= self.lag else 0.0
         if self.pub_clock is not None:
             c = Clock()
             c.clock = to_time(stamp_t)
@@ -271,8 +276,6 @@ class DriverNode(Node):
             return
         if not self.connected:
             self._try_reconnect()
-            return
-        if self._meas is None:
             return
         self._advance(self.safety.output())
 

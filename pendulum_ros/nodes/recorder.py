@@ -158,7 +158,8 @@ class RecorderNode(Node):
         self._pending = []
 
     def _write(self, conn, topic: str, t: int, raw: bytes) -> None:
-        self.writer.write(conn, t, raw)
+        # a stamp before the epoch (a broken or hostile publisher) is not a bag time
+        self.writer.write(conn, t if t >= 0 else 0, raw)
         self.received += 1
         self.per_topic[topic] += 1
         now = time.monotonic()

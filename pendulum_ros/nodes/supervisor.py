@@ -5,12 +5,12 @@ waits for the active controller's answer to that sample (``*/command_stamped``;
 at most ``controller_timeout`` wall seconds), and publishes ``reference``,
 ``supervisor/mode`` (on change and once a second of rig time) and ``command``.
 If the active controller has not answered, the other one takes over when it is
-alive (answered within the last 3 samples), else the supervisor goes to fault
+alive (answered one of the last 2 samples), else the supervisor goes to fault
 (u = 0). ``active_controller`` may be set at any time; services ``start``,
 ``stop``, ``rearm`` (std_srvs/Trigger).
 
 Health: the supervisor also watches ``joint_states`` and ``driver/status``. It
-goes to fault (u = 0, published at once) when the estimator falls more than 3
+goes to fault (u = 0, published at once) when the estimator falls 3
 samples behind the driver (dead or frozen estimator), when no ``joint_states``
 came for ``driver_timeout`` wall seconds (dead or frozen driver), and when the
 driver reports anything but ``ok`` (e-stop, disconnected, not homed). After a
@@ -44,6 +44,8 @@ from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_
 from .conversions import BadMessage, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
+#: A controller or the estimator that has not answered for this many samples counts as gone:
+#: a missing answer is bridged with the latest one for at most STALE_SAMPLES - 1 samples.
 STALE_SAMPLES = 3
 
 
@@ -182,7 +184,7 @@ class SupervisorNode(Node):
             return  # the estimator counts and reports these
         self.js_stamp = stamp_ns(msg.header.stamp)
         self.js_wall = time.monotonic()
-        if self.est_stamp is not None and self.js_stamp - self.est_stamp > STALE_SAMPLES * self.dt_ns:
+        if self.est_stamp is not None and self.js_stamp - self.est_stamp >= STALE_SAMPLES * self.dt_ns:
             self._health_fault(f"estimator stalled: last state_estimate {(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} "
                                f"samples behind joint_states")
 
@@ -241,7 +243,7 @@ class SupervisorNode(Node):
 
         def alive(name: str) -> bool:
             s_u = self.latest.get(name)
-            return s_u is not None and stamp - s_u[0] <= STALE_SAMPLES * dt_ns
+            return s_u is not None and stamp - s_u[0] < STALE_SAMPLES * dt_ns
 
         # lockstep: wait for every live controller (their state must not depend on
         # scheduling); real time: only for the active one, and only when it acts
@@ -251,7 +253,7 @@ class SupervisorNode(Node):
             waiting = [active] if self.core.mode in CONTROLLED and not answered(active) else []
         if waiting and not force and time.monotonic() < deadline:
             return
-        # a late answer is bridged with the controller's latest u for up to STALE_SAMPLES
+        # a late answer is bridged with the controller's latest u for up to STALE_SAMPLES - 1
         # samples; after that it counts as gone and the supervisor falls back
         outputs: dict[str, float | None] = {n: (self.latest[n][1] if alive(n) else None) for n in CONTROLLERS}
         self.late_answers += 0 if not waiting else 1

@@ -1,0 +1,381 @@
+"""Fault injection against the running graph: killed and frozen nodes, an unplugged serial bridge,
+fuzzed topics, bad parameters, a recorder stopped during a fault.
+
+Every process runs in its own ROS domain on loopback with a hard deadline
+(``graph_helpers``). Each pass criterion is read from recorded data (the bag,
+the emulated bridge's log of applied u, exit codes) and the figures (reaction
+in periods, inputs tried, messages lost) go to the end-of-run report.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from graph_helpers import Graph, Observer, wait_for
+from pendulum_ros.bag import read_bag
+from pendulum_ros.params import load_system
+
+LOCKSTEP = ["-p", "lockstep:=true"]
+ROTARY = load_system("rotary")
+DT = ROTARY.sample_period
+
+
+def start_nodes(g: Graph, common: list[str], bag_dir, *sup_params: str) -> dict:
+    """The graph as separate processes (driver started later by the caller), with a recorder."""
+    procs = {
+        "recorder": g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}"),
+        "estimator": g.start("estimator", "estimator", *common),
+        "lqr": g.start("lqr", "lqr_controller", *common),
+        "dynamic": g.start("dynamic", "dynamic_controller", *common),
+        "supervisor": g.start("supervisor", "supervisor", *common, "-p", "standalone:=true", *sup_params),
+    }
+    return procs
+
+
+def last_before_gap(stamps: np.ndarray, after: float) -> float:
+    """The last stamp of a per-sample topic before its first gap (a missing sample) after ``after``."""
+    s = np.sort(stamps[stamps >= after])
+    gaps = np.where(np.diff(s) > 1.5 * DT)[0]
+    return float(s[gaps[0]] if len(gaps) else s[-1])
+
+
+def applied_u(bag) -> tuple[np.ndarray, np.ndarray]:
+    """(sample time k*dt, u the driver held over sample k) from the driver's joint_states."""
+    js = bag["/joint_states"]
+    mine = np.array([f != "fuzz" for f in js.fields["frame_id"]])
+    return js.fields["stamp"][mine] - DT, js.fields["effort"][mine, 0]
+
+
+def by_sample(stamps: np.ndarray, values: np.ndarray) -> dict[int, float]:
+    return {int(round(s / DT)): float(v) for s, v in zip(stamps, values)}
+
+
+# ------------------------------------------------------------------ controllers
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGSTOP"])
+def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            g.start("driver", "driver", *common)
+            wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
+            start = len(obs.modes)
+            wait_for(lambda: len(obs.modes) >= start + 2, 60, "balancing for a while")
+            procs["lqr"].signal(getattr(signal, how))
+            wait_for(lambda: obs.mode.startswith("balance dynamic"), 60, "fallback to dynamic")
+            ok, text = obs.call("stop")
+            assert ok
+            ok, text = obs.call("start")
+            assert not ok and "re-arm first" in text, text  # no swing-up after a fallback without a re-arm
+            if how == "SIGSTOP":
+                procs["lqr"].signal(signal.SIGCONT)
+            start = len(obs.modes)
+            wait_for(lambda: len(obs.modes) >= start + 2, 60, "a while after the fallback")
+        assert procs["supervisor"].stop() == 0
+        assert procs["recorder"].stop() == 0
+    bag = read_bag(bag_dir)
+    modes = bag["/supervisor/mode"].fields["data"]
+    lqr = bag["/lqr/command_stamped"]
+    dyn = by_sample(bag["/dynamic/command_stamped"].fields["stamp"], bag["/dynamic/command_stamped"].fields["effort"][:, 0])
+    balance_t = bag["/supervisor/mode"].t[[m.startswith("balance") for m in modes].index(True)]
+    last = last_before_gap(lqr.fields["stamp"], balance_t)
+    k_last = int(round(last / DT))
+    t, u = applied_u(bag)
+    u_at = by_sample(t, u)
+    # from 3 periods after the controller's last answer on, u is the fallback's output or 0
+    first_fallback = next(k for k in range(k_last + 1, k_last + 50) if k in u_at and k in dyn and u_at[k] == dyn[k])
+    reaction = first_fallback - k_last
+    checked = [k for k in range(k_last + 4, k_last + 4 + int(1.0 / DT)) if k in u_at]
+    assert len(checked) > 100
+    assert all(u_at[k] == 0.0 or (k in dyn and u_at[k] == dyn[k]) for k in checked)
+    assert reaction <= 3, reaction
+    after = [m for m, tm in zip(modes, bag["/supervisor/mode"].t) if tm > last]
+    assert not any(m.startswith("swingup") for m in after), after  # never swung up again
+    assert any(m.startswith("balance dynamic") for m in after)
+    figure(f"controller {how}: dynamic in charge {reaction} period(s) after lqr's last answer; "
+           f"{len(checked)} samples after it checked, no swing-up without re-arm")
+
+
+# ------------------------------------------------------------------ estimator
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGSTOP"])
+def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figure) -> None:
+    """Real time: the supervisor sees the estimator fall behind the driver's samples."""
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary"]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            g.start("driver", "driver", *common)
+            wait_for(lambda: obs.mode.startswith(("catch", "balance")), 120, "the catch")
+            time.sleep(1.0)
+            procs["estimator"].signal(getattr(signal, how))
+            wait_for(lambda: obs.mode.startswith("fault"), 30, "fault")
+            time.sleep(0.5)
+            if how == "SIGSTOP":
+                procs["estimator"].signal(signal.SIGCONT)
+                time.sleep(1.0)
+                assert obs.mode.startswith("fault"), obs.mode  # latched: a live estimator is not a re-arm
+            time.sleep(0.5)
+        assert procs["recorder"].stop() == 0
+    bag = read_bag(bag_dir)
+    modes = bag["/supervisor/mode"].fields["data"]
+    faults = [m for m in modes if m.startswith("fault")]
+    assert faults and "estimator stalled" in faults[0], modes
+    behind = int(faults[0].split("last state_estimate ")[1].split()[0])
+    est = bag["/state_estimate"].fields["stamp"]
+    last = last_before_gap(est, est.min() + 1.0)
+    t, u = applied_u(bag)
+    after = t > last + 4 * DT  # the driver's own watchdog zeroes u 3 samples after the last command
+    assert after.sum() > 50
+    assert np.all(u[after] == 0.0), u[after][u[after] != 0.0][:10]
+    nonzero = t[(t > last) & (u != 0.0)]
+    zero_after = int(round(((nonzero.max() if len(nonzero) else last) - last) / DT)) + 1
+    assert behind <= 3  # in fault 3 periods after the last estimate
+    figure(f"estimator {how}: fault when the last estimate was {behind} samples behind the driver; "
+           f"u = 0 at the rig {zero_after} period(s) after the last estimate, "
+           f"{int(after.sum())} samples at u = 0 checked")
+
+
+# ------------------------------------------------------------------ serial bridge
+@pytest.mark.timeout(300)
+def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, figure) -> None:
+    from pendulum_ros.bridge_emulator import BridgeEmulator
+
+    link = tmp_path / "ttyRIG"
+    with BridgeEmulator(ROTARY, link, watchdog=0.05) as bridge, Graph(tmp_path) as g:
+        graph = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "backend:=serial",
+                        "-p", f"device:={link}", "-p", "driver_timeout:=1.0")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: obs.mode.startswith("balance"), 120, "balance through the serial bridge")
+            time.sleep(1.0)
+            bridge.corrupt_replies(5)
+            bridge.drop_replies(3)
+            time.sleep(1.0)
+            assert obs.mode.startswith("balance"), obs.mode  # retried: garbled and lost replies are survivable
+            t_unplug = time.monotonic()
+            bridge.unplug()
+            wait_for(lambda: obs.status.startswith("disconnected"), 10, "driver reports the unplug")
+            t_seen = time.monotonic()
+            wait_for(lambda: obs.mode.startswith("fault"), 10, "supervisor fault")
+            time.sleep(0.5)
+            bridge.replug()
+            t_replug = time.monotonic()
+            wait_for(lambda: obs.status.startswith("estop"), 10, "reconnected, e-stop still latched")
+            ok, text = obs.call("rearm")
+            assert not ok and "driver" in text, text  # not while the driver is e-stopped
+            time.sleep(1.0)
+            moved_before_reset = [u for tm, u in list(bridge.history) if tm > t_replug and u != 0.0]
+            ok, text = obs.call("driver/reset")
+            assert ok, text
+            wait_for(lambda: obs.status == "ok", 10, "driver ok")
+            time.sleep(0.5)
+            t_reset = time.monotonic()
+            moved_before_rearm = [u for tm, u in list(bridge.history) if tm > t_replug and u != 0.0]
+            ok, text = obs.call("rearm")
+            assert ok, text
+            ok, text = obs.call("start")
+            assert ok, text
+            wait_for(lambda: any(u != 0.0 for tm, u in list(bridge.history) if tm > t_reset), 10, "swing-up again")
+            garbled = obs.diag_value("/driver", "backend_garbled")
+            lost = obs.diag_value("/driver", "backend_lost")
+        graph.stop()
+    assert moved_before_reset == [] and moved_before_rearm == []
+    assert garbled is not None and int(garbled) >= 5 and lost is not None and int(lost) >= 3
+    figure(f"serial unplug: driver reported it after {(t_seen - t_unplug) * 1e3:.0f} ms; after the replug "
+           f"0 non-zero commands reached the bridge until reset and re-arm; {garbled} garbled and {lost} lost "
+           f"replies survived while balancing")
+
+
+# ------------------------------------------------------------------ fuzzing
+def _fuzz_messages():
+    """(topic, type name, message) for every subscribed topic, thousands per field."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, String
+
+    bad = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e9, -1e9, 1.0000001, -7.0, 5e-324]
+    rng = np.random.default_rng(7)
+
+    def floats(n):
+        return [bad[i % len(bad)] if i % 3 else float(rng.normal(0, 1e6)) for i in range(n)]
+
+    for topic in ("command", "reference"):
+        for v in floats(2000):
+            yield topic, Float64(data=v)
+
+    def js(**fields):
+        m = JointState()
+        m.header.frame_id = "fuzz"
+        for k, v in fields.items():
+            if k == "sec":
+                m.header.stamp.sec = v
+            else:
+                setattr(m, k, v)
+        return m
+
+    shapes = [[], [0.0], [0.0, 0.0, 0.0], [0.0] * 1000]
+    for topic in ("joint_states", "state_estimate", "lqr/command_stamped", "dynamic/command_stamped"):
+        yield topic, js()  # empty
+        yield topic, js(name=["x"] * 5000)
+        for field in ("position", "velocity", "effort"):
+            for i, v in enumerate(floats(1000)):
+                yield topic, js(name=["arm", "pendulum"], **{field: [v, v] if i % 2 else [0.0, v]})
+            for shape in shapes * 50:
+                yield topic, js(**{field: shape})
+        for sec in (-(2 ** 31), -1, 2 ** 31 - 1, 0):
+            yield topic, js(sec=sec, position=[1e300, -1e300], velocity=[math.nan, 0.0], effort=[math.inf])
+    texts = ["", " ", "balance", "fault", "catch dynamic", "x" * 100_000, "\u0000", "estop: fuzz", "ok", "idle lqr"]
+    for topic in ("supervisor/mode", "driver/status"):
+        for i in range(1000):
+            yield topic, String(data=texts[i % len(texts)])
+    for i in range(1000):
+        st = DiagnosticStatus(level=bytes([i % 256]), name="x" * (i % 300), message="\u00ff" * (i % 50),
+                              values=[KeyValue(key="k", value="v" * (i % 1000))] * (i % 20))
+        yield "diagnostics", DiagnosticArray(status=[st] * (i % 5))
+
+
+@pytest.mark.timeout(600)
+def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_path, figure) -> None:
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary"]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            procs["driver"] = g.start("driver", "driver", *common)
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "running")
+            from pendulum_ros.nodes.common import SAMPLE_QOS
+
+            pubs: dict[str, object] = {}
+            sent: dict[str, int] = {}
+            for i, (topic, msg) in enumerate(_fuzz_messages()):
+                if topic not in pubs:
+                    pubs[topic] = obs.node.create_publisher(type(msg), topic, SAMPLE_QOS)
+                    time.sleep(0.3)  # discovery
+                pubs[topic].publish(msg)  # type: ignore[attr-defined]
+                sent[topic] = sent.get(topic, 0) + 1
+                if i % 200 == 0:
+                    time.sleep(0.02)
+            time.sleep(2.0)
+            alive = {name: p.p.poll() is None for name, p in procs.items()}
+            rejected = (obs.diag_value("/driver", "rejected_nonfinite"), obs.diag_value("/driver", "rejected_range"))
+        for name, p in procs.items():
+            if name != "recorder":
+                p.stop()
+        assert procs["recorder"].stop() == 0, procs["recorder"].output()
+    assert all(alive.values()), {n: procs[n].output()[-2000:] for n, a in alive.items() if not a}
+    bag = read_bag(bag_dir)
+    _t, u = applied_u(bag)
+    assert len(u) > 500
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 1.0
+    total = sum(sent.values())
+    figure(f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
+           f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
+           f"driver rejected {rejected[0]} non-finite and {rejected[1]} out-of-range commands")
+
+
+# ------------------------------------------------------------------ parameters
+BAD_RUNTIME = [
+    ("supervisor", "active_controller", "pid"),
+    ("supervisor", "reference", math.nan),
+    ("supervisor", "reference", "far"),
+    ("supervisor", "controller_timeout", -1.0),
+    ("supervisor", "swingup_law", "sine"),
+    ("driver", "lockstep_timeout", 0.0),
+    ("driver", "lockstep_timeout", math.inf),
+    ("driver", "backend", "serial"),
+    ("driver", "watchdog_periods", 0),
+    ("lqr_controller", "weights", "conservative"),
+    ("estimator", "kind", "place"),
+    ("dynamic_controller", "model.K", 1.0),
+]
+
+
+@pytest.mark.timeout(300)
+def test_bad_runtime_parameters_are_rejected_with_a_reason_and_old_values_kept(tmp_path, figure) -> None:
+    with Graph(tmp_path) as g:
+        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP)
+        with Observer(g.domain) as obs:
+            wait_for(lambda: obs.mode.startswith("swingup"), 60, "running")
+            before = {(n, k): obs.get_parameter(n, k) for n, k, _v in BAD_RUNTIME}
+            reasons = []
+            for node, name, value in BAD_RUNTIME:
+                ok, reason = obs.set_parameter(node, name, value)
+                assert not ok and reason, (node, name, value)
+                reasons.append(reason)
+            after = {(n, k): obs.get_parameter(n, k) for n, k, _v in BAD_RUNTIME}
+            ok, _ = obs.set_parameter("supervisor", "reference", 0.2)  # a good one still works
+            assert ok and obs.get_parameter("supervisor", "reference") == 0.2
+    assert after == before
+    figure(f"{len(BAD_RUNTIME)} invalid runtime parameter changes rejected with a reason, old values kept")
+
+
+BAD_FILES = {
+    "malformed": ("/**:\n  ros__parameters:\n    lqr: [1, 2\n", ""),
+    "unknown system": ("/**:\n  ros__parameters:\n    system: pendubot\n", "system"),
+    "wrong type": ("/**:\n  ros__parameters:\n    sample_period: fast\n", "sample_period"),
+    "negative R": ("/**:\n  ros__parameters:\n    lqr:\n      R: -6.0\n", "lqr.R"),
+}
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("executable", ["driver", "estimator", "lqr_controller", "dynamic_controller", "supervisor"])
+def test_bad_parameter_files_are_refused_before_anything_moves(tmp_path, executable, figure) -> None:
+    refused = 0
+    for label, (text, key) in BAD_FILES.items():
+        f = tmp_path / f"{label.replace(' ', '_')}.yaml"
+        f.write_text(text)
+        with Graph(tmp_path) as g:
+            p = g.start(f"{executable}_{f.stem}", executable, "--ros-args", "-p", "system:=rotary", "--params-file", str(f))
+            with Observer(g.domain) as obs:
+                rc = p.wait(timeout=60)
+                commands = list(obs.commands)
+            out = p.output()
+        assert rc != 0 and rc is not None, (label, out)
+        assert "Traceback" not in out and (key in out if key else "error" in out.lower()), (label, out)
+        assert commands == []  # nothing was published to the driver
+        refused += 1
+    figure(f"{executable}: {refused} bad parameter files refused with one error")
+
+
+# ------------------------------------------------------------------ recorder
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tmp_path, sig, figure) -> None:
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir)
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            g.start("driver", "driver", *common)
+            wait_for(lambda: obs.mode.startswith("swingup"), 60, "swing-up")
+            time.sleep(1.0)
+            ok, _ = obs.call("driver/estop")
+            assert ok
+            wait_for(lambda: obs.mode.startswith("fault"), 30, "fault")
+            time.sleep(1.0)
+            procs["recorder"].signal(getattr(signal, sig))
+            rc = procs["recorder"].wait(timeout=30)
+        out = procs["recorder"].output()
+    assert rc == 0, out
+    bag = read_bag(bag_dir)
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    lost = int(meta["custom_data"]["pendulum_ros.lost"])
+    assert lost == 0
+    assert any(s.startswith("estop: driver/estop service") for s in bag["/driver/status"].fields["data"])
+    assert any(m.startswith("fault") and "driver estop" in m for m in bag["/supervisor/mode"].fields["data"])
+    t, u = applied_u(bag)
+    assert len(t) > 100
+    figure(f"recorder {sig} during a fault run: exit 0, {len(t)} samples and the fault in the bag, {lost} lost")
