@@ -109,11 +109,12 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGSTOP"])
 def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figure) -> None:
-    """Real time: the supervisor sees the estimator fall behind the driver's samples."""
+    """The supervisor sees the estimator fall behind the driver's samples (lockstep: the driver
+    goes on with u = 0 after ``lockstep_timeout``; rig periods are exact)."""
     bag_dir = tmp_path / "bag"
-    common = ["--ros-args", "-p", "system:=rotary"]
+    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", "lockstep_timeout:=0.3"]
     with Graph(tmp_path) as g:
-        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0")
+        procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
             wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
             g.start("driver", "driver", *common)
@@ -132,12 +133,13 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
     modes = bag["/supervisor/mode"].fields["data"]
     faults = [m for m in modes if m.startswith("fault")]
     assert faults and "estimator stalled" in faults[0], modes
-    behind = int(faults[0].split("last state_estimate ")[1].split()[0])
-    est = bag["/state_estimate"].fields["stamp"]
-    last = last_before_gap(est, est.min() + 1.0)
+    # the supervisor's own view (a recorder in another process may not have fetched the killed
+    # estimator's last messages): "last state_estimate at t=T s, N samples behind joint_states"
+    last = float(faults[0].split("last state_estimate at t=")[1].split()[0])
+    behind = int(faults[0].split(" samples behind")[0].split()[-1])
     t, u = applied_u(bag)
-    after = t > last + 4 * DT  # the driver's own watchdog zeroes u 3 samples after the last command
-    assert after.sum() > 50
+    after = t > last + 0.5 * DT  # no command for the samples after the last estimate
+    assert after.sum() >= 5
     assert np.all(u[after] == 0.0), u[after][u[after] != 0.0][:10]
     nonzero = t[(t > last) & (u != 0.0)]
     zero_after = int(round(((nonzero.max() if len(nonzero) else last) - last) / DT)) + 1
@@ -154,14 +156,18 @@ def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, 
 
     link = tmp_path / "ttyRIG"
     with BridgeEmulator(ROTARY, link, watchdog=0.05) as bridge, Graph(tmp_path) as g:
+        # real time on a shared machine: a late estimate or answer is not what this test is about
         graph = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "backend:=serial",
-                        "-p", f"device:={link}", "-p", "driver_timeout:=1.0")
+                        "-p", f"device:={link}", "-p", "serial_timeout:=0.05", "-p", "driver_timeout:=1.0",
+                        "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance through the serial bridge")
             time.sleep(1.0)
-            bridge.corrupt_replies(5)
-            bridge.drop_replies(3)
-            time.sleep(1.0)
+            for _ in range(3):  # fewer than max_failures in a row: retried, not a disconnect
+                bridge.corrupt_replies(2)
+                time.sleep(0.3)
+                bridge.drop_replies(1)
+                time.sleep(0.3)
             assert obs.mode.startswith("balance"), obs.mode  # retried: garbled and lost replies are survivable
             t_unplug = time.monotonic()
             bridge.unplug()
@@ -191,7 +197,7 @@ def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, 
             lost = obs.diag_value("/driver", "backend_lost")
         graph.stop()
     assert moved_before_reset == [] and moved_before_rearm == []
-    assert garbled is not None and int(garbled) >= 5 and lost is not None and int(lost) >= 3
+    assert garbled is not None and int(garbled) >= 6 and lost is not None and int(lost) >= 3
     figure(f"serial unplug: driver reported it after {(t_seen - t_unplug) * 1e3:.0f} ms; after the replug "
            f"0 non-zero commands reached the bridge until reset and re-arm; {garbled} garbled and {lost} lost "
            f"replies survived while balancing")
@@ -250,7 +256,7 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     bag_dir = tmp_path / "bag"
     common = ["--ros-args", "-p", "system:=rotary"]
     with Graph(tmp_path) as g:
-        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0")
+        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
             wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
             procs["driver"] = g.start("driver", "driver", *common)

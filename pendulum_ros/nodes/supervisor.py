@@ -44,8 +44,8 @@ from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_
 from .conversions import BadMessage, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
-#: A controller or the estimator that has not answered for this many samples counts as gone:
-#: a missing answer is bridged with the latest one for at most STALE_SAMPLES - 1 samples.
+#: Default of ``stale_samples``: a controller or the estimator that has not answered for this
+#: many samples counts as gone (a missing answer is bridged for at most STALE_SAMPLES - 1 samples).
 STALE_SAMPLES = 3
 
 
@@ -81,6 +81,10 @@ class SupervisorNode(Node):
         default_wait = 1.0 if self.lockstep else 0.8 * self.rig.sample_period
         self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
             "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
+        self.stale = dp("stale_samples", STALE_SAMPLES, descriptor(
+            "a controller or the estimator this many samples behind counts as gone", read_only=True)).value
+        if not isinstance(self.stale, int) or self.stale < 1:
+            raise ValueError(f"parameter 'stale_samples': must be an integer >= 1, got {self.stale!r}")
         self.driver_timeout = dp("driver_timeout", 5.0 if self.lockstep else 0.1, descriptor(
             "fault when no joint_states came for this many wall seconds", low=0.001, high=600.0)).value
         if law not in LAWS:
@@ -184,9 +188,9 @@ class SupervisorNode(Node):
             return  # the estimator counts and reports these
         self.js_stamp = stamp_ns(msg.header.stamp)
         self.js_wall = time.monotonic()
-        if self.est_stamp is not None and self.js_stamp - self.est_stamp >= STALE_SAMPLES * self.dt_ns:
-            self._health_fault(f"estimator stalled: last state_estimate {(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} "
-                               f"samples behind joint_states")
+        if self.est_stamp is not None and self.js_stamp - self.est_stamp >= self.stale * self.dt_ns:
+            self._health_fault(f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
+                               f"{(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} samples behind joint_states")
 
     def _on_driver_status(self, msg: String) -> None:
         self.driver_status = msg.data
@@ -243,7 +247,7 @@ class SupervisorNode(Node):
 
         def alive(name: str) -> bool:
             s_u = self.latest.get(name)
-            return s_u is not None and stamp - s_u[0] < STALE_SAMPLES * dt_ns
+            return s_u is not None and stamp - s_u[0] < self.stale * dt_ns
 
         # lockstep: wait for every live controller (their state must not depend on
         # scheduling); real time: only for the active one, and only when it acts
@@ -253,7 +257,7 @@ class SupervisorNode(Node):
             waiting = [active] if self.core.mode in CONTROLLED and not answered(active) else []
         if waiting and not force and time.monotonic() < deadline:
             return
-        # a late answer is bridged with the controller's latest u for up to STALE_SAMPLES - 1
+        # a late answer is bridged with the controller's latest u for up to stale_samples - 1
         # samples; after that it counts as gone and the supervisor falls back
         outputs: dict[str, float | None] = {n: (self.latest[n][1] if alive(n) else None) for n in CONTROLLERS}
         self.late_answers += 0 if not waiting else 1
