@@ -190,7 +190,7 @@ def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
     t = js.t - t0
     pos = js.fields["position"]
     mode_t = bag[f"{ns}/{topics.MODE}"].t - t0
-    modes = [m.split()[0] for m in bag[f"{ns}/{topics.MODE}"].fields["data"]]
+    modes = [(m.split() or [""])[0] for m in bag[f"{ns}/{topics.MODE}"].fields["data"]]
     distinct = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
 
     def first(mode: str) -> float:

@@ -54,7 +54,7 @@ class RunData:
         self.bands: list[tuple[float, float, str]] = []
         if mode is not None:
             mt = mode.t - self.t0
-            names = [m.split()[0] for m in mode.fields["data"]]
+            names = [(m.split() or [""])[0] for m in mode.fields["data"]]
             end = self.t[-1]
             for i, (start, m) in enumerate(zip(mt, names)):
                 stop = mt[i + 1] if i + 1 < len(mt) else end

@@ -261,18 +261,19 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
             wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
             procs["driver"] = g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "running")
-            from pendulum_ros.nodes.common import SAMPLE_QOS
+            from pendulum_ros.nodes.common import SAMPLE_QOS, STATE_QOS
 
             pubs: dict[str, object] = {}
             sent: dict[str, int] = {}
             for i, (topic, msg) in enumerate(_fuzz_messages()):
                 if topic not in pubs:
-                    pubs[topic] = obs.node.create_publisher(type(msg), topic, SAMPLE_QOS)
-                    time.sleep(0.3)  # discovery
+                    qos = STATE_QOS if topic in ("supervisor/mode", "driver/status") else SAMPLE_QOS
+                    pubs[topic] = pub = obs.node.create_publisher(type(msg), topic, qos)
+                    wait_for(lambda: pub.get_subscription_count() > 0, 30, f"a subscriber on {topic}")
                 pubs[topic].publish(msg)  # type: ignore[attr-defined]
                 sent[topic] = sent.get(topic, 0) + 1
-                if i % 200 == 0:
-                    time.sleep(0.02)
+                if i % 25 == 0:
+                    time.sleep(0.003)  # let the subscribers' queues (depth 10) drain: most inputs arrive
             time.sleep(2.0)
             alive = {name: p.p.poll() is None for name, p in procs.items()}
             rejected = (obs.diag_value("/driver", "rejected_nonfinite"), obs.diag_value("/driver", "rejected_range"))

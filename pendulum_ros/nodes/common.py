@@ -130,8 +130,13 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     from rclpy.signals import SignalHandlerOptions
 
     # our own SIGINT/SIGTERM handling: the context stays up until the command is zeroed
-    rclpy.init(args=["pendulum_ros", *args] if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=["pendulum_ros", *args] if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl's own error type: a malformed --params-file or --ros-args
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"error: bad ROS arguments or parameter file: {first}", file=sys.stderr)
+        return 2
     nodes: list[Node] = []
     stop = {"flag": False}
 

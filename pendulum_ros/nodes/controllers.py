@@ -49,7 +49,8 @@ class ControllerNode(Node):
                              lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
 
     def _on_mode(self, msg: String) -> None:
-        mode = MODES.get(msg.data.split()[0] if msg.data else "")
+        words = msg.data.split(maxsplit=1)
+        mode = MODES.get(words[0]) if words else None
         if mode is not None:
             self.mode = mode
 

@@ -12,6 +12,8 @@ import math
 import time
 from typing import Sequence
 
+import numpy as np
+
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -39,7 +41,7 @@ class EstimatorNode(Node):
         self.bad = 0
         self.restarts = 0
         #: measurements beyond this are not a rig's (fuzz, a broken bridge): dropped like non-finite ones
-        self.plausible = (100.0 * self.rig.travel_limit, 1e4)
+        self.plausible = (10.0 * self.rig.travel_limit, 1e4)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
         self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "restarts": self.restarts},
@@ -49,14 +51,17 @@ class EstimatorNode(Node):
         self.health.stats.tick(time.monotonic())
         try:
             t, p, phi, u = measurement_from(msg)
-            if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > 1e3:
+            if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > self.rig.input_limit + 1e-9:
                 raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
         except BadMessage as exc:
             self.bad += 1
             if self.bad == 1 or self.bad % 1000 == 0:
                 self.get_logger().warning(f"ignored joint_states ({self.bad} so far): {exc}")
             return
-        x = self.core.update(phi, p, u)
+        try:
+            x = self.core.update(phi, p, u)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            x = (math.nan,) * 4  # diverged inside the filter (sin of inf ...)
         if not all(math.isfinite(v) for v in x):
             # the filter diverged: start it afresh from this measurement rather than publish garbage
             self.restarts += 1
