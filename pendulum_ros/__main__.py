@@ -21,6 +21,7 @@ EXECUTABLES: dict[str, str] = {
     "dynamic_controller": "pendulum_ros.nodes.controllers:main_dynamic",
     "recorder": "pendulum_ros.nodes.recorder",
     "bridge_emulator": "pendulum_ros.bridge_emulator",
+    "trigger": "pendulum_ros.nodes.trigger",
 }
 
 

@@ -298,6 +298,8 @@ BAD_RUNTIME = [
     ("supervisor", "reference", math.nan),
     ("supervisor", "reference", "far"),
     ("supervisor", "controller_timeout", -1.0),
+    ("supervisor", "driver_timeout", 0.0),
+    ("supervisor", "stale_samples", 100),
     ("supervisor", "swingup_law", "sine"),
     ("driver", "lockstep_timeout", 0.0),
     ("driver", "lockstep_timeout", math.inf),
@@ -369,10 +371,17 @@ def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tm
             g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith("swingup"), 60, "swing-up")
             time.sleep(1.0)
-            ok, _ = obs.call("driver/estop")
-            assert ok
+            trig = g.start("trigger", "trigger", "driver/estop")  # what an operator types
+            assert trig.wait(timeout=60) == 0 and "ok: e-stop latched" in trig.output(), trig.output()
             wait_for(lambda: obs.mode.startswith("fault"), 30, "fault")
+            ok, text = obs.call("start")
+            assert not ok and "re-arm" in text, text
+            nobody = g.start("nobody", "trigger", "no_such_service", "--timeout", "1")
+            assert nobody.wait(timeout=60) == 2 and "no service no_such_service" in nobody.output()
             time.sleep(1.0)
+            nodes = ["/driver", "/estimator", "/lqr_controller", "/dynamic_controller", "/supervisor", "/recorder"]
+            wait_for(lambda: all(n in obs.diagnostics for n in nodes), 10, "a heartbeat from every node")
+            levels = {n: obs.diagnostics[n].level[0] for n in nodes}  # type: ignore[attr-defined]
             procs["recorder"].signal(getattr(signal, sig))
             rc = procs["recorder"].wait(timeout=30)
         out = procs["recorder"].output()
@@ -385,4 +394,74 @@ def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tm
     assert any(m.startswith("fault") and "driver estop" in m for m in bag["/supervisor/mode"].fields["data"])
     t, u = applied_u(bag)
     assert len(t) > 100
+    assert levels["/driver"] == 2 and levels["/supervisor"] == 2 and levels["/estimator"] == 0, levels
     figure(f"recorder {sig} during a fault run: exit 0, {len(t)} samples and the fault in the bag, {lost} lost")
+
+
+# ------------------------------------------------------------------ exceptions in the driver
+class _FailingBackend:
+    """A backend that raises an ordinary exception (a bug, not a BackendError) at sample 20."""
+
+    measurement_lag = 0
+
+    def __init__(self) -> None:
+        from pendulum_ros.sim import Measurement
+
+        self.Measurement = Measurement
+        self.samples = 0
+        self.applied: list[float] = []
+
+    def initial(self):
+        return self.Measurement(0.0, 0.0)
+
+    def sample(self, u: float):
+        self.applied.append(u)
+        self.samples += 1
+        if self.samples == 20:
+            raise ZeroDivisionError("a bug in the backend")
+        return self.Measurement(0.0, 0.0)
+
+    def ground_truth(self):
+        return None
+
+    def reconnect(self) -> bool:
+        return True
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+    def close(self) -> None:
+        self.applied.append(0.0)
+
+
+@pytest.mark.timeout(120)
+def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+
+    from graph_helpers import new_domain
+    from pendulum_ros.nodes import driver as driver_module
+
+    backend = _FailingBackend()
+    monkeypatch.setattr(driver_module, "make_backend", lambda *a, **k: backend)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", "-p", "system:=rotary"])
+    try:
+        node = driver_module.DriverNode(context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        end = time.monotonic() + 30
+        while backend.samples < 40 and time.monotonic() < end:
+            node._on_command(Float64(data=0.5))  # a valid command before every tick
+            ex.spin_once(timeout_sec=0.01)
+        assert backend.samples >= 40
+        assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
+        first_bad = 19  # the 20th sample raised
+        assert backend.applied[first_bad] == 0.5 and set(backend.applied[first_bad + 1:]) == {0.0}
+        node.stop_motor()
+        ex.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

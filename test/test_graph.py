@@ -212,10 +212,12 @@ def test_ctrl_c_zeroes_the_command_and_exits_cleanly(tmp_path) -> None:
     with Graph(tmp_path) as g:
         p = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP)
         with Observer(g.domain) as obs:
-            wait_for(lambda: obs.mode.startswith("swingup") and any(c != 0.0 for c in obs.commands), 60, "swing-up")
+            # the graph may be past the swing-up by the time the observer has discovered it
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0.0 for c in obs.commands),
+                     60, "swing-up")
             p.signal(signal.SIGINT)
             rc = p.wait(timeout=20)
             wait_for(lambda: obs.commands[-1] == 0.0, 5, "a zero command")
         out = p.output()
     assert rc == 0, out
-    assert "supervisor:" in out and "mode swingup" in out
+    assert "supervisor:" in out and ("mode swingup" in out or "mode catch" in out or "mode balance" in out)

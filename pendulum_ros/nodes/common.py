@@ -114,6 +114,20 @@ class _SideExecutor:
             except (ExternalShutdownException, KeyboardInterrupt):
                 return
 
+    def drain(self, quiet: float = 0.2, limit: float = 3.0) -> None:
+        """Keep spinning until the nodes stop receiving (a recorder catching up with what the
+        graph already published) for ``quiet`` s, at most ``limit`` s."""
+        nodes = [n for n in self.executor.get_nodes() if hasattr(n, "received")]
+        end = time.monotonic() + limit
+        last, still = None, time.monotonic()
+        while time.monotonic() < end and self.thread.is_alive():
+            now_count = sum(n.received for n in nodes)
+            if now_count != last:
+                last, still = now_count, time.monotonic()
+            elif time.monotonic() - still >= quiet:
+                return
+            time.sleep(0.02)
+
     def stop(self) -> None:
         self._run = False
         self.thread.join(timeout=5.0)
@@ -173,6 +187,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             pass
         finally:
             if side_loop is not None:
+                side_loop.drain()
                 side_loop.stop()
         return 0
     finally:

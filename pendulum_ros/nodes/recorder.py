@@ -25,7 +25,7 @@ from .. import topics
 from ..bag import new_writer
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .common import PUBLISH_DEPTH, STATE_QOS, descriptor, run_nodes
+from .common import PUBLISH_DEPTH, STATE_QOS, Health, descriptor, run_nodes
 
 #: deep reader queue: bursts are absorbed, not dropped
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -102,6 +102,8 @@ class RecorderNode(Node):
             self.per_topic[topic] = 0
             self.create_subscription(_msg_class(msgtype), topic,
                                      lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)
+        self.health = Health(self, None, lambda: {"received": self.received, "lost": self.lost, "bag": str(self.path)},
+                             lambda: (1, f"{self.lost} messages lost") if self.lost else (0, "recording"))
         self.get_logger().info(f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
                                f"rebuild the bag with: python -m pendulum_ros recover {path}")
 

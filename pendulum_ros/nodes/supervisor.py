@@ -137,6 +137,8 @@ class SupervisorNode(Node):
                 return SetParametersResult(successful=False, reason=f"reference must be a finite number, got {p.value!r}")
             if p.name == "controller_timeout" and not (isinstance(p.value, float) and p.value >= 0):
                 return SetParametersResult(successful=False, reason="controller_timeout must be >= 0")
+            if p.name == "driver_timeout" and not (isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0):
+                return SetParametersResult(successful=False, reason="driver_timeout must be a finite number > 0")
         for p in params:
             if p.name == "active_controller" and not self._setting_active:
                 self.core.select(p.value)
@@ -145,6 +147,8 @@ class SupervisorNode(Node):
                 self.reference = p.value
             elif p.name == "controller_timeout":
                 self.controller_timeout = p.value
+            elif p.name == "driver_timeout":
+                self.driver_timeout = p.value
         return SetParametersResult(successful=True)
 
     def _srv(self, action, text):
