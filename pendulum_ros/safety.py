@@ -150,8 +150,11 @@ class DriverSafety:
         return True, "homed: this position is now 0"
 
     # ------------------------------------------------------------------ per sample
-    def output(self) -> float:
-        """The u to hold over the next sample."""
+    def output(self, expired: bool = False) -> float:
+        """The u to hold over the next sample; ``expired``: the caller's clock says the last
+        command is too old (a driver that was itself frozen must not resume with it)."""
+        if expired:
+            self._age = max(self._age, self.watchdog_periods)
         if self._age >= self.watchdog_periods:
             if not self._starved:
                 self.counters.watchdog_trips += 1

@@ -195,12 +195,16 @@ def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, 
             wait_for(lambda: any(u != 0.0 for tm, u in list(bridge.history) if tm > t_reset), 10, "swing-up again")
             garbled = obs.diag_value("/driver", "backend_garbled")
             lost = obs.diag_value("/driver", "backend_lost")
+            trips = bridge.watchdog_trips
+            graph.signal(signal.SIGKILL)  # the software dies while driving: the bridge's own watchdog
+            wait_for(lambda: bridge.watchdog_trips > trips, 5, "the bridge's watchdog")
+            assert bridge.applied_u == 0.0
         graph.stop()
     assert moved_before_reset == [] and moved_before_rearm == []
     assert garbled is not None and int(garbled) >= 6 and lost is not None and int(lost) >= 3
     figure(f"serial unplug: driver reported it after {(t_seen - t_unplug) * 1e3:.0f} ms; after the replug "
            f"0 non-zero commands reached the bridge until reset and re-arm; {garbled} garbled and {lost} lost "
-           f"replies survived while balancing")
+           f"replies survived while balancing; graph SIGKILLed: the bridge's watchdog set u = 0")
 
 
 # ------------------------------------------------------------------ fuzzing
@@ -465,3 +469,38 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+# ------------------------------------------------------------------ driver
+@pytest.mark.timeout(300)
+def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, figure) -> None:
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary"]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=0.3", "-p", "stale_samples:=40")
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            drv = g.start("driver", "driver", *common)
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
+                     60, "running")
+            time.sleep(0.5)
+            t_stop = time.monotonic()
+            drv.signal(signal.SIGSTOP)
+            wait_for(lambda: obs.mode.startswith("fault"), 10, "fault on a silent driver")
+            t_fault = time.monotonic()
+            time.sleep(0.5)
+            drv.signal(signal.SIGCONT)
+            time.sleep(1.5)
+            assert obs.mode.startswith("fault"), obs.mode
+        drv.stop()
+        assert procs["recorder"].stop() == 0
+    bag = read_bag(bag_dir)
+    faults = [m for m in bag["/supervisor/mode"].fields["data"] if m.startswith("fault")]
+    assert faults and "driver silent" in faults[0], faults
+    last = float(faults[0].split("after the one at t=")[1].split()[0])
+    t, u = applied_u(bag)
+    resumed = t > last + 0.5 * DT
+    assert resumed.sum() > 100  # it did run again
+    assert np.all(u[resumed] == 0.0), u[resumed][:20]
+    figure(f"driver SIGSTOP: supervisor in fault {(t_fault - t_stop) * 1e3:.0f} ms after the freeze "
+           f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0")

@@ -95,6 +95,7 @@ class DriverNode(Node):
         self._status = ""
         self._last_reconnect = -math.inf
         self._published_at = time.monotonic()
+        self._cmd_wall = -math.inf
         self._ready = False
         self._meas = None
         self._guard(self._read_initial)
@@ -220,6 +221,7 @@ class DriverNode(Node):
     def _on_command(self, msg: Float64) -> None:
         if not self.safety.accept(msg.data):
             return
+        self._cmd_wall = time.monotonic()
         if not self.answered:
             self.health.stats.answered(time.monotonic() - self._published_at)
         if self.lockstep and self._ready and not self.answered and not self.finished and self.connected:
@@ -277,7 +279,10 @@ class DriverNode(Node):
         if not self.connected:
             self._try_reconnect()
             return
-        self._advance(self.safety.output())
+        # wall clock too (twice the watchdog, so a late tick alone does not trip it): after a freeze
+        # of this process the last command is stale, however few ticks ran since
+        expired = time.monotonic() - self._cmd_wall > 2 * self.safety.watchdog_periods * self.dt
+        self._advance(self.safety.output(expired))
 
     def stop_motor(self) -> None:
         """u = 0 at the rig (exit, end of run); best effort when the backend is gone."""

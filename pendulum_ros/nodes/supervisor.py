@@ -295,7 +295,8 @@ class SupervisorNode(Node):
         if self.pending is not None and now >= self.pending[4]:
             self._try_finish(force=True)
         if self.js_wall is not None and now - self.js_wall > self.driver_timeout:
-            self._health_fault(f"driver silent: no joint_states for {now - self.js_wall:.3f} s")
+            self._health_fault(f"driver silent: no joint_states for {now - self.js_wall:.3f} s "
+                               f"after the one at t={self.js_stamp * 1e-9:.4f} s")
 
     def _diag_values(self) -> dict:
         return {"mode": self.core.mode.value, "active_controller": self.core.active,
