@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-import itertools
+import fcntl
 import os
+import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-_domains = itertools.count((os.getpid() % 50) * 2 + 100)
+_LOCKS = Path(tempfile.gettempdir()) / "pendulum_ros_test_domains"
+_held: dict[int, int] = {}  # domain -> fd of its lock file
+_rng = random.Random()
 
 
 def ros_env(domain: int) -> dict[str, str]:
@@ -24,7 +28,27 @@ def ros_env(domain: int) -> dict[str, str]:
 
 
 def new_domain() -> int:
-    return next(_domains) % 230
+    """A ROS domain no other test session on this machine is using (a lock file per domain),
+    so two test runs at once (or a benchmark) never see each other's topics."""
+    _LOCKS.mkdir(exist_ok=True)
+    candidates = [d for d in range(1, 230) if d not in _held]
+    _rng.shuffle(candidates)
+    for d in candidates:
+        fd = os.open(_LOCKS / f"{d}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _held[d] = fd
+        return d
+    raise RuntimeError("no free ROS domain for a test graph")
+
+
+def release_domain(domain: int) -> None:
+    fd = _held.pop(domain, None)
+    if fd is not None:
+        os.close(fd)  # closing releases the lock
 
 
 class Proc:
@@ -85,6 +109,7 @@ class Graph:
     def __exit__(self, *exc) -> None:
         for p in self.procs:
             p.stop()
+        release_domain(self.domain)
 
 
 def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:

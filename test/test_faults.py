@@ -366,15 +366,12 @@ def test_bad_parameter_files_are_refused_before_anything_moves(tmp_path, executa
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tmp_path, sig, figure) -> None:
+    """The composed graph recording itself (lockstep), stopped by a signal while in FAULT."""
     bag_dir = tmp_path / "bag"
-    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
     with Graph(tmp_path) as g:
-        procs = start_nodes(g, common, bag_dir)
+        graph = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", f"record:={bag_dir}")
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
-            g.start("driver", "driver", *common)
-            wait_for(lambda: obs.mode.startswith("swingup"), 60, "swing-up")
-            time.sleep(1.0)
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "swing-up")
             trig = g.start("trigger", "trigger", "driver/estop")  # what an operator types
             assert trig.wait(timeout=60) == 0 and "ok: e-stop latched" in trig.output(), trig.output()
             wait_for(lambda: obs.mode.startswith("fault"), 30, "fault")
@@ -382,13 +379,13 @@ def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tm
             assert not ok and "re-arm" in text, text
             nobody = g.start("nobody", "trigger", "no_such_service", "--timeout", "1")
             assert nobody.wait(timeout=60) == 2 and "no service no_such_service" in nobody.output()
-            time.sleep(1.0)
             nodes = ["/driver", "/estimator", "/lqr_controller", "/dynamic_controller", "/supervisor", "/recorder"]
             wait_for(lambda: all(n in obs.diagnostics for n in nodes), 10, "a heartbeat from every node")
             levels = {n: obs.diagnostics[n].level[0] for n in nodes}  # type: ignore[attr-defined]
-            procs["recorder"].signal(getattr(signal, sig))
-            rc = procs["recorder"].wait(timeout=30)
-        out = procs["recorder"].output()
+            time.sleep(0.5)
+            graph.signal(getattr(signal, sig))
+            rc = graph.wait(timeout=30)
+        out = graph.output()
     assert rc == 0, out
     bag = read_bag(bag_dir)
     meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -50,7 +50,8 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_recorder_closes_a_valid_bag_on_a_signal(tmp_path, sig) -> None:
     bag_dir = tmp_path / "bag"
-    args = ["--ros-args", "-p", "system:=rotary", "-p", "lockstep:=true"]
+    # real time: a lockstep graph may outrun a recorder in another process (recorder.md)
+    args = ["--ros-args", "-p", "system:=rotary"]
     with Graph(tmp_path) as g:
         rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
         g.start("graph", "supervisor", *args)

@@ -224,6 +224,7 @@ class SupervisorNode(Node):
             self._try_finish(force=True)
         self.health.stats.tick(time.monotonic())
         self.est_stamp = stamp_ns(msg.header.stamp)
+        self.js_wall = time.monotonic()  # an estimate is a sample the driver published, too
         if self.t0 is None:
             self.t0 = t
             if self.autostart:
@@ -295,8 +296,9 @@ class SupervisorNode(Node):
         if self.pending is not None and now >= self.pending[4]:
             self._try_finish(force=True)
         if self.js_wall is not None and now - self.js_wall > self.driver_timeout:
-            self._health_fault(f"driver silent: no joint_states for {now - self.js_wall:.3f} s "
-                               f"after the one at t={self.js_stamp * 1e-9:.4f} s")
+            last = self.js_stamp if self.js_stamp is not None else self.est_stamp
+            self._health_fault(f"driver silent: no joint_states or state_estimate for {now - self.js_wall:.3f} s "
+                               f"after the one at t={(last or 0) * 1e-9:.4f} s")
 
     def _diag_values(self) -> dict:
         return {"mode": self.core.mode.value, "active_controller": self.core.active,
