@@ -20,6 +20,7 @@ EXECUTABLES: dict[str, str] = {
     "lqr_controller": "pendulum_ros.nodes.controllers:main_lqr",
     "dynamic_controller": "pendulum_ros.nodes.controllers:main_dynamic",
     "recorder": "pendulum_ros.nodes.recorder",
+    "bench": "pendulum_ros.nodes.bench",
 }
 
 

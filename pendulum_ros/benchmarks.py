@@ -1,0 +1,324 @@
+"""Loop-performance figures of ``python -m pendulum_ros bench`` (pure: no rclpy).
+
+:class:`LoopTimer` measures, per sample of a periodic loop, the time from the
+moment sample k is published to the moment the answer to it comes back
+(sensor-to-command latency), whether that answer arrived before the next
+period started (on time), and the period-to-period jitter of the loop's own
+timer. It knows nothing about ROS: the node calls ``tick()``, ``published()``
+and ``replied()`` with ``time.perf_counter()`` readings. Storage is
+preallocated, so the hot path only writes floats into lists.
+
+Answers carry no sample number (``command`` is a bare Float64), so the n-th
+answer is paired with the n-th sample. To make that exact, the timer runs in
+phases: ``warmup`` (until the loop answers, then ``warmup`` seconds more),
+``drain`` (the loop's ticks are skipped until nothing has come back for
+``quiet`` seconds: the pipeline is empty), ``measure`` (``window`` seconds),
+``done``. Reliable in-order delivery keeps the pairing from then on; a lost
+answer would shift it by one sample and show up as ``missed`` > 0.
+
+The rest of the module is the report: CPU of processes from
+``/proc/<pid>/stat``, the machine, medians over runs, targets, the table.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+from dataclasses import dataclass
+from typing import Callable, Iterable, Mapping, Sequence
+
+WARMUP, DRAIN, MEASURE, DONE = "warmup", "drain", "measure", "done"
+
+
+class LoopTimer:
+    """Per-sample latency and timing of one periodic loop (see the module docstring).
+
+    Parameters
+    ----------
+    period : the loop's sample period [s]
+    window : length of the measurement [s]
+    warmup : time the loop runs after its first answer before the measurement [s]
+    quiet : the drain ends when no answer came for this long [s]
+    max_wait : give up waiting for a first answer after this long [s] (``failed``)
+    on_phase : called with the new phase name when the phase changes
+    """
+
+    def __init__(self, period: float, window: float, warmup: float = 1.0, quiet: float = 0.02,
+                 max_wait: float = 120.0, on_phase: Callable[[str], None] | None = None) -> None:
+        self.period = period
+        self.window = window
+        self.warmup = warmup
+        self.quiet = quiet
+        self.max_wait = max_wait
+        self.on_phase = on_phase
+        n = int(math.ceil(window / period * 1.2)) + 100
+        self.capacity = n
+        self.t_pub = [0.0] * n
+        self.latency = [0.0] * n
+        self.t_tick = [0.0] * n
+        self.n_pub = 0
+        self.n_reply = 0
+        self.n_tick = 0
+        self.late = 0
+        self.extra = 0  # answers without a published sample (should stay 0)
+        self.phase = WARMUP
+        self.failed = False
+        self._t0: float | None = None
+        self._first_reply: float | None = None
+        self._last_reply = -math.inf
+        self._phase_t = 0.0
+        self.t_start = math.nan
+        self.t_end = math.nan
+
+    def _enter(self, phase: str, now: float) -> None:
+        self.phase = phase
+        self._phase_t = now
+        if phase == MEASURE:
+            self.t_start = now
+        elif phase == DONE:
+            self.t_end = now
+        if self.on_phase is not None:
+            self.on_phase(phase)
+
+    def tick(self, now: float) -> bool:
+        """At the start of a period: True if the loop should run it (False while draining / done)."""
+        ph = self.phase
+        if ph == MEASURE:
+            if now - self.t_start >= self.window:
+                self._enter(DONE, now)
+                return False
+            i = self.n_tick
+            if i < self.capacity:
+                self.t_tick[i] = now
+                self.n_tick = i + 1
+            return True
+        if ph == WARMUP:
+            if self._t0 is None:
+                self._t0 = now
+            if self._first_reply is not None and now - self._first_reply >= self.warmup:
+                self._enter(DRAIN, now)
+                return False
+            if self._first_reply is None and now - self._t0 > self.max_wait:
+                self.failed = True
+                self._enter(DONE, now)
+                return False
+            return True
+        if ph == DRAIN:
+            if now - self._last_reply >= self.quiet and now - self._phase_t >= self.quiet:
+                self._enter(MEASURE, now)
+                return self.tick(now)
+            return False
+        return False
+
+    def published(self, now: float) -> None:
+        """Sample k left the loop's source (call before publishing it)."""
+        if self.phase == MEASURE:
+            i = self.n_pub
+            if i < self.capacity:
+                self.t_pub[i] = now
+                self.n_pub = i + 1
+
+    def replied(self, now: float) -> None:
+        """The answer to the oldest unanswered sample arrived."""
+        ph = self.phase
+        if ph == MEASURE:
+            i = self.n_reply
+            if i < self.n_pub:
+                self.latency[i] = now - self.t_pub[i]
+                if self.n_pub > i + 1:
+                    self.late += 1  # the next period had started: it ran with the previous answer
+                self.n_reply = i + 1
+            else:
+                self.extra += 1
+        elif ph != DONE:
+            self._last_reply = now
+            if self._first_reply is None:
+                self._first_reply = now
+
+    @property
+    def done(self) -> bool:
+        return self.phase == DONE
+
+    def summary(self) -> dict[str, float]:
+        """Latency percentiles [ms], on-time fraction [%], late/missed answers, timer overruns."""
+        lat = sorted(self.latency[: self.n_reply])
+        n = self.n_pub
+        intervals = [b - a for a, b in zip(self.t_tick[: self.n_tick - 1], self.t_tick[1 : self.n_tick])]
+        overruns = sum(1 for d in intervals if d > 1.5 * self.period)
+        jitter = sorted(abs(d - self.period) for d in intervals)
+        on_time = self.n_reply - self.late
+        return {
+            "samples": float(n),
+            "latency_p50_ms": percentile(lat, 50) * 1e3,
+            "latency_p99_ms": percentile(lat, 99) * 1e3,
+            "latency_max_ms": (lat[-1] if lat else math.nan) * 1e3,
+            "on_time_pct": 100.0 * on_time / n if n else math.nan,
+            "late": float(self.late),
+            "missed": float(n - self.n_reply),
+            "timer_overruns": float(overruns),
+            "tick_jitter_p99_ms": percentile(jitter, 99) * 1e3,
+            "window_s": self.t_end - self.t_start,
+            "failed": float(self.failed),
+        }
+
+
+def percentile(sorted_values: Sequence[float], q: float) -> float:
+    """Nearest-rank percentile of already sorted values (NaN if empty)."""
+    if not sorted_values:
+        return math.nan
+    k = max(0, min(len(sorted_values) - 1, int(math.ceil(q / 100.0 * len(sorted_values))) - 1))
+    return float(sorted_values[k])
+
+
+def median(values: Iterable[float]) -> float:
+    v = sorted(x for x in values if x is not None and math.isfinite(x))
+    if not v:
+        return math.nan
+    m = len(v) // 2
+    return v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m])
+
+
+# ---------------------------------------------------------------------------- processes and machine
+
+CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a running process (all its threads) from /proc/<pid>/stat [s]."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+        text = fh.read()
+    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "; fields[0] is the state
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def machine() -> dict[str, object]:
+    """CPU model, cores, memory, kernel, Python and load of this machine."""
+    model = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem_kb = 0
+    try:
+        with open("/proc/meminfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("MemTotal:"):
+                    mem_kb = int(line.split()[1])
+    except OSError:
+        pass
+    return {
+        "cpu": model or platform.processor(),
+        "nproc": os.cpu_count(),
+        "memory_gib": round(mem_kb / 1024 / 1024, 1),
+        "kernel": platform.release(),
+        "python": platform.python_version(),
+        "loadavg": list(os.getloadavg()),
+    }
+
+
+# ---------------------------------------------------------------------------- figures, targets, table
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One line of the table: JSON key, label, unit, and the target (op, value) if there is one."""
+
+    key: str
+    label: str
+    unit: str
+    target: tuple[str, float] | None = None
+
+    def meets(self, value: float) -> bool | None:
+        if self.target is None or not math.isfinite(value):
+            return None
+        op, ref = self.target
+        return value <= ref if op == "<=" else value >= ref if op == ">=" else value == ref
+
+
+def _latency_figures(prefix: str, label: str, targets: Mapping[str, tuple[str, float]]) -> list[Figure]:
+    rows = [
+        ("latency_p50_ms", "latency p50", "ms"), ("latency_p99_ms", "latency p99", "ms"),
+        ("latency_max_ms", "latency max", "ms"), ("on_time_pct", "periods on time", "%"),
+        ("late", "late answers", "samples"), ("missed", "missed answers", "samples"),
+        ("timer_overruns", "timer overruns (>1.5 T)", "ticks"), ("cpu_pct", "CPU", "% core"),
+    ]
+    return [Figure(f"{prefix}.{k}", f"{label}: {name}", unit, targets.get(k)) for k, name, unit in rows]
+
+
+def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
+    """Every figure the harness produces, in table order, with the targets of issue 7."""
+    out: list[Figure] = []
+    for rig in rigs:
+        if rig == "linear":
+            rt = {"latency_p50_ms": ("<=", 0.3), "latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.5),
+                  "cpu_pct": ("<=", 50.0)}
+            ratio, lockstep_rtf = ("<=", 3.0), (">=", 2.0)
+            core_rtf = None
+        else:
+            rt = {"latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 15.0)}
+            ratio, lockstep_rtf, core_rtf = None, (">=", 10.0), (">=", 200.0)
+        p = rig
+        out += _latency_figures(f"{p}.pingpong", f"{p} ping-pong floor (1 process)", {})
+        out += _latency_figures(f"{p}.pingpong2", f"{p} ping-pong floor (2 processes)", {})
+        out += _latency_figures(f"{p}.composed", f"{p} composed graph, real time", rt)
+        out.append(Figure(f"{p}.composed.p50_over_floor", f"{p} composed graph, real time: latency p50 / floor p50", "x", ratio))
+        out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", {})
+        out.append(Figure(f"{p}.multiproc.p50_over_floor", f"{p} graph in 5 processes, real time: latency p50 / 2-process floor p50", "x"))
+        out += [
+            Figure(f"{p}.lockstep.wall_s", f"{p} lockstep composed graph: wall time of the experiment", "s"),
+            Figure(f"{p}.lockstep.rtf", f"{p} lockstep composed graph: real-time factor", "x", lockstep_rtf),
+            Figure(f"{p}.lockstep.us_per_sample", f"{p} lockstep composed graph: wall per sample", "us"),
+            Figure(f"{p}.lockstep.timeouts", f"{p} lockstep composed graph: lockstep timeouts", "", ("==", 0.0)),
+            Figure(f"{p}.lockstep.cpu_pct", f"{p} lockstep composed graph: CPU", "% core"),
+            Figure(f"{p}.lockstep.process_wall_s", f"{p} lockstep composed graph: process wall incl. start-up", "s"),
+            Figure(f"{p}.core.wall_s", f"{p} pure-core simulate: wall time of the experiment", "s"),
+            Figure(f"{p}.core.rtf", f"{p} pure-core simulate: real-time factor", "x", core_rtf),
+            Figure(f"{p}.core.us_per_sample", f"{p} pure-core simulate: wall per sample", "us"),
+            Figure(f"{p}.lockstep.core_over_graph", f"{p} lockstep: graph wall / core wall", "x"),
+        ]
+    if recorder:
+        out += [
+            Figure("recorder.lost", "recorder (own process) at 1 kHz, all topics: messages lost (sequence gaps)", "msgs", ("==", 0.0)),
+            Figure("recorder.missing_joint_states", "recorder (own process) at 1 kHz: joint_states published - recorded", "msgs", ("==", 0.0)),
+            Figure("recorder.messages_per_s", "recorder (own process) at 1 kHz: messages written per second", "msg/s"),
+            Figure("recorder.cpu_pct", "recorder (own process) at 1 kHz: recorder CPU", "% core", ("<=", 10.0)),
+            Figure("recorder.graph_cpu_pct", "recorder (own process) at 1 kHz: graph process CPU", "% core"),
+        ]
+    return out
+
+
+def _fmt(v: float) -> str:
+    if not math.isfinite(v):
+        return "nan"
+    a = abs(v)
+    if a == 0 or a >= 1000:
+        return f"{v:.0f}"
+    if a >= 100:
+        return f"{v:.1f}"
+    if a >= 1:
+        return f"{v:.2f}"
+    return f"{v:.3f}"
+
+
+def table(figs: Sequence[Figure], runs: Sequence[Mapping[str, float]], load: Mapping[str, float]) -> str:
+    """Median over runs, min..max, target and verdict, the median 1-min load during the figure."""
+    med = {f.key: median(r.get(f.key, math.nan) for r in runs) for f in figs}
+    label_w = max(len(f.label) for f in figs)
+    head = f"{'figure':<{label_w}}  {'unit':<7} {'median':>9} {'min..max':>17}  {'target':>9}  {'ok':<4} load1"
+    lines = [head, "-" * len(head)]
+    for f in figs:
+        vals = [r.get(f.key, math.nan) for r in runs]
+        finite = [v for v in vals if math.isfinite(v)]
+        rng = f"{_fmt(min(finite))}..{_fmt(max(finite))}" if len(finite) > 1 else ""
+        tgt = f"{f.target[0]} {_fmt(f.target[1])}" if f.target else ""
+        ok = f.meets(med[f.key])
+        verdict = "" if ok is None else "yes" if ok else "MISS"
+        group = f.key.rsplit(".", 1)[0]
+        ld = load.get(group, math.nan)
+        lines.append(f"{f.label:<{label_w}}  {f.unit:<7} {_fmt(med[f.key]):>9} {rng:>17}  {tgt:>9}  {verdict:<4} {_fmt(ld)}")
+    return "\n".join(lines)
