@@ -25,9 +25,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
-from .model import C_OUT, accelerations, design_linearization, wrap_upright
+from .model import C_OUT, acceleration_function, design_linearization, wrap_upright
 from .params import ModelCoefficients, RigParams
-from .sim import rk4_step
+from .sim import rk4_stepper
 
 Array = npt.NDArray[np.float64]
 
@@ -125,6 +125,9 @@ class ExtendedKalmanFilter:
         self.x = np.zeros(4)
         self.P = np.diag([1.0, 1e-4, 1.0, 1e-4])
         self._eye = np.eye(4)
+        self._acc = acceleration_function(self.c)
+        self._rk4 = rk4_stepper(self.c)
+        self._K = self.c.K
 
     def reset(self, x: npt.ArrayLike, P: npt.ArrayLike | None = None) -> None:
         self.x = np.array(x, dtype=float)
@@ -134,21 +137,28 @@ class ExtendedKalmanFilter:
     def _jacobian(self, x: list[float], u: float) -> Array:
         pd, _p, phid, phi = x
         h = 1e-6
+        h2 = 2 * h
+        acc, Ku = self._acc, self._K * u
         J = np.zeros((4, 4))
         J[1, 0] = 1.0
         J[3, 2] = 1.0
-        for col, (dpd, dphid, dphi) in ((0, (h, 0, 0)), (2, (0, h, 0)), (3, (0, 0, h))):
-            a1, b1 = accelerations(pd + dpd, phid + dphid, phi + dphi, u, self.c)
-            a0, b0 = accelerations(pd - dpd, phid - dphid, phi - dphi, u, self.c)
-            J[0, col] = (a1 - a0) / (2 * h)
-            J[2, col] = (b1 - b0) / (2 * h)
+        # central differences in p', phi', phi (x +- 0 is x exactly: one column at a time)
+        a1, b1 = acc(pd + h, phid, phi, Ku)
+        a0, b0 = acc(pd - h, phid, phi, Ku)
+        J[0, 0], J[2, 0] = (a1 - a0) / h2, (b1 - b0) / h2
+        a1, b1 = acc(pd, phid + h, phi, Ku)
+        a0, b0 = acc(pd, phid - h, phi, Ku)
+        J[0, 2], J[2, 2] = (a1 - a0) / h2, (b1 - b0) / h2
+        a1, b1 = acc(pd, phid, phi + h, Ku)
+        a0, b0 = acc(pd, phid, phi - h, Ku)
+        J[0, 3], J[2, 3] = (a1 - a0) / h2, (b1 - b0) / h2
         return J
 
     def update(self, u_prev: float, y: tuple[float, float]) -> Array:
         """Predict over the last sample (input u_prev held), correct with y = [phi, p] taken now."""
         xl = [float(v) for v in self.x]
         F = self._eye + self.dt * self._jacobian(xl, u_prev)
-        x = np.array(rk4_step(xl, u_prev, self.c, self.dt))
+        x = np.array(self._rk4(xl, u_prev, self.dt, 1))
         P = F @ self.P @ F.T + self.Qd
         C = self.C
         S = C @ P @ C.T + self.Rd

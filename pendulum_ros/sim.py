@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .model import accelerations
+from .model import acceleration_function, accelerations
 from .params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
@@ -49,6 +49,39 @@ def rk4_step(x: list[float], u: float, c: ModelCoefficients, h: float) -> list[f
         phid + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4),
         phi + h / 6.0 * (phid + 2 * phid2 + 2 * phid3 + phid4),
     ]
+
+
+def rk4_stepper(c: ModelCoefficients):
+    """``step(x, u, h, n) -> x``: ``n`` :func:`rk4_step` calls with the coefficients bound.
+
+    The same arithmetic in the same order (results identical bit for bit), without
+    the per-call attribute lookups: the simulator's and the EKF's fast path.
+    """
+    acc = acceleration_function(c)
+    K = c.K
+
+    def step(x: list[float], u: float, h: float, n: int = 1) -> list[float]:
+        pd, p, phid, phi = x
+        Ku = K * u
+        hh = 0.5 * h
+        h6 = h / 6.0
+        for _ in range(n):
+            a1, b1 = acc(pd, phid, phi, Ku)
+            pd2, phid2 = pd + hh * a1, phid + hh * b1
+            a2, b2 = acc(pd2, phid2, phi + hh * phid, Ku)
+            pd3, phid3 = pd + hh * a2, phid + hh * b2
+            a3, b3 = acc(pd3, phid3, phi + hh * phid2, Ku)
+            pd4, phid4 = pd + h * a3, phid + h * b3
+            a4, b4 = acc(pd4, phid4, phi + h * phid3, Ku)
+            pd, p, phid, phi = (
+                pd + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
+                p + h6 * (pd + 2 * pd2 + 2 * pd3 + pd4),
+                phid + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
+                phi + h6 * (phid + 2 * phid2 + 2 * phid3 + phid4),
+            )
+        return [pd, p, phid, phi]
+
+    return step
 
 
 @dataclass
@@ -97,6 +130,8 @@ class RigSimulator:
         self.t = 0.0
         self.steps = 0
         self.last_u = 0.0
+        self._rk4 = rk4_stepper(self.coefficients)
+        self._h = self.dt / self.substeps
 
     @property
     def state(self) -> Array:
@@ -127,11 +162,7 @@ class RigSimulator:
         """Hold the (saturated) input for one sample period; return the new measurement."""
         u = self.saturate(float(u))
         self.last_u = u
-        h = self.dt / self.substeps
-        x = self._x
-        for _ in range(self.substeps):
-            x = rk4_step(x, u, self.coefficients, h)
-        self._x = x
+        self._x = self._rk4(self._x, u, self._h, self.substeps)
         self.steps += 1
         self.t = self.steps * self.dt
         return self.measure()
