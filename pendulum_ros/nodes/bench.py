@@ -207,6 +207,16 @@ def _worker(kind: str, args: list[str]) -> int:
 # ---------------------------------------------------------------------------- process management
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGKILL when the harness dies, however it dies (Linux prctl)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 class _Proc:
     """A started process in its own session; output lines collected by a thread."""
 
@@ -217,7 +227,8 @@ class _Proc:
         self._log = open(self.log_path, "w")
         self.t_start = time.monotonic()
         self.p = subprocess.Popen([sys.executable, "-m", "pendulum_ros", *args], env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
+                                  stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
+                                  preexec_fn=_die_with_parent)
         self.thread = threading.Thread(target=self._read, daemon=True)
         self.thread.start()
 
@@ -494,6 +505,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: --rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})", file=sys.stderr)
         return 2
     recorder = not args.no_recorder
+
+    def on_term(_sig, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)  # stop the groups (SIGINT, then SIGKILL) on the way out
     tmp = None
     if args.logs:
         log_dir = Path(args.logs)
@@ -519,6 +535,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     finally:
         if tmp is not None:
             tmp.cleanup()
