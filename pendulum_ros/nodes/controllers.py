@@ -22,7 +22,7 @@ from ..dynamic import DynamicController
 from ..lqr import LqController
 from ..supervisor_logic import Mode
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, descriptor, run_nodes
-from .conversions import BadMessage, estimate_from, float64, float_from, joint_state
+from .conversions import BadMessage, JointStateOut, estimate_from, float_from
 from .rig_parameters import declare_rig
 
 MODES = {m.value: m for m in Mode}
@@ -41,6 +41,8 @@ class ControllerNode(Node):
         # mode and reference first: when they and an estimate are ready together, they are taken first
         self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS)
         self.create_subscription(Float64, topics.REFERENCE, self._on_reference, SAMPLE_QOS)
+        self.out = JointStateOut(self.joint, 0, 0, 1)  # reused per sample (see JointStateOut)
+        self.out_plain = Float64()
         self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
         self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
@@ -58,15 +60,19 @@ class ControllerNode(Node):
 
     def _on_estimate(self, msg: JointState) -> None:
         try:
-            t, x, u_prev = estimate_from(msg)
+            _t, x, u_prev = estimate_from(msg)
         except BadMessage as exc:
             self.bad += 1
             if self.bad == 1 or self.bad % 1000 == 0:
                 self.get_logger().warning(f"ignored state_estimate ({self.bad} so far): {exc}")
             return
-        u = self.runner.step(x, u_prev, self.mode, self.reference)
-        self.pub_stamped.publish(joint_state(t, self.joint, (), (), (u,)))
-        self.pub.publish(float64(u))
+        u = float(self.runner.step(x, u_prev, self.mode, self.reference))
+        out = self.out
+        out.copy_stamp(msg.header.stamp)  # stamped with the estimate it answers
+        out.effort[0] = u
+        self.pub_stamped.publish(out.msg)
+        self.out_plain.data = u
+        self.pub.publish(self.out_plain)
 
 
 class LqrControllerNode(ControllerNode):

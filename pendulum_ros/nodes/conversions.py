@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
@@ -30,12 +31,41 @@ def stamp_ns(stamp: Time) -> int:
 def joint_state(t: float, names: Sequence[str], position: Sequence[float], velocity: Sequence[float] = (),
                 effort: Sequence[float] = ()) -> JointState:
     msg = JointState()
-    msg.header.stamp = to_time(t)
+    ns = int(round(t * 1e9))
+    stamp = msg.header.stamp  # filled in place: no second Time() per message
+    stamp.sec = ns // 1_000_000_000
+    stamp.nanosec = ns % 1_000_000_000
     msg.name = list(names)
-    msg.position = [float(v) for v in position]
-    msg.velocity = [float(v) for v in velocity]
-    msg.effort = [float(v) for v in effort]
+    msg.position = array("d", position)
+    msg.velocity = array("d", velocity)
+    msg.effort = array("d", effort)
     return msg
+
+
+class JointStateOut:
+    """One outgoing JointState of fixed layout, refilled in place for every sample.
+
+    ``publish`` serializes the message before it returns (rclpy), so a node that
+    publishes each sample at once can reuse one message instead of building one
+    (Header, Time, three arrays) per sample. ``position``, ``velocity`` and
+    ``effort`` are the message's own arrays: assign their items.
+    """
+
+    def __init__(self, names: Sequence[str], n_position: int, n_velocity: int = 0, n_effort: int = 0) -> None:
+        self.msg = JointState()
+        self.msg.name = list(names)
+        self.msg.position = array("d", [0.0] * n_position)
+        self.msg.velocity = array("d", [0.0] * n_velocity)
+        self.msg.effort = array("d", [0.0] * n_effort)
+        self.stamp = self.msg.header.stamp
+        self.position = self.msg.position
+        self.velocity = self.msg.velocity
+        self.effort = self.msg.effort
+
+    def copy_stamp(self, stamp: Time) -> None:
+        """The stamp of the sample this message answers, exactly (no float round trip)."""
+        self.stamp.sec = stamp.sec
+        self.stamp.nanosec = stamp.nanosec
 
 
 def measurement_from(msg: JointState) -> tuple[float, float, float, float]:

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from .. import topics
 from ..estimators import StateEstimator
 from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_nodes
-from .conversions import BadMessage, joint_state, measurement_from
+from .conversions import BadMessage, JointStateOut, measurement_from
 from .rig_parameters import declare_rig
 
 KINDS = ("yaml", "kalman", "place", "ekf")
@@ -34,19 +34,26 @@ class EstimatorNode(Node):
         self.core = StateEstimator(self.rig, kind=None if kind == "yaml" else kind)
         self.names = list(self.rig.joints)
         self.bad = 0
+        self.out = JointStateOut(self.names, 2, 2, 2)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
 
     def _on_joint_states(self, msg: JointState) -> None:
         try:
-            t, p, phi, u = measurement_from(msg)
+            _t, p, phi, u = measurement_from(msg)
         except BadMessage as exc:
             self.bad += 1
             if self.bad == 1 or self.bad % 1000 == 0:
                 self.get_logger().warning(f"ignored joint_states ({self.bad} so far): {exc}")
             return
         x = self.core.update(phi, p, u)
-        self.pub.publish(joint_state(t, self.names, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
+        out = self.out
+        out.copy_stamp(msg.header.stamp)  # the estimate carries the sample's own stamp
+        pos, vel = out.position, out.velocity
+        pos[0], pos[1] = x[1], x[3]
+        vel[0], vel[1] = x[0], x[2]
+        out.effort[0] = u
+        self.pub.publish(out.msg)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
