@@ -20,7 +20,9 @@ Per rig, each measured in its own processes, one after the other:
 and once, at 1 kHz (linear rig): a recorder process on every topic beside the
 composed real-time graph: messages lost, recorder CPU.
 
-Every process gets a hard deadline (SIGINT, then SIGKILL after a grace period).
+Every process gets a hard deadline (SIGINT, then SIGKILL after a grace period)
+and runs under the namespace ``/bench_<pid>`` (isolated even if another graph
+shares the ROS domain).
 CPU comes from ``/proc/<pid>/stat`` between the window markers the measuring
 process prints. The ``--worker`` entry points are what the harness starts.
 """
@@ -283,7 +285,8 @@ class _Group:
         self.procs: list[_Proc] = []
 
     def start(self, name: str, *args: str) -> _Proc:
-        p = _Proc(name, list(args), self.bench.env, self.bench.log_dir)
+        # a namespace of our own: another graph that happens to share the ROS domain cannot talk to ours
+        p = _Proc(name, [*args, "-r", f"__ns:={self.bench.namespace}"], self.bench.env, self.bench.log_dir)
         self.procs.append(p)
         return p
 
@@ -350,6 +353,7 @@ class _Bench:
         pkg_root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self.env = env
+        self.namespace = f"/bench_{os.getpid()}"
         self.deadline = args.startup_timeout + args.duration + args.warmup + 30.0
 
     def _rt(self, rig: str) -> list[str]:
@@ -451,7 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=float, default=2.0, help="answered real-time samples before each window [s]")
     p.add_argument("--runs", type=int, default=1, help="repeat everything this many times; the table shows medians")
     p.add_argument("--rigs", default="linear,rotary", help="comma-separated rigs")
-    p.add_argument("--no-recorder", action="store_true", help="skip the recorder figure")
+    p.add_argument("--only", default=",".join(GROUPS),
+                   help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})")
     p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
     p.add_argument("--quick", action="store_true", help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run")
     p.add_argument("--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)")
@@ -460,15 +465,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_once(b: _Bench, rigs: list[str], recorder: bool, log) -> tuple[dict[str, float], dict[str, float]]:
+GROUPS = ("pingpong", "pingpong2", "composed", "multiproc", "lockstep", "core", "recorder")
+
+
+def run_once(b: _Bench, rigs: list[str], only: set[str], log) -> tuple[dict[str, float], dict[str, float]]:
     figs: dict[str, float] = {}
     load: dict[str, float] = {}
+    nan = {"latency_p50_ms": math.nan, "wall_s": math.nan}
 
     def put(group: str, res: dict[str, float]) -> None:
         for k, v in res.items():
             figs[f"{group}.{k}"] = float(v)
 
     def measure(group: str, fn, *a) -> dict[str, float]:
+        if group.rsplit(".", 1)[-1] not in only:
+            return nan
         load[group] = os.getloadavg()[0]
         log(f"  {group} ...")
         res = fn(*a)
@@ -479,15 +490,24 @@ def run_once(b: _Bench, rigs: list[str], recorder: bool, log) -> tuple[dict[str,
         floor = measure(f"{rig}.pingpong", b.pingpong, rig, False)
         floor2 = measure(f"{rig}.pingpong2", b.pingpong, rig, True)
         comp = measure(f"{rig}.composed", b.composed, rig)
-        figs[f"{rig}.composed.p50_over_floor"] = comp["latency_p50_ms"] / floor["latency_p50_ms"]
+        if "composed" in only:
+            figs[f"{rig}.composed.p50_over_floor"] = comp["latency_p50_ms"] / floor["latency_p50_ms"]
         multi = measure(f"{rig}.multiproc", b.multiproc, rig)
-        figs[f"{rig}.multiproc.p50_over_floor"] = multi["latency_p50_ms"] / floor2["latency_p50_ms"]
+        if "multiproc" in only:
+            figs[f"{rig}.multiproc.p50_over_floor"] = multi["latency_p50_ms"] / floor2["latency_p50_ms"]
         lock = measure(f"{rig}.lockstep", b.lockstep, rig)
         core = measure(f"{rig}.core", b.core, rig)
-        figs[f"{rig}.lockstep.core_over_graph"] = lock["wall_s"] / core["wall_s"]
-    if recorder:
-        measure("recorder", b.recorder)
+        if "lockstep" in only:
+            figs[f"{rig}.lockstep.core_over_graph"] = lock["wall_s"] / core["wall_s"]
+    measure("recorder", b.recorder)
     return figs, load
+
+
+def _group_of(key: str) -> str:
+    parts = key.split(".")
+    if parts[0] == "recorder":
+        return "recorder"
+    return "core" if parts[1] == "core" else parts[1]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -504,7 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bad or not rigs or args.runs < 1 or args.duration <= 0 or args.lockstep_duration <= 0:
         print(f"error: --rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})", file=sys.stderr)
         return 2
-    recorder = not args.no_recorder
+    only = {g for g in args.only.split(",") if g}
+    if not only <= set(GROUPS):
+        print(f"error: --only: unknown measurement(s) {', '.join(sorted(only - set(GROUPS)))}", file=sys.stderr)
+        return 2
 
     def on_term(_sig, _frame):
         raise KeyboardInterrupt
@@ -529,7 +552,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for i in range(args.runs):
             log(f"run {i + 1}/{args.runs}")
-            figs, load = run_once(b, rigs, recorder, log)
+            figs, load = run_once(b, rigs, only, log)
             runs.append(figs)
             loads.append(load)
     except BenchError as exc:
@@ -541,7 +564,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-    fig_list = figures(rigs, recorder)
+    fig_list = [f for f in figures(rigs) if _group_of(f.key) in only]
     load_med = {g: median(ld.get(g, math.nan) for ld in loads) for g in {k for ld in loads for k in ld}}
     print(f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
           f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
