@@ -111,6 +111,11 @@ class LoopTimer:
             return False
         return False
 
+    def hold_warmup(self) -> None:
+        """Not ready yet (e.g. a subscriber has not matched): the warm-up starts again at the next answer."""
+        if self.phase == WARMUP:
+            self._first_reply = None
+
     def published(self, now: float) -> None:
         """Sample k left the loop's source (call before publishing it)."""
         if self.phase == MEASURE:
@@ -284,8 +289,9 @@ def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
     if recorder:
         out += [
             Figure("recorder.lost", "recorder (own process) at 1 kHz, all topics: messages lost (sequence gaps)", "msgs", ("==", 0.0)),
-            Figure("recorder.missing_joint_states", "recorder (own process) at 1 kHz: joint_states published - recorded", "msgs", ("==", 0.0)),
+            Figure("recorder.missing_joint_states", "recorder (own process) at 1 kHz: window's joint_states published - recorded", "msgs", ("==", 0.0)),
             Figure("recorder.messages_per_s", "recorder (own process) at 1 kHz: messages written per second", "msg/s"),
+            Figure("recorder.drain_after_graph_s", "recorder (own process) at 1 kHz: still writing after the graph ended", "s"),
             Figure("recorder.cpu_pct", "recorder (own process) at 1 kHz: recorder CPU", "% core", ("<=", 10.0)),
             Figure("recorder.graph_cpu_pct", "recorder (own process) at 1 kHz: graph process CPU", "% core"),
         ]

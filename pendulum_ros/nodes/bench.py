@@ -77,11 +77,21 @@ class BenchDriverNode(DriverNode):
         super().__init__(**kwargs)
         window = self.declare_parameter("bench_window", 30.0, descriptor("measurement window [s]", read_only=True)).value
         warmup = self.declare_parameter("bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)).value
-        self.timer = LoopTimer(self.dt, window, warmup=warmup, on_phase=_marker)
+        self.with_recorder = self.declare_parameter("bench_recorder", False, descriptor(
+            "a recorder must have matched the driver's publishers before the window", read_only=True)).value
+        self.timer = LoopTimer(self.dt, window, warmup=warmup, on_phase=self._phase)
         self._perf = time.perf_counter
+        self._k_first = self._k_last = -1
         self._lockstep_t0 = math.nan
         self._lockstep_t1 = math.nan
         self._cpu0 = time.process_time()
+
+    def _phase(self, phase: str) -> None:
+        if phase == MEASURE:
+            self._k_first = self.k + 1  # the window's first sample (real time: published after the next step)
+        elif phase == DONE:
+            self._k_last = self.k
+        _marker(phase)
 
     def _publish(self) -> None:
         self.timer.published(self._perf())
@@ -94,6 +104,9 @@ class BenchDriverNode(DriverNode):
     def _realtime_tick(self) -> None:
         if self.finished:
             return
+        if self.with_recorder and self.timer.phase == "warmup" and (
+                self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1):
+            self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):
             if self.timer.done:
                 self.finished = True
@@ -122,6 +135,8 @@ class BenchDriverNode(DriverNode):
         else:
             res = self.timer.summary()
             res["published_total"] = float(self.k)
+            res["window_first_ns"] = float(round(self._k_first * self.dt * 1e9))
+            res["window_last_ns"] = float(round(self._k_last * self.dt * 1e9))
         print(RESULT + json.dumps(res), flush=True)
         return super().report()
 
@@ -144,6 +159,9 @@ class PingNode(Node):
         self.finished = False
 
     def _tick(self) -> None:
+        if self.with_recorder and self.timer.phase == "warmup" and (
+                self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1):
+            self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):
             if self.timer.done:
                 self.finished = True
@@ -421,24 +439,41 @@ class _Bench:
         with _Group(self) as g:
             rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag}")
             g.wait_line(rec, "recording", self.args.startup_timeout)
-            graph = g.start("recorder_graph", "bench", "--worker", "composed", "--ros-args", *self._rt("linear"))
+            graph = g.start("recorder_graph", "bench", "--worker", "composed", "--ros-args", *self._rt("linear"),
+                            "-p", "bench_recorder:=true")
             res, cpu, window = g.run(graph, self.deadline)
             graph.p.wait(timeout=30)
-            time.sleep(0.5)
+            # a recorder that fell behind still works through its reader queues: let it finish
+            # (until it idles: < 2 % CPU over 0.5 s; at most 60 s), then stop it
+            end = time.monotonic() + 60.0
+            while time.monotonic() < end:
+                c0 = rec.cpu()
+                time.sleep(0.5)
+                if not rec.cpu() - c0 > 0.01:
+                    break
+            res["recorder_drain_s"] = 60.0 - (end - time.monotonic())
             rec.stop(grace=30.0)
         import yaml
+        from rosbags.rosbag2 import Reader
 
         meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         custom = meta.get("custom_data") or {}
         per_topic = json.loads(custom.get("pendulum_ros.per_topic", "{}"))
         received = float(custom.get("pendulum_ros.received", "nan"))
+        # joint_states of the window (the recorder stamps them with the sample's rig time): samples
+        # published before the recorder had matched a new publisher (DDS discovery) do not count
+        lo, hi = res["window_first_ns"], res["window_last_ns"]
+        with Reader(bag) as reader:
+            conns = [c for c in reader.connections if c.topic == f"{self.namespace}/joint_states"]
+            in_window = sum(1 for _c, t_ns, _raw in reader.messages(connections=conns) if lo <= t_ns <= hi)
         return {
             "lost": float(custom.get("pendulum_ros.lost", "nan")),
-            "missing_joint_states": res["published_total"] - per_topic.get("joint_states", math.nan),
+            "missing_joint_states": res["samples"] - in_window,
             "messages_per_s": per_topic_rate(per_topic, res),
             "cpu_pct": cpu.get("recorder", math.nan),
             "graph_cpu_pct": cpu.get("recorder_graph", math.nan),
             "received": received,
+            "drain_after_graph_s": res["recorder_drain_s"],
         }
 
 
@@ -570,6 +605,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
           f"lockstep {args.lockstep_duration:g} s; medians over runs; load1 = 1-min load average at the figure's start")
     print(table(fig_list, runs, load_med))
+    print("latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "
+          "its depth-10 reader queues) the n-th-command pairing shifts and the latency figures are not meaningful")
     print(f"total wall {time.monotonic() - t_all:.0f} s; load average at the end {os.getloadavg()}")
     if args.json:
         keys = sorted({k for r in runs for k in r})
