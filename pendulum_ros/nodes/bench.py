@@ -159,9 +159,6 @@ class PingNode(Node):
         self.finished = False
 
     def _tick(self) -> None:
-        if self.with_recorder and self.timer.phase == "warmup" and (
-                self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1):
-            self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):
             if self.timer.done:
                 self.finished = True
@@ -349,6 +346,8 @@ class _Group:
             primary.p.wait(timeout=max(1.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
             pass
+        if primary.p.returncode not in (0, None) or result.get("failed") or result.get("samples", 1) == 0:
+            raise BenchError(f"{primary.name}: failed (exit {primary.p.returncode})\n{primary.tail()}")
         return result, cpu, t1 - t0
 
     def __enter__(self) -> "_Group":
