@@ -22,6 +22,7 @@ EXECUTABLES: dict[str, str] = {
     "recorder": "pendulum_ros.nodes.recorder",
     "bridge_emulator": "pendulum_ros.bridge_emulator",
     "trigger": "pendulum_ros.nodes.trigger",
+    "bench": "pendulum_ros.nodes.bench",
 }
 
 

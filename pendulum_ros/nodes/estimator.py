@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from .. import topics
 from ..estimators import StateEstimator
 from .common import PUBLISH_QOS, SAMPLE_QOS, Health, descriptor, run_nodes
-from .conversions import BadMessage, joint_state, measurement_from
+from .conversions import BadMessage, JointStateOut, measurement_from
 from .rig_parameters import declare_rig
 
 KINDS = ("yaml", "kalman", "place", "ekf")
@@ -42,6 +42,7 @@ class EstimatorNode(Node):
         self.restarts = 0
         #: measurements beyond this are not a rig's (fuzz, a broken bridge): dropped like non-finite ones
         self.plausible = (10.0 * self.rig.travel_limit, 1e4)
+        self.out = JointStateOut(self.names, 2, 2, 2)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
         self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "restarts": self.restarts},
@@ -68,7 +69,13 @@ class EstimatorNode(Node):
             self.get_logger().error(f"estimate diverged at t={t:.3f}; estimator restarted ({self.restarts} so far)")
             self.core = StateEstimator(self.rig, kind=self.kind)
             x = self.core.update(phi, p, u)
-        self.pub.publish(joint_state(t, self.names, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
+        out = self.out
+        out.copy_stamp(msg.header.stamp)  # the estimate carries the sample's own stamp
+        pos, vel = out.position, out.velocity
+        pos[0], pos[1] = x[1], x[3]
+        vel[0], vel[1] = x[0], x[2]
+        out.effort[0] = u
+        self.pub.publish(out.msg)
         self.health.stats.done(time.monotonic())
 
 
