@@ -53,7 +53,7 @@ class DriverNode(Node):
         serial_timeout = dp("serial_timeout", 0.0, descriptor(
             "serial: wall seconds to wait for the bridge's reply; 0: one sample period + 2 ms", read_only=True, low=0.0, high=1.0)).value
         self.lockstep = dp("lockstep", False, descriptor("step the backend only when the graph answered", read_only=True)).value
-        self.lockstep_timeout = dp("lockstep_timeout", 1.0, descriptor("wall seconds to wait for an answer in lockstep", low=0.001, high=60.0)).value
+        self.lockstep_timeout = dp("lockstep_timeout", 10.0, descriptor("wall seconds to wait for an answer in lockstep (more than the supervisor's controller_timeout)", low=0.001, high=60.0)).value
         watchdog = dp("watchdog_periods", max(3, math.ceil(0.01 / dt - 1e-9)), descriptor(
             "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)", read_only=True)).value
         margin = dp("travel_margin", 0.1 * self.rig.travel_limit, descriptor(

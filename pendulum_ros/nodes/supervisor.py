@@ -78,7 +78,8 @@ class SupervisorNode(Node):
         dp("standalone", False, descriptor("run the supervisor alone (other nodes as separate processes)", read_only=True))
         dp("record", "", descriptor("record the run to this bag folder (composed graph only)", read_only=True))
         self.lockstep = dp("lockstep", False, descriptor("the driver runs in lockstep", read_only=True)).value
-        default_wait = 1.0 if self.lockstep else 0.8 * self.rig.sample_period
+        # lockstep: generous, so a machine that stalls a process for a while does not change the run
+        default_wait = 5.0 if self.lockstep else 0.8 * self.rig.sample_period
         self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
             "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
         self.stale = dp("stale_samples", STALE_SAMPLES, descriptor(
