@@ -112,6 +112,18 @@ class Graph:
         release_domain(self.domain)
 
 
+def start_nodes(g: Graph, common: list[str], bag_dir, *sup_params: str) -> dict:
+    """The graph as separate processes (driver started later by the caller), with a recorder."""
+    procs = {
+        "recorder": g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}"),
+        "estimator": g.start("estimator", "estimator", *common),
+        "lqr": g.start("lqr", "lqr_controller", *common),
+        "dynamic": g.start("dynamic", "dynamic_controller", *common),
+        "supervisor": g.start("supervisor", "supervisor", *common, "-p", "standalone:=true", *sup_params),
+    }
+    return procs
+
+
 def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

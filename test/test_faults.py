@@ -17,25 +17,13 @@ import numpy as np
 import pytest
 import yaml
 
-from graph_helpers import Graph, Observer, wait_for
+from graph_helpers import Graph, Observer, start_nodes, wait_for
 from pendulum_ros.bag import read_bag
 from pendulum_ros.params import load_system
 
 LOCKSTEP = ["-p", "lockstep:=true"]
 ROTARY = load_system("rotary")
 DT = ROTARY.sample_period
-
-
-def start_nodes(g: Graph, common: list[str], bag_dir, *sup_params: str) -> dict:
-    """The graph as separate processes (driver started later by the caller), with a recorder."""
-    procs = {
-        "recorder": g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}"),
-        "estimator": g.start("estimator", "estimator", *common),
-        "lqr": g.start("lqr", "lqr_controller", *common),
-        "dynamic": g.start("dynamic", "dynamic_controller", *common),
-        "supervisor": g.start("supervisor", "supervisor", *common, "-p", "standalone:=true", *sup_params),
-    }
-    return procs
 
 
 def last_before_gap(stamps: np.ndarray, after: float) -> float:

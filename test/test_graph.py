@@ -14,7 +14,7 @@ import signal
 import numpy as np
 import pytest
 
-from graph_helpers import Graph, Observer, wait_for
+from graph_helpers import Graph, Observer, start_nodes, wait_for
 from pendulum_ros.bag import read_bag
 from pendulum_ros.closed_loop import Experiment, run_experiment
 from pendulum_ros.params import load_system
@@ -127,11 +127,8 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
     bag_dir = tmp_path / "bag"
     common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
     with Graph(tmp_path) as g:
-        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
-        g.start("estimator", "estimator", *common)
-        lqr = g.start("lqr", "lqr_controller", *common)
-        g.start("dynamic", "dynamic_controller", *common)
-        sup = g.start("supervisor", "supervisor", *common, "-p", "standalone:=true", "-p", "controller_timeout:=0.5")
+        procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
+        rec, lqr, sup = procs["recorder"], procs["lqr"], procs["supervisor"]
         with Observer(g.domain) as obs:
             wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
             g.start("driver", "driver", *common)
