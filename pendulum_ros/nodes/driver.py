@@ -77,7 +77,7 @@ class DriverNode(Node):
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
         self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
-        self.create_subscription(Float64, topics.COMMAND, self._on_command, SAMPLE_QOS)
+        self.sub_cmd = self.create_subscription(Float64, topics.COMMAND, self._on_command, SAMPLE_QOS)
         self.create_service(Trigger, "driver/estop", self._srv_estop)
         self.create_service(Trigger, "driver/reset", self._srv_reset)
         self.create_service(Trigger, "driver/home", self._srv_home)
@@ -254,9 +254,11 @@ class DriverNode(Node):
     def _start_when_connected(self) -> None:
         if self._ready or not self.connected:
             return
-        # start once the graph can answer: an estimator and a supervisor are up
+        # start once the graph can answer: an estimator is up and a command publisher is matched to
+        # our subscription (not merely seen in the graph: a first command sent before the match
+        # completes is lost, and lockstep would then wait lockstep_timeout for it)
         if (self.pub_js.get_subscription_count() > 0 and self.count_publishers(topics.STATE_ESTIMATE) > 0
-                and self.count_publishers(topics.COMMAND) > 0):
+                and self.sub_cmd.get_publisher_count() > 0):
             self._ready = True
             self._publish()
 
