@@ -86,7 +86,7 @@ class SupervisorNode(Node):
             "a controller or the estimator this many samples behind counts as gone", read_only=True)).value
         if not isinstance(self.stale, int) or self.stale < 1:
             raise ValueError(f"parameter 'stale_samples': must be an integer >= 1, got {self.stale!r}")
-        self.driver_timeout = dp("driver_timeout", 5.0 if self.lockstep else 0.1, descriptor(
+        self.driver_timeout = dp("driver_timeout", 30.0 if self.lockstep else 0.1, descriptor(
             "fault when no joint_states came for this many wall seconds", low=0.001, high=600.0)).value
         if law not in LAWS:
             raise ValueError(f"parameter 'swingup_law': must be one of {', '.join(LAWS)}, got {law!r}")
