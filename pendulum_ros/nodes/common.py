@@ -31,6 +31,25 @@ STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 DIAGNOSTICS_PERIOD = 1.0
 
+_PROCESS_CLOCK = None
+
+
+def create_timer(node: Node, period: float, callback: Callable[[], None]):
+    """A timer of ``node`` on the one steady clock that every timer of this process shares.
+
+    The EventsExecutor runs one timer manager, with its own wake-up thread, per clock. With
+    each node on its own clock, a loaded machine delayed the driver's 1 kHz timer by up to
+    300 ms while the supervisor's 5 ms watchdog, on another clock, kept running (and so saw a
+    silent driver). On one clock, the timers of the process are due and run together.
+    Steady time also ignores jumps of the wall clock.
+    """
+    global _PROCESS_CLOCK
+    if _PROCESS_CLOCK is None:
+        from rclpy.clock import Clock, ClockType
+
+        _PROCESS_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
+    return node.create_timer(period, callback, clock=_PROCESS_CLOCK)
+
 
 class Health:
     """A node's liveness and loop figures on ``diagnostics`` (diagnostic_msgs/DiagnosticArray).
@@ -54,7 +73,7 @@ class Health:
         self.hardware_id = hardware_id
         self._msg_type = DiagnosticArray
         self.pub = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
-        node.create_timer(DIAGNOSTICS_PERIOD, self.publish)
+        self.timer = create_timer(node, DIAGNOSTICS_PERIOD, self.publish)
 
     def publish(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -91,6 +110,22 @@ def _main_executor():
         except ImportError:  # pragma: no cover - older rclpy
             pass
     return SingleThreadedExecutor()
+
+
+def _one_diagnostics_timer(nodes: Sequence[Node]) -> None:
+    """Composed graph: one 1 Hz timer publishes every node's diagnostics instead of one timer per
+    node (fewer timers for the executor to scan and wake up for; it warns from 8 on)."""
+    healths = [n.health for n in nodes if isinstance(getattr(n, "health", None), Health)]
+    if len(healths) < 2:
+        return
+    for h in healths:
+        h.node.destroy_timer(h.timer)
+
+    def publish_all() -> None:
+        for h in healths:
+            h.publish()
+
+    create_timer(healths[0].node, DIAGNOSTICS_PERIOD, publish_all)
 
 
 class _SideExecutor:
@@ -172,6 +207,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             return 2
         executor = _main_executor()
         side = [n for n in nodes if getattr(n, "needs_message_info", False)]
+        _one_diagnostics_timer([n for n in nodes if n not in side])
         for n in nodes:
             if n not in side:
                 executor.add_node(n)
@@ -185,7 +221,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         # the end of the run is checked by a 10 ms timer, not after every callback: the executor
         # stays in its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
         main_nodes = [n for n in nodes if n not in side]
-        watcher = main_nodes[0].create_timer(0.01, check) if main_nodes else None
+        watcher = create_timer(main_nodes[0], 0.01, check) if main_nodes else None
         try:
             while rclpy.ok() and not done.done():
                 executor.spin_until_future_complete(done, timeout_sec=0.05)
