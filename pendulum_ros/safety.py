@@ -118,11 +118,14 @@ class DriverSafety:
         self._age = 0
         return True
 
-    def estop(self, reason: str) -> None:
-        """Latch the e-stop (u = 0 until :meth:`reset`); the first reason is kept."""
+    def estop(self, reason: str, counted: bool = True) -> None:
+        """Latch the e-stop (u = 0 until :meth:`reset`); the first reason is kept.
+
+        ``counted=False`` for the planned stop at the end of a run, which is not an incident.
+        """
         if not self.estop_reason:
             self.estop_reason = reason
-            self.counters.estops += 1
+            self.counters.estops += 1 if counted else 0
 
     def reset(self) -> tuple[bool, str]:
         """Clear the e-stop if the rig is inside its travel range again."""

@@ -489,3 +489,45 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
     assert np.all(u[resumed] == 0.0), u[resumed][:20]
     figure(f"driver SIGSTOP: supervisor in fault {(t_fault - t_stop) * 1e3:.0f} ms after the freeze "
            f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0")
+
+
+@pytest.mark.timeout(120)
+def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) -> None:
+    # the watchdog counts silence in its own ticks (each worth at most 2 periods): a supervisor
+    # descheduled for 0.5 s, with the driver's samples queued behind it, does not fault; a driver
+    # that stays silent while the supervisor ticks on time faults after driver_timeout
+    import rclpy
+    from rclpy.context import Context
+    from sensor_msgs.msg import JointState
+
+    from graph_helpers import new_domain
+    from pendulum_ros.nodes import supervisor as sup_module
+
+    clock = {"t": 1000.0}
+    monkeypatch.setattr(sup_module.time, "monotonic", lambda: clock["t"])
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=new_domain(),
+               args=["x", "--ros-args", "-p", "system:=rotary", "-p", "driver_timeout:=0.1"])
+    try:
+        node = sup_module.SupervisorNode(context=ctx)
+        js = JointState(name=["arm", "pendulum"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0])
+
+        def tick(dt: float) -> None:
+            clock["t"] += dt
+            node._watchdog()
+
+        node._on_joint_states(js)
+        tick(0.005)
+        tick(0.5)  # the supervisor's process was not running for 0.5 s
+        assert node.core.mode.value != "fault", node.core.fault_reason
+        node._on_joint_states(js)  # the queued sample arrives
+        ticks = 0
+        while node.core.mode.value != "fault" and ticks < 100:
+            tick(sup_module.WATCH_PERIOD)
+            ticks += 1
+        assert node.core.mode.value == "fault" and "driver silent" in node.core.fault_reason
+        # 0.1 s of silence in 5 ms ticks: the 20th or 21st tick (rounding of the sums) is past it
+        assert 20 <= ticks <= 21, ticks
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -152,6 +152,26 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
     assert upright_error(bag)[t > first_balance + 3.0].max() < 0.05
 
 
+def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> None:
+    # the driver's duration is over: driver/status "finished" ends the supervisor's run with
+    # u = 0 and no fault (it used to wait forever, or fault 'driver silent' in real time)
+    bag_dir = tmp_path / "bag"
+    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
+    with Graph(tmp_path) as g:
+        procs = start_nodes(g, common, bag_dir)
+        with Observer(g.domain) as obs:
+            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            drv = g.start("driver", "driver", *common, "-p", "duration:=3.0")
+            assert drv.wait(timeout=120) == 0, drv.output()
+            assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()
+        assert procs["recorder"].stop() == 0, procs["recorder"].output()
+    bag = read_bag(bag_dir)
+    texts = bag["/supervisor/mode"].fields["data"]
+    assert "balance" in modes_of(bag) and not any(m.startswith("fault") for m in texts), texts
+    assert bag["/driver/status"].fields["data"][-1] == "finished"
+    assert bag["/command"].fields["data"][-1] == 0.0
+
+
 def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
     with Graph(tmp_path) as g:
         procs = {ns: g.start(ns, *composed(system, 5.0, tmp_path / ns), "-r", f"__ns:=/{ns}")
@@ -173,7 +193,10 @@ def test_real_time_graph_swings_up(tmp_path) -> None:
                     "-p", f"record:={bag_dir}", "-p", "controller_timeout:=0.004")
         assert p.wait(timeout=120) == 0, p.output()
     bag = read_bag(bag_dir)
-    assert "balance" in modes_of(bag)
+    texts = bag["/supervisor/mode"].fields["data"]
+    # no fault: neither along the way (a loaded machine descheduling the process is not a silent
+    # driver) nor at the end (the driver finishing its duration ends the run)
+    assert "balance" in modes_of(bag) and not any(m.startswith("fault") for m in texts), texts
     assert np.all(np.abs(bag["/command"].fields["data"]) <= 1.0)
 
 

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 from .. import topics
 from ..backends import BACKENDS, BackendError, make_backend
 from ..safety import DriverSafety
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
 from .conversions import joint_state, to_time
 from .rig_parameters import declare_rig
 
@@ -101,10 +101,10 @@ class DriverNode(Node):
         self._guard(self._read_initial)
         self._update_status()
         if self.lockstep:
-            self.create_timer(min(0.05, self.lockstep_timeout / 4), self._lockstep_watchdog)
-            self.create_timer(0.05, self._start_when_connected)
+            create_timer(self, min(0.05, self.lockstep_timeout / 4), self._lockstep_watchdog)
+            create_timer(self, 0.05, self._start_when_connected)
         else:
-            self.create_timer(dt, self._realtime_tick)
+            create_timer(self, dt, self._realtime_tick)
         self.get_logger().info(
             f"{self.rig.system} rig, backend {self.backend_name}, {'lockstep' if self.lockstep else 'real time'}, "
             f"sample period {dt * 1e3:g} ms, watchdog {watchdog} samples, soft travel limit +-{self.safety.soft_limit:g}"
@@ -237,6 +237,10 @@ class DriverNode(Node):
             if self.duration and self.t > self.duration + 1e-9:
                 self.finished = True
                 self.stop_motor()
+                # the end of the run, on purpose: a supervisor in another process ends its run too
+                # rather than faulting on a silent driver
+                self._status = "finished"
+                self.pub_status.publish(String(data="finished"))
             else:
                 self._publish()
         self.health.stats.done(time.monotonic())
@@ -288,7 +292,7 @@ class DriverNode(Node):
 
     def stop_motor(self) -> None:
         """u = 0 at the rig (exit, end of run); best effort when the backend is gone."""
-        self.safety.estop("driver stopped")
+        self.safety.estop("driver stopped", counted=False)
         try:
             self.backend.close()
         except Exception as exc:  # noqa: BLE001

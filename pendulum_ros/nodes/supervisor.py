@@ -12,8 +12,10 @@ alive (answered one of the last 2 samples), else the supervisor goes to fault
 Health: the supervisor also watches ``joint_states`` and ``driver/status``. It
 goes to fault (u = 0, published at once) when the estimator falls 3
 samples behind the driver (dead or frozen estimator), when no ``joint_states``
-came for ``driver_timeout`` wall seconds (dead or frozen driver), and when the
-driver reports anything but ``ok`` (e-stop, disconnected, not homed). After a
+came for ``driver_timeout`` seconds of the supervisor's own run time (dead or
+frozen driver; a stall of the supervisor's process does not count), and when the
+driver reports anything but ``ok`` (e-stop, disconnected, not homed). A driver
+status ``finished`` (its ``duration`` is over) ends the supervisor's run. After a
 fault or a controller fallback it swings up only after ``rearm``, which is
 refused while the driver is not ``ok``.
 
@@ -40,13 +42,18 @@ from std_srvs.srv import Trigger
 from .. import topics
 from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
 from ..swingup import INTERCEPTIONS, LAWS
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
 from .conversions import BadMessage, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
 #: Default of ``stale_samples``: a controller or the estimator that has not answered for this
 #: many samples counts as gone (a missing answer is bridged for at most STALE_SAMPLES - 1 samples).
 STALE_SAMPLES = 3
+
+#: Period of the supervisor's watchdog timer [s]. Driver silence is counted in watchdog ticks,
+#: each worth at most 2 periods, so a stall of the supervisor's own process (descheduled on a
+#: loaded machine, with the driver's samples queued behind it) is not taken for a silent driver.
+WATCH_PERIOD = 0.005
 
 
 def parse_steps(items: Sequence[str]) -> list[tuple[float, float]]:
@@ -87,7 +94,8 @@ class SupervisorNode(Node):
         if not isinstance(self.stale, int) or self.stale < 1:
             raise ValueError(f"parameter 'stale_samples': must be an integer >= 1, got {self.stale!r}")
         self.driver_timeout = dp("driver_timeout", 30.0 if self.lockstep else 0.1, descriptor(
-            "fault when no joint_states came for this many wall seconds", low=0.001, high=600.0)).value
+            "fault when no joint_states came for this many seconds of the supervisor's own run time",
+            low=0.001, high=600.0)).value
         if law not in LAWS:
             raise ValueError(f"parameter 'swingup_law': must be one of {', '.join(LAWS)}, got {law!r}")
         if interception not in INTERCEPTIONS:
@@ -110,12 +118,14 @@ class SupervisorNode(Node):
         self.create_service(Trigger, "start", self._srv(self._start, "swing-up started"))
         self.create_service(Trigger, "stop", self._srv(lambda t: self.core.stop(t), "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", self._srv(self._rearm, "re-armed; idle"))
-        self.create_timer(0.005, self._watchdog)
+        create_timer(self, WATCH_PERIOD, self._watchdog)
         self.health = Health(self, self.rig.sample_period, self._diag_values, self._diag_level, hardware_id=self.rig.system)
         self.dt_ns = int(round(self.rig.sample_period * 1e9))
         self.est_stamp: int | None = None
         self.js_stamp: int | None = None
         self.js_wall: float | None = None
+        self.silent = 0.0  # seconds the supervisor was awake since the last driver data
+        self.last_watch: float | None = None
         self.driver_status = ""
         self.t0: float | None = None
         self.t_rel = 0.0
@@ -193,13 +203,16 @@ class SupervisorNode(Node):
             return  # the estimator counts and reports these
         self.js_stamp = stamp_ns(msg.header.stamp)
         self.js_wall = time.monotonic()
+        self.silent = 0.0
         if self.est_stamp is not None and self.js_stamp - self.est_stamp >= self.stale * self.dt_ns:
             self._health_fault(f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
                                f"{(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} samples behind joint_states")
 
     def _on_driver_status(self, msg: String) -> None:
         self.driver_status = msg.data
-        if msg.data != "ok":
+        if msg.data == "finished":
+            self.end_run()
+        elif msg.data != "ok":
             self._health_fault(f"driver {msg.data}")
 
     # ------------------------------------------------------------ per sample
@@ -226,6 +239,7 @@ class SupervisorNode(Node):
         self.health.stats.tick(time.monotonic())
         self.est_stamp = stamp_ns(msg.header.stamp)
         self.js_wall = time.monotonic()  # an estimate is a sample the driver published, too
+        self.silent = 0.0
         if self.t0 is None:
             self.t0 = t
             if self.autostart:
@@ -296,10 +310,16 @@ class SupervisorNode(Node):
         now = time.monotonic()
         if self.pending is not None and now >= self.pending[4]:
             self._try_finish(force=True)
-        if self.js_wall is not None and now - self.js_wall > self.driver_timeout:
+        if self.last_watch is not None and self.js_wall is not None:
+            # a tick later than 2 periods means this process itself was not running: the
+            # driver's samples may be queued behind it, so that time does not count as silence
+            self.silent += min(now - self.last_watch, 2 * WATCH_PERIOD)
+        self.last_watch = now
+        if self.js_wall is not None and self.silent > self.driver_timeout:
             last = self.js_stamp if self.js_stamp is not None else self.est_stamp
-            self._health_fault(f"driver silent: no joint_states or state_estimate for {now - self.js_wall:.3f} s "
-                               f"after the one at t={(last or 0) * 1e-9:.4f} s")
+            self._health_fault(f"driver silent: no joint_states or state_estimate for {self.silent:.3f} s of "
+                               f"supervisor run time ({now - self.js_wall:.3f} s wall) after the one at "
+                               f"t={(last or 0) * 1e-9:.4f} s")
 
     def _diag_values(self) -> dict:
         return {"mode": self.core.mode.value, "active_controller": self.core.active,
@@ -316,6 +336,14 @@ class SupervisorNode(Node):
         """What happened, for the person who started the run."""
         return (f"supervisor: {self.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {self.core.swingups}, "
                 f"mode {self.core.mode.value}, active {self.core.active}, late controller answers {self.late_answers}")
+
+    def end_run(self) -> None:
+        """The driver ended its run (its ``duration``): u = 0, no more health checks."""
+        if self.finished:
+            return
+        self.finished = True
+        self.pending = None
+        self.pub_cmd.publish(float64(0.0))
 
     def zero_command(self) -> None:
         """Ctrl-C / end of run: u = 0 to the driver before the process exits."""
@@ -354,7 +382,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     def finished() -> bool:
         sup = holder.get("sup")
         drv = holder.get("drv")
-        return bool(sup is not None and (sup.finished or (drv is not None and drv.finished)))
+        if sup is not None and drv is not None and drv.finished:
+            sup.end_run()  # type: ignore[attr-defined]
+        return bool(sup is not None and sup.finished)
 
     def on_exit() -> None:
         if "drv" in holder:
