@@ -468,6 +468,10 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
             drv = g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
                      60, "running")
+            # the recorder must have matched the driver before the freeze, or the bag starts after it
+            # (estimator, supervisor, recorder and this observer)
+            wait_for(lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4, 60,
+                     "the driver's joint_states matched by all 4 readers")
             time.sleep(0.5)
             t_stop = time.monotonic()
             drv.signal(signal.SIGSTOP)

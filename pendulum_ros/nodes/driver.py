@@ -307,6 +307,7 @@ class DriverNode(Node):
             "rejected_nonfinite": c.rejected_nonfinite, "rejected_range": c.rejected_range,
             "watchdog_trips": c.watchdog_trips, "lockstep_timeouts": self.lockstep_timeouts,
             "backend_errors": self.backend_errors, "position": self.safety.position,
+            "joint_states_subscribers": self.pub_js.get_subscription_count(),
             **{f"backend_{k}": v for k, v in self.backend.counters().items()},
         }
 
