@@ -81,6 +81,10 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     u_at = by_sample(t, u)
     # from 3 periods after the controller's last answer on, u is the fallback's output or 0
     first_fallback = next(k for k in range(k_last + 1, k_last + 50) if k in u_at and k in dyn and u_at[k] == dyn[k])
+    # the killed controller's very last answer may not have reached a recorder in another process
+    # (seen in a run): the supervisor's view is the last sample that carried a fresh u, after which
+    # it bridged the same u until the fallback
+    k_last = max(k for k in range(k_last, first_fallback) if k in u_at and u_at[k] != u_at.get(k - 1))
     reaction = first_fallback - k_last
     checked = [k for k in range(k_last + 4, k_last + 4 + int(1.0 / DT)) if k in u_at]
     assert len(checked) > 100
@@ -100,7 +104,7 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
     """The supervisor sees the estimator fall behind the driver's samples (lockstep: the driver
     goes on with u = 0 after ``lockstep_timeout``; rig periods are exact)."""
     bag_dir = tmp_path / "bag"
-    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", "lockstep_timeout:=0.3"]
+    common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", "lockstep_timeout:=1.0"]
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
@@ -115,7 +119,8 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
                 procs["estimator"].signal(signal.SIGCONT)
                 time.sleep(1.0)
                 assert obs.mode.startswith("fault"), obs.mode  # latched: a live estimator is not a re-arm
-            time.sleep(0.5)
+            # killed: the driver goes on once per lockstep_timeout; wait for a few more samples
+            time.sleep(0.5 if how == "SIGSTOP" else 3.0)
         assert procs["recorder"].stop() == 0
     bag = read_bag(bag_dir)
     modes = bag["/supervisor/mode"].fields["data"]
@@ -532,6 +537,57 @@ def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) ->
         assert node.core.mode.value == "fault" and "driver silent" in node.core.fault_reason
         # 0.1 s of silence in 5 ms ticks: the 20th or 21st tick (rounding of the sums) is past it
         assert 20 <= ticks <= 21, ticks
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.timeout(120)
+def test_a_burst_of_samples_ahead_of_the_estimates_is_not_a_stalled_estimator(monkeypatch) -> None:
+    # samples that reach the supervisor in a burst, 3 ahead of estimates already on their way (a
+    # reader that matched late at start-up; seen in CI at t = 0.02 s), do not fault it; an estimator
+    # still 3 behind at the next on-time watchdog tick does
+    import rclpy
+    from rclpy.context import Context
+    from sensor_msgs.msg import JointState
+
+    from graph_helpers import new_domain
+    from pendulum_ros.nodes import supervisor as sup_module
+
+    clock = {"t": 1000.0}
+    monkeypatch.setattr(sup_module.time, "monotonic", lambda: clock["t"])
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", "-p", "system:=rotary"])
+    try:
+        node = sup_module.SupervisorNode(context=ctx)
+        dt = node.rig.sample_period
+
+        def stamped(k: int) -> JointState:
+            msg = JointState(name=["arm", "pendulum"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0])
+            ns = round(k * dt * 1e9)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            return msg
+
+        def tick() -> None:
+            clock["t"] += sup_module.WATCH_PERIOD
+            node._watchdog()
+
+        node._on_joint_states(stamped(1))
+        node._on_estimate(stamped(1))
+        tick()
+        for k in (2, 3, 4):  # a burst: 3 samples ahead of the estimates
+            node._on_joint_states(stamped(k))
+        for k in (2, 3, 4):  # the estimates arrive before the next tick
+            node._on_estimate(stamped(k))
+        tick()
+        tick()
+        assert node.core.mode.value != "fault", node.core.fault_reason
+        for k in (5, 6, 7):  # the estimator stops: 3 samples, no estimate
+            node._on_joint_states(stamped(k))
+        assert node.core.mode.value != "fault"  # not before the watchdog confirms it
+        tick()
+        assert node.core.mode.value == "fault" and "estimator stalled" in node.core.fault_reason
+        assert "3 samples behind" in node.core.fault_reason, node.core.fault_reason
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)

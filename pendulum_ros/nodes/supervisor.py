@@ -11,7 +11,8 @@ alive (answered one of the last 2 samples), else the supervisor goes to fault
 
 Health: the supervisor also watches ``joint_states`` and ``driver/status``. It
 goes to fault (u = 0, published at once) when the estimator falls 3
-samples behind the driver (dead or frozen estimator), when no ``joint_states``
+samples behind the driver and is still behind at the next on-time 5 ms watchdog
+tick (dead or frozen estimator), when no ``joint_states``
 came for ``driver_timeout`` seconds of the supervisor's own run time (dead or
 frozen driver; a stall of the supervisor's process does not count), and when the
 driver reports anything but ``ok`` (e-stop, disconnected, not homed). A driver
@@ -125,6 +126,7 @@ class SupervisorNode(Node):
         self.js_stamp: int | None = None
         self.js_wall: float | None = None
         self.silent = 0.0  # seconds the supervisor was awake since the last driver data
+        self.est_suspect = False  # the estimator looked stale_samples behind; the watchdog confirms
         self.last_watch: float | None = None
         self.driver_status = ""
         self.t0: float | None = None
@@ -205,8 +207,10 @@ class SupervisorNode(Node):
         self.js_wall = time.monotonic()
         self.silent = 0.0
         if self.est_stamp is not None and self.js_stamp - self.est_stamp >= self.stale * self.dt_ns:
-            self._health_fault(f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
-                               f"{(self.js_stamp - self.est_stamp) / self.dt_ns:.0f} samples behind joint_states")
+            # confirmed at the next on-time watchdog tick (at most WATCH_PERIOD later): samples can
+            # reach this node in a burst, ahead of the estimates already on their way (a reader that
+            # matched late at start-up, DDS threads descheduled), and that is not a stalled estimator
+            self.est_suspect = True
 
     def _on_driver_status(self, msg: String) -> None:
         self.driver_status = msg.data
@@ -310,11 +314,19 @@ class SupervisorNode(Node):
         now = time.monotonic()
         if self.pending is not None and now >= self.pending[4]:
             self._try_finish(force=True)
+        on_time = self.last_watch is not None and now - self.last_watch <= 2 * WATCH_PERIOD
         if self.last_watch is not None and self.js_wall is not None:
             # a tick later than 2 periods means this process itself was not running: the
             # driver's samples may be queued behind it, so that time does not count as silence
             self.silent += min(now - self.last_watch, 2 * WATCH_PERIOD)
         self.last_watch = now
+        if self.est_suspect and self.js_stamp is not None and self.est_stamp is not None:
+            behind = self.js_stamp - self.est_stamp
+            if behind < self.stale * self.dt_ns:
+                self.est_suspect = False  # the estimates caught up
+            elif on_time:
+                self._health_fault(f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
+                                   f"{behind / self.dt_ns:.0f} samples behind joint_states")
         if self.js_wall is not None and self.silent > self.driver_timeout:
             last = self.js_stamp if self.js_stamp is not None else self.est_stamp
             self._health_fault(f"driver silent: no joint_states or state_estimate for {self.silent:.3f} s of "
