@@ -124,6 +124,17 @@ def start_nodes(g: Graph, common: list[str], bag_dir, *sup_params: str) -> dict:
     return procs
 
 
+def wait_graph_connected(obs, ns: str = "", timeout: float = 60) -> None:
+    """The separate-process graph is up and matched: the supervisor idles and has a publisher on
+    each of its inputs (its diagnostics say so). Before that, a driver started now could run
+    samples that a late-matched reader never sees (seen on a loaded machine: a supervisor that had
+    no controller answer at the catch)."""
+    wait_for(lambda: "idle" in obs.mode, timeout, "supervisor up")
+    keys = ("matched_lqr", "matched_dynamic", "matched_state_estimate")
+    wait_for(lambda: all(int(obs.diag_value(f"{ns}/supervisor", k) or 0) >= 1 for k in keys), timeout,
+             "the supervisor matched to the estimator and both controllers")
+
+
 def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

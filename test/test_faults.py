@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from graph_helpers import Graph, Observer, start_nodes, wait_for
+from graph_helpers import Graph, Observer, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.params import load_system
 
@@ -53,7 +53,7 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
             start = len(obs.modes)
@@ -84,7 +84,7 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     # the killed controller's very last answer may not have reached a recorder in another process
     # (seen in a run): the supervisor's view is the last sample that carried a fresh u, after which
     # it bridged the same u until the fallback
-    k_last = max(k for k in range(k_last, first_fallback) if k in u_at and u_at[k] != u_at.get(k - 1))
+    k_last = max((k for k in range(k_last, first_fallback) if k in u_at and u_at[k] != u_at.get(k - 1)), default=k_last)
     reaction = first_fallback - k_last
     checked = [k for k in range(k_last + 4, k_last + 4 + int(1.0 / DT)) if k in u_at]
     assert len(checked) > 100
@@ -108,7 +108,7 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith(("catch", "balance")), 120, "the catch")
             time.sleep(1.0)
@@ -255,7 +255,7 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             procs["driver"] = g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "running")
             from pendulum_ros.nodes.common import SAMPLE_QOS, STATE_QOS
@@ -383,7 +383,7 @@ def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tm
     bag = read_bag(bag_dir)
     meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     lost = int(meta["custom_data"]["pendulum_ros.lost"])
-    assert lost == 0
+    assert lost == 0, meta["custom_data"]
     assert any(s.startswith("estop: driver/estop service") for s in bag["/driver/status"].fields["data"])
     assert any(m.startswith("fault") and "driver estop" in m for m in bag["/supervisor/mode"].fields["data"])
     t, u = applied_u(bag)
@@ -469,7 +469,7 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=0.3", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             drv = g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
                      60, "running")

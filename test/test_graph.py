@@ -14,7 +14,7 @@ import signal
 import numpy as np
 import pytest
 
-from graph_helpers import Graph, Observer, start_nodes, wait_for
+from graph_helpers import Graph, Observer, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.closed_loop import Experiment, run_experiment
 from pendulum_ros.params import load_system
@@ -130,7 +130,7 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
         procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
         rec, lqr, sup = procs["recorder"], procs["lqr"], procs["supervisor"]
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             g.start("driver", "driver", *common)
             wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
             start = len(obs.modes)
@@ -146,7 +146,9 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
     texts = bag["/supervisor/mode"].fields["data"]
     assert dedup([m.split()[0] for m in texts])[:4] == ["idle", "swingup", "catch", "balance"], texts
     assert "balance dynamic" in texts and not any(m.startswith("fault") for m in texts), texts
-    assert len(bag["/lqr/command"]) < len(bag["/dynamic/command"])
+    # lqr's answers stop at the kill and dynamic's go on (a recorder in another process may have
+    # matched a controller late, so the counts from the start are not compared)
+    assert bag["/lqr/command"].t[-1] < bag["/dynamic/command"].t[-1] - 1.0
     t = bag["/sim/ground_truth"].t
     first_balance = bag["/supervisor/mode"].t[[m.startswith("balance") for m in texts].index(True)]
     assert upright_error(bag)[t > first_balance + 3.0].max() < 0.05
@@ -160,7 +162,7 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
-            wait_for(lambda: "idle" in obs.mode, 60, "supervisor up")
+            wait_graph_connected(obs)
             drv = g.start("driver", "driver", *common, "-p", "duration:=3.0")
             assert drv.wait(timeout=120) == 0, drv.output()
             assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()

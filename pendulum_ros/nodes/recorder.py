@@ -81,6 +81,8 @@ class RecorderNode(Node):
         self.t_ns = 0
         self.received = 0
         self.lost = 0
+        self.lost_per_topic: dict[str, int] = {}
+        self.superseded = 0
         self.per_topic: dict[str, int] = {}
         self._seq: dict[tuple[str, bytes], int] = {}
         self._last_flush = time.monotonic()
@@ -102,7 +104,8 @@ class RecorderNode(Node):
             self.per_topic[topic] = 0
             self.create_subscription(_msg_class(msgtype), topic,
                                      lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)
-        self.health = Health(self, None, lambda: {"received": self.received, "lost": self.lost, "bag": str(self.path)},
+        self.health = Health(self, None, lambda: {"received": self.received, "lost": self.lost,
+                                                  "superseded": self.superseded, "bag": str(self.path)},
                              lambda: (1, f"{self.lost} messages lost") if self.lost else (0, "recording"))
         self.get_logger().info(f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
                                f"rebuild the bag with: python -m pendulum_ros recover {path}")
@@ -117,7 +120,13 @@ class RecorderNode(Node):
                 key = (topic, bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"")
                 last = self._seq.get(key)
                 if last is not None and seq > last + 1:
-                    self.lost += seq - last - 1
+                    if topic in topics.LATCHED:
+                        # a depth-1 state topic: the writer replaced a value before this reader
+                        # fetched it, as its QoS allows; the newest value is never lost
+                        self.superseded += seq - last - 1
+                    else:
+                        self.lost += seq - last - 1
+                        self.lost_per_topic[topic] = self.lost_per_topic.get(topic, 0) + seq - last - 1
                 self._seq[key] = seq
         if self.stamp_source == "wall":
             self._write(conn, topic, src or time.time_ns(), raw)
@@ -185,11 +194,15 @@ class RecorderNode(Node):
             self._drain_pending()
             writer.set_custom_data("pendulum_ros.received", str(self.received))
             writer.set_custom_data("pendulum_ros.lost", str(self.lost))
+            writer.set_custom_data("pendulum_ros.lost_per_topic", json.dumps(self.lost_per_topic))
+            writer.set_custom_data("pendulum_ros.superseded", str(self.superseded))
             writer.set_custom_data("pendulum_ros.per_topic", json.dumps(self.per_topic))
             writer.close()
             self.writer = None
             level = self.get_logger().warning if self.lost else self.get_logger().info
-            level(f"closed {self.path}: {self.received} messages written, {self.lost} lost")
+            level(f"closed {self.path}: {self.received} messages written, {self.lost} lost"
+                  + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
+                  + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else ""))
         super().destroy_node()
 
 

@@ -110,10 +110,10 @@ class SupervisorNode(Node):
         self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, PUBLISH_QOS)
         self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
         self.latest: dict[str, tuple[int, float]] = {}
-        for name in CONTROLLERS:
-            self.create_subscription(JointState, f"{name}/command_stamped",
-                                     lambda msg, n=name: self._on_controller(n, msg), SAMPLE_QOS)
-        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.inputs = {name: self.create_subscription(JointState, f"{name}/command_stamped",
+                                                      lambda msg, n=name: self._on_controller(n, msg), SAMPLE_QOS)
+                       for name in CONTROLLERS}
+        self.inputs["state_estimate"] = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
         self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
         self.create_service(Trigger, "start", self._srv(self._start, "swing-up started"))
@@ -337,7 +337,9 @@ class SupervisorNode(Node):
         return {"mode": self.core.mode.value, "active_controller": self.core.active,
                 "fault_reason": self.core.fault_reason, "needs_rearm": self.core.needs_rearm,
                 "driver_status": self.driver_status, "swingups": self.core.swingups,
-                "late_controller_answers": self.late_answers, "bad_messages": self.bad}
+                "late_controller_answers": self.late_answers, "bad_messages": self.bad,
+                # publishers matched to each input: is the graph connected yet?
+                **{f"matched_{name}": sub.get_publisher_count() for name, sub in self.inputs.items()}}
 
     def _diag_level(self) -> tuple[int, str]:
         if self.core.mode == Mode.FAULT:
