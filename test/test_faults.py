@@ -69,6 +69,7 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
             start = len(obs.modes)
             wait_for(lambda: len(obs.modes) >= start + 2, 60, "a while after the fallback")
         assert procs["supervisor"].stop() == 0
+        sup_out = procs["supervisor"].output()
         assert procs["recorder"].stop() == 0
     bag = read_bag(bag_dir)
     modes = bag["/supervisor/mode"].fields["data"]
@@ -81,10 +82,13 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     u_at = by_sample(t, u)
     # from 3 periods after the controller's last answer on, u is the fallback's output or 0
     first_fallback = next(k for k in range(k_last + 1, k_last + 50) if k in u_at and k in dyn and u_at[k] == dyn[k])
-    # the killed controller's very last answer may not have reached a recorder in another process
-    # (seen in a run): the supervisor's view is the last sample that carried a fresh u, after which
-    # it bridged the same u until the fallback
-    k_last = max((k for k in range(k_last, first_fallback) if k in u_at and u_at[k] != u_at.get(k - 1)), default=k_last)
+    # the recorder in its own process and the supervisor can disagree on the killed controller's
+    # last answer by a sample either way (each seen in a run: one missed the last message in
+    # flight): the reaction is counted from the supervisor's own view, in its log line
+    # "fallback: lqr -> dynamic (last answer from lqr: sample t=T s)"
+    seen = float(sup_out.split("last answer from lqr: sample t=")[1].split()[0])
+    assert abs(int(round(seen / DT)) - k_last) <= 1, (seen, k_last * DT)
+    k_last = int(round(seen / DT))
     reaction = first_fallback - k_last
     checked = [k for k in range(k_last + 4, k_last + 4 + int(1.0 / DT)) if k in u_at]
     assert len(checked) > 100

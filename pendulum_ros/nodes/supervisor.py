@@ -288,7 +288,12 @@ class SupervisorNode(Node):
         before = (self.core.mode, self.core.active)
         u = self.core.command(t, x, outputs)  # may fall back or fault
         if (self.core.mode, self.core.active) != before:
-            note = f"fallback: {before[1]} -> {self.core.active}" if self.core.active != before[1] else self.core.fault_reason
+            if self.core.active != before[1]:
+                gone = self.latest.get(before[1])
+                note = (f"fallback: {before[1]} -> {self.core.active} (last answer from {before[1]}: "
+                        + (f"sample t={gone[0] * 1e-9:.4f} s)" if gone else "none)"))
+            else:
+                note = self.core.fault_reason
             self.get_logger().warning(f"t={t:.3f}: {note}")
             if self.core.active != before[1]:
                 self._setting_active = True
