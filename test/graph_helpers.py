@@ -135,6 +135,18 @@ def wait_graph_connected(obs, ns: str = "", timeout: float = 60) -> None:
              "the supervisor matched to the estimator and both controllers")
 
 
+def balance_then_stop_lqr(g: Graph, obs, procs: dict, common: list[str], sig) -> None:
+    """Separate-process graph (``start_nodes``): start the driver once connected, balance on lqr
+    for a while, send ``sig`` to the lqr controller, and wait for the fallback to dynamic."""
+    wait_graph_connected(obs)
+    g.start("driver", "driver", *common)
+    wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
+    start = len(obs.modes)
+    wait_for(lambda: len(obs.modes) >= start + 2, 60, "balancing for a while")
+    procs["lqr"].signal(sig)
+    wait_for(lambda: obs.mode.startswith("balance dynamic"), 60, "fallback to dynamic")
+
+
 def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

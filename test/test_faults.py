@@ -9,6 +9,7 @@ in periods, inputs tried, messages lost) go to the end-of-run report.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import time
@@ -17,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from graph_helpers import Graph, Observer, start_nodes, wait_for, wait_graph_connected
+from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.params import load_system
 
@@ -53,13 +54,7 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
         with Observer(g.domain) as obs:
-            wait_graph_connected(obs)
-            g.start("driver", "driver", *common)
-            wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
-            start = len(obs.modes)
-            wait_for(lambda: len(obs.modes) >= start + 2, 60, "balancing for a while")
-            procs["lqr"].signal(getattr(signal, how))
-            wait_for(lambda: obs.mode.startswith("balance dynamic"), 60, "fallback to dynamic")
+            balance_then_stop_lqr(g, obs, procs, common, getattr(signal, how))
             ok, text = obs.call("stop")
             assert ok
             ok, text = obs.call("start")
@@ -504,14 +499,12 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
            f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0")
 
 
-@pytest.mark.timeout(120)
-def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) -> None:
-    # the watchdog counts silence in its own ticks (each worth at most 2 periods): a supervisor
-    # descheduled for 0.5 s, with the driver's samples queued behind it, does not fault; a driver
-    # that stays silent while the supervisor ticks on time faults after driver_timeout
+@contextlib.contextmanager
+def _supervisor_on_a_fake_clock(monkeypatch, *params: str):
+    """An in-process rotary supervisor whose ``time.monotonic`` is ``clock["t"]``; yields
+    (node, tick(dt)), tick advancing the clock by dt and running one watchdog tick."""
     import rclpy
     from rclpy.context import Context
-    from sensor_msgs.msg import JointState
 
     from graph_helpers import new_domain
     from pendulum_ros.nodes import supervisor as sup_module
@@ -519,16 +512,36 @@ def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) ->
     clock = {"t": 1000.0}
     monkeypatch.setattr(sup_module.time, "monotonic", lambda: clock["t"])
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=new_domain(),
-               args=["x", "--ros-args", "-p", "system:=rotary", "-p", "driver_timeout:=0.1"])
+    rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", "-p", "system:=rotary", *params])
     try:
         node = sup_module.SupervisorNode(context=ctx)
-        js = JointState(name=["arm", "pendulum"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0])
 
-        def tick(dt: float) -> None:
+        def tick(dt: float = sup_module.WATCH_PERIOD) -> None:
             clock["t"] += dt
             node._watchdog()
 
+        yield node, tick
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def _sample(k: int, dt: float):
+    """A rotary JointState (joint_states or state_estimate) stamped at sample k."""
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=["arm", "pendulum"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(k * dt * 1e9), 1_000_000_000)
+    return msg
+
+
+@pytest.mark.timeout(120)
+def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) -> None:
+    # the watchdog counts silence in its own ticks (each worth at most 2 periods): a supervisor
+    # descheduled for 0.5 s, with the driver's samples queued behind it, does not fault; a driver
+    # that stays silent while the supervisor ticks on time faults after driver_timeout
+    with _supervisor_on_a_fake_clock(monkeypatch, "-p", "driver_timeout:=0.1") as (node, tick):
+        js = _sample(0, node.rig.sample_period)
         node._on_joint_states(js)
         tick(0.005)
         tick(0.5)  # the supervisor's process was not running for 0.5 s
@@ -536,14 +549,11 @@ def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) ->
         node._on_joint_states(js)  # the queued sample arrives
         ticks = 0
         while node.core.mode.value != "fault" and ticks < 100:
-            tick(sup_module.WATCH_PERIOD)
+            tick()
             ticks += 1
         assert node.core.mode.value == "fault" and "driver silent" in node.core.fault_reason
         # 0.1 s of silence in 5 ms ticks: the 20th or 21st tick (rounding of the sums) is past it
         assert 20 <= ticks <= 21, ticks
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 @pytest.mark.timeout(120)
@@ -551,47 +561,21 @@ def test_a_burst_of_samples_ahead_of_the_estimates_is_not_a_stalled_estimator(mo
     # samples that reach the supervisor in a burst, 3 ahead of estimates already on their way (a
     # reader that matched late at start-up; seen in CI at t = 0.02 s), do not fault it; an estimator
     # still 3 behind at the next on-time watchdog tick does
-    import rclpy
-    from rclpy.context import Context
-    from sensor_msgs.msg import JointState
-
-    from graph_helpers import new_domain
-    from pendulum_ros.nodes import supervisor as sup_module
-
-    clock = {"t": 1000.0}
-    monkeypatch.setattr(sup_module.time, "monotonic", lambda: clock["t"])
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", "-p", "system:=rotary"])
-    try:
-        node = sup_module.SupervisorNode(context=ctx)
+    with _supervisor_on_a_fake_clock(monkeypatch) as (node, tick):
         dt = node.rig.sample_period
-
-        def stamped(k: int) -> JointState:
-            msg = JointState(name=["arm", "pendulum"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0])
-            ns = round(k * dt * 1e9)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-            return msg
-
-        def tick() -> None:
-            clock["t"] += sup_module.WATCH_PERIOD
-            node._watchdog()
-
-        node._on_joint_states(stamped(1))
-        node._on_estimate(stamped(1))
+        node._on_joint_states(_sample(1, dt))
+        node._on_estimate(_sample(1, dt))
         tick()
         for k in (2, 3, 4):  # a burst: 3 samples ahead of the estimates
-            node._on_joint_states(stamped(k))
+            node._on_joint_states(_sample(k, dt))
         for k in (2, 3, 4):  # the estimates arrive before the next tick
-            node._on_estimate(stamped(k))
+            node._on_estimate(_sample(k, dt))
         tick()
         tick()
         assert node.core.mode.value != "fault", node.core.fault_reason
         for k in (5, 6, 7):  # the estimator stops: 3 samples, no estimate
-            node._on_joint_states(stamped(k))
+            node._on_joint_states(_sample(k, dt))
         assert node.core.mode.value != "fault"  # not before the watchdog confirms it
         tick()
         assert node.core.mode.value == "fault" and "estimator stalled" in node.core.fault_reason
         assert "3 samples behind" in node.core.fault_reason, node.core.fault_reason
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)

@@ -14,7 +14,7 @@ import signal
 import numpy as np
 import pytest
 
-from graph_helpers import Graph, Observer, start_nodes, wait_for, wait_graph_connected
+from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.closed_loop import Experiment, run_experiment
 from pendulum_ros.params import load_system
@@ -128,15 +128,9 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
     common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "controller_timeout:=0.5")
-        rec, lqr, sup = procs["recorder"], procs["lqr"], procs["supervisor"]
+        rec, sup = procs["recorder"], procs["supervisor"]
         with Observer(g.domain) as obs:
-            wait_graph_connected(obs)
-            g.start("driver", "driver", *common)
-            wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
-            start = len(obs.modes)
-            wait_for(lambda: len(obs.modes) >= start + 2, 60, "balancing for a while")
-            lqr.signal(signal.SIGKILL)
-            wait_for(lambda: obs.mode.startswith("balance dynamic"), 60, "fallback to dynamic")
+            balance_then_stop_lqr(g, obs, procs, common, signal.SIGKILL)
             start = len(obs.modes)
             wait_for(lambda: len(obs.modes) >= start + 3, 60, "balancing on dynamic")
         assert sup.stop() == 0, sup.output()
