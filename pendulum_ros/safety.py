@@ -52,6 +52,8 @@ class SafetyCounters:
     commands: int = 0
     rejected_nonfinite: int = 0
     rejected_range: int = 0
+    rejected_stale: int = 0
+    rejected_malformed: int = 0
     watchdog_trips: int = 0
     watchdog_samples: int = 0
     estops: int = 0
@@ -105,8 +107,13 @@ class DriverSafety:
     def latched(self) -> bool:
         return bool(self.estop_reason)
 
-    def accept(self, u: float) -> bool:
-        """A command from the graph; False (and counted) when rejected."""
+    def accept(self, u: float, fresh: bool = True) -> bool:
+        """A command from the graph; False (and counted) when rejected.
+
+        ``fresh=False``: the caller found that the command answers a sample too old to act on (the
+        driver: not among its recent samples, or published longer ago than the watchdog allows);
+        a stale command never replaces the held one, even when it is 0, which the watchdog gives anyway.
+        """
         self.counters.commands += 1
         if not isinstance(u, (int, float)) or not math.isfinite(u):
             self.counters.rejected_nonfinite += 1
@@ -114,9 +121,17 @@ class DriverSafety:
         if abs(u) > self.rig.input_limit:
             self.counters.rejected_range += 1
             return False
+        if not fresh:
+            self.counters.rejected_stale += 1
+            return False
         self.u_cmd = float(u)
         self._age = 0
         return True
+
+    def malformed(self) -> None:
+        """A command message that holds no single u (counted, never applied)."""
+        self.counters.commands += 1
+        self.counters.rejected_malformed += 1
 
     def estop(self, reason: str, counted: bool = True) -> None:
         """Latch the e-stop (u = 0 until :meth:`reset`); the first reason is kept.

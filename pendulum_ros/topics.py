@@ -8,7 +8,8 @@ from __future__ import annotations
 
 JOINT_STATES = "joint_states"            # sensor_msgs/JointState, measured positions (driver)
 STATE_ESTIMATE = "state_estimate"        # sensor_msgs/JointState, positions + velocities (estimator)
-COMMAND = "command"                      # std_msgs/Float64, u the driver applies (supervisor)
+COMMAND = "command"                      # std_msgs/Float64, u the supervisor sent (for people, plots, bags)
+COMMAND_STAMPED = "command_stamped"      # sensor_msgs/JointState, the same u stamped with the sample it answers (the driver's input)
 REFERENCE = "reference"                  # std_msgs/Float64, cart/arm position reference
 MODE = "supervisor/mode"                 # std_msgs/String, the supervisor's mode
 GROUND_TRUTH = "sim/ground_truth"        # sensor_msgs/JointState, true state (sim driver only)
@@ -21,6 +22,7 @@ TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     STATE_ESTIMATE: "sensor_msgs/msg/JointState",
     COMMAND: "std_msgs/msg/Float64",
+    COMMAND_STAMPED: "sensor_msgs/msg/JointState",
     REFERENCE: "std_msgs/msg/Float64",
     MODE: "std_msgs/msg/String",
     GROUND_TRUTH: "sensor_msgs/msg/JointState",

@@ -227,7 +227,9 @@ def _fuzz_messages():
         return m
 
     shapes = [[], [0.0], [0.0, 0.0, 0.0], [0.0] * 1000]
-    for topic in ("joint_states", "state_estimate", "lqr/command_stamped", "dynamic/command_stamped"):
+    for v in floats(2000):  # the driver's input, well-formed but for its value
+        yield "command_stamped", js(name=["arm"], effort=[v])
+    for topic in ("joint_states", "state_estimate", "command_stamped", "lqr/command_stamped", "dynamic/command_stamped"):
         yield topic, js()  # empty
         yield topic, js(name=["x"] * 5000)
         for field in ("position", "velocity", "effort"):
@@ -272,7 +274,7 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
                     time.sleep(0.003)  # let the subscribers' queues (depth 10) drain: most inputs arrive
             time.sleep(2.0)
             alive = {name: p.p.poll() is None for name, p in procs.items()}
-            rejected = (obs.diag_value("/driver", "rejected_nonfinite"), obs.diag_value("/driver", "rejected_range"))
+            rejected = [obs.diag_value("/driver", f"rejected_{why}") for why in ("nonfinite", "range", "stale", "malformed")]
         for name, p in procs.items():
             if name != "recorder":
                 p.stop()
@@ -285,7 +287,8 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     total = sum(sent.values())
     figure(f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
            f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
-           f"driver rejected {rejected[0]} non-finite and {rejected[1]} out-of-range commands")
+           f"driver rejected {rejected[0]} non-finite, {rejected[1]} out-of-range, {rejected[2]} stale and "
+           f"{rejected[3]} malformed commands")
 
 
 # ------------------------------------------------------------------ parameters
@@ -432,10 +435,9 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64
-
     from graph_helpers import new_domain
     from pendulum_ros.nodes import driver as driver_module
+    from pendulum_ros.nodes.conversions import joint_state
 
     backend = _FailingBackend()
     monkeypatch.setattr(driver_module, "make_backend", lambda *a, **k: backend)
@@ -447,7 +449,8 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         ex.add_node(node)
         end = time.monotonic() + 30
         while backend.samples < 40 and time.monotonic() < end:
-            node._on_command(Float64(data=0.5))  # a valid command before every tick
+            # a valid command before every tick, answering the newest sample
+            node._on_command(joint_state((node.k - node.lag) * node.dt, ["arm"], (), (), (0.5,)))
             ex.spin_once(timeout_sec=0.01)
         assert backend.samples >= 40
         assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
@@ -500,30 +503,114 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
 
 
 @contextlib.contextmanager
-def _supervisor_on_a_fake_clock(monkeypatch, *params: str):
-    """An in-process rotary supervisor whose ``time.monotonic`` is ``clock["t"]``; yields
-    (node, tick(dt)), tick advancing the clock by dt and running one watchdog tick."""
+def _node_on_a_fake_clock(monkeypatch, module, node_class: str, *params: str):
+    """An in-process rotary ``module.node_class`` whose ``time.monotonic`` is ``clock["t"]``;
+    yields (node, clock)."""
     import rclpy
     from rclpy.context import Context
 
     from graph_helpers import new_domain
-    from pendulum_ros.nodes import supervisor as sup_module
 
     clock = {"t": 1000.0}
-    monkeypatch.setattr(sup_module.time, "monotonic", lambda: clock["t"])
+    monkeypatch.setattr(module.time, "monotonic", lambda: clock["t"])
     ctx = Context()
     rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", "-p", "system:=rotary", *params])
     try:
-        node = sup_module.SupervisorNode(context=ctx)
+        node = getattr(module, node_class)(context=ctx)
+        yield node, clock
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
 
+
+@contextlib.contextmanager
+def _driver_on_a_fake_clock(monkeypatch, *params: str):
+    """A sim driver on a fake clock; yields (node, clock, answer(k, u)), answer delivering a
+    command stamped with sample k's stamp."""
+    from pendulum_ros.nodes import driver as driver_module
+    from pendulum_ros.nodes.conversions import joint_state
+
+    with _node_on_a_fake_clock(monkeypatch, driver_module, "DriverNode", *params) as (node, clock):
+        def answer(k: int, u: float) -> None:
+            node._on_command(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,)))
+
+        yield node, clock, answer
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("order", ["stale answer first", "fault's zero first"])
+def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(monkeypatch, order) -> None:
+    # what the frozen-driver graph test saw once in CI: after SIGCONT the answer to the last sample
+    # before the freeze arrived after the resume and was applied for 2 samples. Its stamp names
+    # that sample, published 0.8 s ago: it is stale whenever it arrives.
+    with _driver_on_a_fake_clock(monkeypatch) as (node, clock, answer):
+        applied = []
+
+        def tick(dt: float = node.dt) -> None:
+            clock["t"] += dt
+            node._realtime_tick()
+            applied.append(node.u_held)
+
+        for _ in range(20):
+            tick()
+            answer(node.k, 0.5)
+        assert applied[-5:] == [0.5] * 5
+        frozen_at = node.k
+        tick()  # sample k + 1 goes out, then the process is stopped
+        clock["t"] += 0.8  # ... for 0.8 s; the answer to k + 1 and the supervisor's u = 0 wait in the queue
+        before = node.safety.counters.rejected_stale
+        tick()  # an overdue tick may run first
+        late = [lambda: answer(frozen_at + 1, 0.5), lambda: answer(frozen_at + 1, 0.0)]
+        for deliver in (late if order == "stale answer first" else late[::-1]):
+            deliver()
+            tick()
+        for _ in range(10):
+            tick()
+        assert applied[-13:] == [0.0] * 13
+        assert node.safety.counters.rejected_stale == before + 2
+        # an answer to a new sample is obeyed again (the graph decides; a faulted supervisor sends 0)
+        answer(node.k, 0.25)
+        tick()
+        assert applied[-1] == 0.25
+        # a stamp the driver never published is stale too
+        answer(node.k + 5, 0.5)
+        answer(-3, 0.5)
+        assert node.safety.counters.rejected_stale == before + 4
+
+
+@pytest.mark.timeout(120)
+def test_lockstep_drops_a_late_answer_instead_of_pairing_it_with_the_next_sample(monkeypatch) -> None:
+    # after a lockstep timeout the late answer to the timed-out sample used to drive the next one,
+    # and the pipeline stayed one sample out of step (seen in CI: 177 late answers, then a fallback)
+    with _driver_on_a_fake_clock(monkeypatch, "-p", "lockstep:=true", "-p", "lockstep_timeout:=0.2") as (node, clock, answer):
+        node._ready = True  # as _start_when_connected does once the graph is matched
+        node._publish()
+        answer(0, 0.3)
+        assert (node.k, node.u_held) == (1, 0.3)
+        clock["t"] += 0.25  # no answer to sample 1 in time
+        node._lockstep_watchdog()
+        assert (node.k, node.u_held, node.lockstep_timeouts) == (2, 0.0, 1)
+        answer(1, 0.7)  # the late answer to sample 1
+        assert (node.k, node.safety.counters.rejected_stale) == (2, 1)
+        answer(2, -0.2)
+        assert (node.k, node.u_held) == (3, -0.2)
+        answer(3, 0.1)
+        answer(3, 0.9)  # a second answer to the same sample does not step the rig twice
+        assert (node.k, node.u_held) == (4, 0.1)
+
+
+@contextlib.contextmanager
+def _supervisor_on_a_fake_clock(monkeypatch, *params: str):
+    """A supervisor on a fake clock; yields (node, tick(dt)), tick advancing the clock by dt and
+    running one watchdog tick."""
+    from pendulum_ros.nodes import supervisor as sup_module
+
+    with _node_on_a_fake_clock(monkeypatch, sup_module, "SupervisorNode", *params) as (node, clock):
         def tick(dt: float = sup_module.WATCH_PERIOD) -> None:
             clock["t"] += dt
             node._watchdog()
 
         yield node, tick
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def _sample(k: int, dt: float):

@@ -157,7 +157,10 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
-            drv = g.start("driver", "driver", *common, "-p", "duration:=3.0")
+            # lockstep runs 3 s in a fraction of a second: it starts once all 4 readers of
+            # joint_states have matched (estimator, supervisor, recorder, observer), or the
+            # recorder may match only after the run is over
+            drv = g.start("driver", "driver", *common, "-p", "duration:=3.0", "-p", "start_readers:=4")
             assert drv.wait(timeout=120) == 0, drv.output()
             assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()
         assert procs["recorder"].stop() == 0, procs["recorder"].output()
@@ -166,6 +169,7 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
     assert "balance" in modes_of(bag) and not any(m.startswith("fault") for m in texts), texts
     assert bag["/driver/status"].fields["data"][-1] == "finished"
     assert bag["/command"].fields["data"][-1] == 0.0
+    assert len(bag["/joint_states"]) == round(3.0 / load_system("rotary").sample_period) + 1  # the whole run
 
 
 def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:

@@ -3,8 +3,9 @@
 Publishes ``joint_states`` (measured positions; ``effort[0]`` is the u held over
 the sample that ended at this measurement), ``sim/ground_truth`` (sim backend),
 ``driver/status`` and ``diagnostics``, and, in lockstep, ``clock``. Applies the
-latest valid ``command`` through the safety layer (core: ``DriverSafety``):
-non-finite or out-of-range commands are rejected and counted, u = 0 when no
+latest valid ``command_stamped`` (the supervisor's u, stamped with the sample it
+answers) through the safety layer (core: ``DriverSafety``): non-finite,
+out-of-range and stale commands are rejected and counted, u = 0 when no
 valid command came for ``watchdog_periods`` samples, while the e-stop is
 latched (``driver/estop`` service, travel limit, backend error, exception)
 and, with ``require_homing``, until ``driver/home``. ``driver/reset`` clears
@@ -15,6 +16,15 @@ Two ways to run (parameter ``lockstep``):
 - lockstep: publishes sample k, waits until the graph's command for it arrives
   (or ``lockstep_timeout`` wall seconds pass: counted, u = 0), then steps the
   backend: deterministic and faster than real time.
+
+Stale commands: the stamp names the sample a command answers, and the driver
+remembers when (wall clock) it published each recent sample. In real time a
+command is applied only if that sample went out at most twice the watchdog
+ago, and a held command expires by the same rule: a driver that was itself
+frozen (or a graph that answers from a backlog) never resumes with an answer
+to a sample from before the freeze, in whatever order the backlog arrives. In
+lockstep only the answer to the sample now pending advances the rig: a late
+answer to a sample that already timed out is dropped, not paired with the next.
 """
 
 from __future__ import annotations
@@ -27,18 +37,21 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from .. import topics
 from ..backends import BACKENDS, BackendError, make_backend
 from ..safety import DriverSafety
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
-from .conversions import joint_state, to_time
+from .conversions import joint_state, stamp_ns, to_time
 from .rig_parameters import declare_rig
 
 #: Wall seconds between reconnection attempts of a failed backend.
 RECONNECT_PERIOD = 0.2
+#: How many of its latest samples the driver remembers (sample index and wall time published),
+#: to tell what a command answers.
+RECENT = 256
 
 
 class DriverNode(Node):
@@ -62,9 +75,14 @@ class DriverNode(Node):
             "hold u = 0 until driver/home (default: linear rig on hardware)", read_only=True)).value
         initial_angle = dp("initial_angle", 0.0, descriptor("sim: initial pendulum angle [rad]", read_only=True, low=-10.0, high=10.0)).value
         seed = dp("seed", 0, descriptor("sim: noise seed", read_only=True)).value
+        self.start_readers = dp("start_readers", 1, descriptor(
+            "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator "
+            "is one; the supervisor, a recorder and a test observer are others)", read_only=True)).value
         self.duration = dp("duration", 0.0, descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6)).value
         if not isinstance(watchdog, int) or watchdog < 1:
             raise ValueError(f"parameter 'watchdog_periods': must be an integer >= 1, got {watchdog!r}")
+        if not isinstance(self.start_readers, int) or not 1 <= self.start_readers <= 100:
+            raise ValueError(f"parameter 'start_readers': must be an integer in [1, 100], got {self.start_readers!r}")
         if self.lockstep and self.backend_name != "sim":
             raise ValueError(f"parameter 'lockstep': needs backend sim (a real rig runs in real time), got backend {self.backend_name!r}")
         self.add_on_set_parameters_callback(self._check)
@@ -77,7 +95,7 @@ class DriverNode(Node):
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
         self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
-        self.sub_cmd = self.create_subscription(Float64, topics.COMMAND, self._on_command, SAMPLE_QOS)
+        self.sub_cmd = self.create_subscription(JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS)
         self.create_service(Trigger, "driver/estop", self._srv_estop)
         self.create_service(Trigger, "driver/reset", self._srv_reset)
         self.create_service(Trigger, "driver/home", self._srv_home)
@@ -95,7 +113,13 @@ class DriverNode(Node):
         self._status = ""
         self._last_reconnect = -math.inf
         self._published_at = time.monotonic()
-        self._cmd_wall = -math.inf
+        # what the recent samples were: index and wall time published (ring of RECENT)
+        self.dt_ns = int(round(dt * 1e9))
+        self._sent_k = [-1] * RECENT
+        self._sent_wall = [-math.inf] * RECENT
+        self.max_answer_age = 2 * watchdog * dt  # twice the watchdog: a late tick alone does not trip it
+        self._held_k = -1  # the sample the held command answers
+        self._held_wall = -math.inf  # ... and when that sample went out
         self._ready = False
         self._meas = None
         self._guard(self._read_initial)
@@ -216,19 +240,43 @@ class DriverNode(Node):
         if truth is not None:
             self.pub_truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
         self._published_at = time.monotonic()
+        i = self.k % RECENT
+        self._sent_k[i] = self.k
+        self._sent_wall[i] = self._published_at
         self.answered = False
 
-    def _on_command(self, msg: Float64) -> None:
-        if not self.safety.accept(msg.data):
+    def answered_sample(self, stamp: int) -> int | None:
+        """The sample index a command stamped ``stamp`` [ns] answers, if it is one of the last
+        RECENT samples this driver published; None otherwise (a stale or made-up stamp)."""
+        k = round(stamp / self.dt_ns) + self.lag
+        if abs(stamp - (k - self.lag) * self.dt_ns) > self.dt_ns // 4:
+            return None
+        if stamp == 0 and k > self.k:
+            k = self.k  # measurement_lag: the first samples all carry stamp 0
+        if k < 0 or k > self.k or self._sent_k[k % RECENT] != k:
+            return None
+        return k
+
+    def _on_command(self, msg: JointState) -> None:
+        if len(msg.effort) != 1:
+            self.safety.malformed()
             return
-        self._cmd_wall = time.monotonic()
-        if not self.answered:
-            self.health.stats.answered(time.monotonic() - self._published_at)
-        if self.lockstep and self._ready and not self.answered and not self.finished and self.connected:
-            self.answered = True
-            self._advance(self.safety.output())
+        now = time.monotonic()
+        k = self.answered_sample(stamp_ns(msg.header.stamp))
+        if self.lockstep:
+            # only the answer to the sample now pending advances the rig
+            fresh = k == self.k and not self.answered and self._ready
         else:
-            self.answered = True
+            fresh = k is not None and k >= self._held_k and now - self._sent_wall[k % RECENT] <= self.max_answer_age
+        if not self.safety.accept(float(msg.effort[0]), fresh):
+            return
+        self._held_k, self._held_wall = k, self._sent_wall[k % RECENT]
+        if k != self.k or self.answered:
+            return
+        self.health.stats.answered(now - self._published_at)
+        self.answered = True
+        if self.lockstep and not self.finished and self.connected:
+            self._advance(self.safety.output())
 
     def _advance(self, u: float) -> None:
         self.health.stats.tick(time.monotonic())
@@ -261,7 +309,7 @@ class DriverNode(Node):
         # start once the graph can answer: an estimator is up and a command publisher is matched to
         # our subscription (not merely seen in the graph: a first command sent before the match
         # completes is lost, and lockstep would then wait lockstep_timeout for it)
-        if (self.pub_js.get_subscription_count() > 0 and self.count_publishers(topics.STATE_ESTIMATE) > 0
+        if (self.pub_js.get_subscription_count() >= self.start_readers and self.count_publishers(topics.STATE_ESTIMATE) > 0
                 and self.sub_cmd.get_publisher_count() > 0):
             self._ready = True
             self._publish()
@@ -285,9 +333,9 @@ class DriverNode(Node):
         if not self.connected:
             self._try_reconnect()
             return
-        # wall clock too (twice the watchdog, so a late tick alone does not trip it): after a freeze
-        # of this process the last command is stale, however few ticks ran since
-        expired = time.monotonic() - self._cmd_wall > 2 * self.safety.watchdog_periods * self.dt
+        # wall clock too: after a freeze of this process the held command answers a sample from
+        # before it, however few ticks ran since
+        expired = time.monotonic() - self._held_wall > self.max_answer_age
         self._advance(self.safety.output(expired))
 
     def stop_motor(self) -> None:
@@ -305,6 +353,7 @@ class DriverNode(Node):
             "status": self._status, "estop": self.safety.latched, "estop_reason": self.safety.estop_reason,
             "homed": self.safety.homed, "connected": self.connected, "commands": c.commands,
             "rejected_nonfinite": c.rejected_nonfinite, "rejected_range": c.rejected_range,
+            "rejected_stale": c.rejected_stale, "rejected_malformed": c.rejected_malformed,
             "watchdog_trips": c.watchdog_trips, "lockstep_timeouts": self.lockstep_timeouts,
             "backend_errors": self.backend_errors, "position": self.safety.position,
             "joint_states_subscribers": self.pub_js.get_subscription_count(),
@@ -322,7 +371,8 @@ class DriverNode(Node):
         c = self.safety.counters
         backend = ", ".join(f"{k} {v}" for k, v in self.backend.counters().items())
         return (f"driver: {self.k} samples, {self.lockstep_timeouts} lockstep timeouts, "
-                f"{c.rejected_nonfinite} non-finite and {c.rejected_range} out-of-range commands rejected, "
+                f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
+                f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
                 f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {self.backend_errors} backend errors"
                 + (f", backend: {backend}" if backend else "")
                 + (f"; status {self._status}" if self._status != "ok" else ""))

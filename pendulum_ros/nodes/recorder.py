@@ -36,7 +36,8 @@ MSG_CLASSES = {
     "std_msgs/msg/String": ("std_msgs.msg", "String"),
     "diagnostic_msgs/msg/DiagnosticArray": ("diagnostic_msgs.msg", "DiagnosticArray"),
 }
-RECORDED = list(topics.TYPES) + [f"{c}/command_stamped" for c in ("lqr", "dynamic")]
+# command_stamped is left out: the same u as command, which a bag of the core simulation has too
+RECORDED = [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [f"{c}/command_stamped" for c in ("lqr", "dynamic")]
 
 
 def _offered_qos(latched: bool):

@@ -44,7 +44,7 @@ from .. import topics
 from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
 from ..swingup import INTERCEPTIONS, LAWS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
-from .conversions import BadMessage, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
+from .conversions import BadMessage, JointStateOut, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
 #: Default of ``stale_samples``: a controller or the estimator that has not answered for this
@@ -107,6 +107,11 @@ class SupervisorNode(Node):
         self.core = Supervisor(self.rig, law, interception, active=active)
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_cmd = self.create_publisher(Float64, topics.COMMAND, PUBLISH_QOS)
+        # the driver's input: the same u, stamped with the sample it answers, so the driver can
+        # drop an answer to a sample that is too old (std_msgs/Float64 has no stamp)
+        self.pub_cmd_stamped = self.create_publisher(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
+        self.out_cmd = JointStateOut([self.rig.joints[0]], 0, 0, 1)
+        self.out_plain = Float64()
         self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, PUBLISH_QOS)
         self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
         self.latest: dict[str, tuple[int, float]] = {}
@@ -196,7 +201,7 @@ class SupervisorNode(Node):
         self.get_logger().error(f"t={self.t_rel:.3f}: fault: {reason}")
         self.pending = None
         self._publish_mode(force=True)
-        self.pub_cmd.publish(float64(0.0))
+        self._send(0.0)
 
     def _on_joint_states(self, msg: JointState) -> None:
         try:
@@ -303,9 +308,21 @@ class SupervisorNode(Node):
         self.samples += 1
         self.pub_ref.publish(float64(r))
         self._publish_mode()
-        self.pub_cmd.publish(float64(u))
+        self._send(u, stamp)
         if self.duration and t >= self.duration - 1e-9:
             self.finished = True
+
+    def _send(self, u: float, stamp: int | None = None) -> None:
+        """u to the driver (``command_stamped``) and to people and bags (``command``); ``stamp``:
+        the sample it answers [ns], by default the newest this node has seen."""
+        if stamp is None:
+            stamp = max((s for s in (self.js_stamp, self.est_stamp) if s is not None), default=0)
+        out = self.out_cmd
+        out.stamp.sec, out.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        out.effort[0] = u
+        self.pub_cmd_stamped.publish(out.msg)
+        self.out_plain.data = float(u)
+        self.pub_cmd.publish(self.out_plain)
 
     def _publish_mode(self, force: bool = False) -> None:
         text = f"{self.core.mode.value} {self.core.active}"
@@ -362,13 +379,13 @@ class SupervisorNode(Node):
             return
         self.finished = True
         self.pending = None
-        self.pub_cmd.publish(float64(0.0))
+        self._send(0.0)
 
     def zero_command(self) -> None:
         """Ctrl-C / end of run: u = 0 to the driver before the process exits."""
         self.core.stop(self.t_rel)
         for _ in range(3):
-            self.pub_cmd.publish(float64(0.0))
+            self._send(0.0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
