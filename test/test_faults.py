@@ -258,7 +258,9 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
             procs["driver"] = g.start("driver", "driver", *common)
-            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "running")
+            # the fuzz hits a loop that is driving the rig (the swing-up has left u = 0)
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
+                     60, "running")
             from pendulum_ros.nodes.common import SAMPLE_QOS, STATE_QOS
 
             pubs: dict[str, object] = {}
@@ -284,6 +286,7 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     _t, u = applied_u(bag)
     assert len(u) > 500
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 1.0
+    assert np.max(np.abs(u)) > 0.0  # the driver did apply the graph's commands
     total = sum(sent.values())
     figure(f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
            f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
@@ -435,6 +438,8 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import serialize_message
+
     from graph_helpers import new_domain
     from pendulum_ros.nodes import driver as driver_module
     from pendulum_ros.nodes.conversions import joint_state
@@ -450,7 +455,7 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         end = time.monotonic() + 30
         while backend.samples < 40 and time.monotonic() < end:
             # a valid command before every tick, answering the newest sample
-            node._on_command(joint_state((node.k - node.lag) * node.dt, ["arm"], (), (), (0.5,)))
+            node._on_command(serialize_message(joint_state((node.k - node.lag) * node.dt, ["arm"], (), (), (0.5,))))
             ex.spin_once(timeout_sec=0.01)
         assert backend.samples >= 40
         assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
@@ -528,11 +533,13 @@ def _driver_on_a_fake_clock(monkeypatch, *params: str):
     """A sim driver on a fake clock; yields (node, clock, answer(k, u)), answer delivering a
     command stamped with sample k's stamp."""
     from pendulum_ros.nodes import driver as driver_module
+    from rclpy.serialization import serialize_message
+
     from pendulum_ros.nodes.conversions import joint_state
 
     with _node_on_a_fake_clock(monkeypatch, driver_module, "DriverNode", *params) as (node, clock):
         def answer(k: int, u: float) -> None:
-            node._on_command(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,)))
+            node._on_command(serialize_message(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,))))
 
         yield node, clock, answer
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from array import array
 from typing import Sequence
 
@@ -98,6 +99,44 @@ def command_stamped_from(msg: JointState) -> tuple[int, float]:
     if not math.isfinite(u):
         raise BadMessage("command_stamped holds a non-finite value")
     return stamp_ns(msg.header.stamp), u
+
+
+def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
+    """(stamp in ns, u) of a serialized ``command_stamped`` (sensor_msgs/JointState in CDR, as a
+    ``raw=True`` subscription delivers it); BadMessage unless it is one with exactly 1 effort. u is
+    returned as sent, finite or not: the driver's safety layer judges (and counts) the value.
+
+    The driver reads its input this way: building the Python JointState (Header, Time, names,
+    three arrays) for every sample cost as much as the rest of its command path (bench A/B).
+    """
+    try:
+        if raw[0] != 0 or raw[1] != 1:  # little-endian CDR, what Fast DDS writes on these machines
+            raise BadMessage(f"not a little-endian CDR message (encapsulation {bytes(raw[:2]).hex()})")
+        unpack = struct.unpack_from
+        sec, nanosec, n = unpack("<iII", raw, 4)  # stamp, frame_id length
+        o = 16 + n  # offsets count from the end of the 4-byte encapsulation header
+        o += -(o - 4) % 4
+        (n_names,) = unpack("<I", raw, o)
+        o += 4
+        for _ in range(n_names):
+            o += -(o - 4) % 4
+            (n,) = unpack("<I", raw, o)
+            o += 4 + n
+        for field in ("position", "velocity", "effort"):
+            o += -(o - 4) % 4
+            (n,) = unpack("<I", raw, o)
+            o += 4
+            if n:
+                o += -(o - 4) % 8
+            if field == "effort":
+                if n != 1:
+                    raise BadMessage(f"command_stamped needs 1 effort, got {n}")
+                (u,) = unpack("<d", raw, o)
+            else:
+                o += 8 * n
+    except (struct.error, IndexError, TypeError) as exc:
+        raise BadMessage(f"truncated or malformed JointState: {exc}") from None
+    return sec * 1_000_000_000 + nanosec, u
 
 
 def float64(value: float) -> Float64:

@@ -44,7 +44,7 @@ from .. import topics
 from ..backends import BACKENDS, BackendError, make_backend
 from ..safety import DriverSafety
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
-from .conversions import joint_state, stamp_ns, to_time
+from .conversions import BadMessage, command_stamped_from_cdr, joint_state, to_time
 from .rig_parameters import declare_rig
 
 #: Wall seconds between reconnection attempts of a failed backend.
@@ -95,7 +95,8 @@ class DriverNode(Node):
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
         self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
-        self.sub_cmd = self.create_subscription(JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS)
+        # serialized (raw): the driver parses the stamp and u itself (conversions.command_stamped_from_cdr)
+        self.sub_cmd = self.create_subscription(JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True)
         self.create_service(Trigger, "driver/estop", self._srv_estop)
         self.create_service(Trigger, "driver/reset", self._srv_reset)
         self.create_service(Trigger, "driver/home", self._srv_home)
@@ -257,18 +258,20 @@ class DriverNode(Node):
             return None
         return k
 
-    def _on_command(self, msg: JointState) -> None:
-        if len(msg.effort) != 1:
+    def _on_command(self, raw: bytes) -> None:
+        try:
+            stamp, u = command_stamped_from_cdr(raw)
+        except BadMessage:
             self.safety.malformed()
             return
         now = time.monotonic()
-        k = self.answered_sample(stamp_ns(msg.header.stamp))
+        k = self.answered_sample(stamp)
         if self.lockstep:
             # only the answer to the sample now pending advances the rig
             fresh = k == self.k and not self.answered and self._ready
         else:
             fresh = k is not None and k >= self._held_k and now - self._sent_wall[k % RECENT] <= self.max_answer_age
-        if not self.safety.accept(float(msg.effort[0]), fresh):
+        if not self.safety.accept(u, fresh):
             return
         self._held_k, self._held_wall = k, self._sent_wall[k % RECENT]
         if k != self.k or self.answered:
