@@ -133,13 +133,24 @@ def wait_graph_connected(obs, ns: str = "", timeout: float = 60) -> None:
     keys = ("matched_lqr", "matched_dynamic", "matched_state_estimate")
     wait_for(lambda: all(int(obs.diag_value(f"{ns}/supervisor", k) or 0) >= 1 for k in keys), timeout,
              "the supervisor matched to the estimator and both controllers")
+    # and each controller to the estimator (seen once: lqr had not, never answered, and the
+    # supervisor fell back to dynamic at the catch)
+    wait_for(lambda: all(int(obs.diag_value(f"{ns}/{c}_controller", "matched_state_estimate") or 0) >= 1
+                         for c in ("lqr", "dynamic")), timeout, "both controllers matched to the estimator")
+
+
+def start_driver(g: Graph, common: list[str], *extra: str):
+    """The driver of a ``start_nodes`` graph. In lockstep it starts once all 4 readers of
+    ``joint_states`` have matched (estimator, supervisor, recorder, the test's observer): a late
+    match would miss the first samples, or all of a short lockstep run (``start_readers``)."""
+    return g.start("driver", "driver", *common, "-p", "start_readers:=4", *extra)
 
 
 def balance_then_stop_lqr(g: Graph, obs, procs: dict, common: list[str], sig) -> None:
     """Separate-process graph (``start_nodes``): start the driver once connected, balance on lqr
     for a while, send ``sig`` to the lqr controller, and wait for the fallback to dynamic."""
     wait_graph_connected(obs)
-    g.start("driver", "driver", *common)
+    start_driver(g, common)
     wait_for(lambda: obs.mode.startswith("balance lqr"), 120, "balance with lqr")
     start = len(obs.modes)
     wait_for(lambda: len(obs.modes) >= start + 2, 60, "balancing for a while")

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_nodes, wait_for, wait_graph_connected
+from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_driver, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.params import load_system
 
@@ -78,11 +78,13 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     # from 3 periods after the controller's last answer on, u is the fallback's output or 0
     first_fallback = next(k for k in range(k_last + 1, k_last + 50) if k in u_at and k in dyn and u_at[k] == dyn[k])
     # the recorder in its own process and the supervisor can disagree on the killed controller's
-    # last answer by a sample either way (each seen in a run: one missed the last message in
-    # flight): the reaction is counted from the supervisor's own view, in its log line
-    # "fallback: lqr -> dynamic (last answer from lqr: sample t=T s)"
+    # last answers (DDS delivers to each reader apart; seen in runs: one or the other missed the
+    # last message in flight, and once a frozen lqr's last 2 answers reached the recorder but not
+    # the supervisor): the reaction is counted from the supervisor's own view, in its log line
+    # "fallback: lqr -> dynamic (last answer from lqr: sample t=T s)", which must be one of the
+    # last answers in the bag (within the stale_samples that the fallback allows)
     seen = float(sup_out.split("last answer from lqr: sample t=")[1].split()[0])
-    assert abs(int(round(seen / DT)) - k_last) <= 1, (seen, k_last * DT)
+    assert abs(int(round(seen / DT)) - k_last) <= 3, (seen, k_last * DT)
     k_last = int(round(seen / DT))
     reaction = first_fallback - k_last
     checked = [k for k in range(k_last + 4, k_last + 4 + int(1.0 / DT)) if k in u_at]
@@ -108,7 +110,7 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
-            g.start("driver", "driver", *common)
+            start_driver(g, common)
             wait_for(lambda: obs.mode.startswith(("catch", "balance")), 120, "the catch")
             time.sleep(1.0)
             procs["estimator"].signal(getattr(signal, how))
@@ -257,10 +259,14 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
         procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=5.0", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
-            procs["driver"] = g.start("driver", "driver", *common)
-            # the fuzz hits a loop that is driving the rig (the swing-up has left u = 0)
+            procs["driver"] = start_driver(g, common)
+            # the fuzz hits a loop that is driving the rig (the swing-up has left u = 0), with the
+            # recorder listening (it once matched the driver only after the fuzz had faulted the graph)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
                      60, "running")
+            wait_for(lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4, 60,
+                     "the driver's joint_states matched by all 4 readers")
+            time.sleep(0.2)
             from pendulum_ros.nodes.common import SAMPLE_QOS, STATE_QOS
 
             pubs: dict[str, object] = {}
@@ -477,7 +483,7 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
         procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=0.3", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
-            drv = g.start("driver", "driver", *common)
+            drv = start_driver(g, common)
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
                      60, "running")
             # the recorder must have matched the driver before the freeze, or the bag starts after it

@@ -14,7 +14,7 @@ import signal
 import numpy as np
 import pytest
 
-from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_nodes, wait_for, wait_graph_connected
+from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_driver, start_nodes, wait_for, wait_graph_connected
 from pendulum_ros.bag import read_bag
 from pendulum_ros.closed_loop import Experiment, run_experiment
 from pendulum_ros.params import load_system
@@ -157,10 +157,9 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
         procs = start_nodes(g, common, bag_dir)
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
-            # lockstep runs 3 s in a fraction of a second: it starts once all 4 readers of
-            # joint_states have matched (estimator, supervisor, recorder, observer), or the
-            # recorder may match only after the run is over
-            drv = g.start("driver", "driver", *common, "-p", "duration:=3.0", "-p", "start_readers:=4")
+            # lockstep runs 3 s in a fraction of a second: without start_readers the recorder
+            # may match the driver only after the run is over (seen in CI)
+            drv = start_driver(g, common, "-p", "duration:=3.0")
             assert drv.wait(timeout=120) == 0, drv.output()
             assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()
         assert procs["recorder"].stop() == 0, procs["recorder"].output()

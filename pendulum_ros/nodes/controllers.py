@@ -46,8 +46,11 @@ class ControllerNode(Node):
         self.out_plain = Float64()
         self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
-        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
-        self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "mode": self.mode.value},
+        self.sub_est = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.health = Health(self, self.rig.sample_period, lambda: {
+            "bad_messages": self.bad, "mode": self.mode.value,
+            # publishers matched to its input: 0 means it cannot answer yet (a late DDS match)
+            "matched_state_estimate": self.sub_est.get_publisher_count()},
                              lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
 
     def _on_mode(self, msg: String) -> None:

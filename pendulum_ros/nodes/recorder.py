@@ -23,12 +23,17 @@ from rclpy.node import Node
 
 from .. import topics
 from ..bag import new_writer
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .common import PUBLISH_DEPTH, STATE_QOS, Health, descriptor, run_nodes
+from .common import PUBLISH_DEPTH, Health, descriptor, run_nodes
 
 #: deep reader queue: bursts are absorbed, not dropped
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: The state topics (mode, driver status): transient local like their writers, but a deep reader
+#: queue, so a mode that lasted a few samples is not replaced before this node takes it (a lockstep
+#: bag once lost "catch" between "swingup" and "balance" with depth 1)
+RECORD_STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 MSG_CLASSES = {
     "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
@@ -99,7 +104,7 @@ class RecorderNode(Node):
         for topic in wanted or RECORDED:
             msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
             latched = topic in topics.LATCHED
-            qos = STATE_QOS if latched else RECORD_QOS
+            qos = RECORD_STATE_QOS if latched else RECORD_QOS
             conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts,
                                               offered_qos_profiles=[_offered_qos(latched)])
             self.per_topic[topic] = 0
