@@ -91,23 +91,14 @@ def estimate_from(msg: JointState) -> tuple[float, tuple[float, float, float, fl
     return from_time(msg.header.stamp), x, u
 
 
-def command_stamped_from(msg: JointState) -> tuple[int, float]:
-    """(stamp in ns, u) of a controller's ``*/command_stamped``."""
-    if len(msg.effort) != 1:
-        raise BadMessage(f"command_stamped needs 1 effort, got {len(msg.effort)}")
-    u = float(msg.effort[0])
-    if not math.isfinite(u):
-        raise BadMessage("command_stamped holds a non-finite value")
-    return stamp_ns(msg.header.stamp), u
-
-
 def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
     """(stamp in ns, u) of a serialized ``command_stamped`` (sensor_msgs/JointState in CDR, as a
     ``raw=True`` subscription delivers it); BadMessage unless it is one with exactly 1 effort. u is
     returned as sent, finite or not: the driver's safety layer judges (and counts) the value.
 
-    The driver reads its input this way: building the Python JointState (Header, Time, names,
-    three arrays) for every sample cost as much as the rest of its command path (bench A/B).
+    The driver reads its input this way, and the supervisor the controllers' answers: building
+    the Python JointState (Header, Time, names, three arrays) for every sample cost as much as the
+    rest of the driver's command path (bench A/B, docs/benchmarks.md).
     """
     try:
         if raw[0] != 0 or raw[1] != 1:  # little-endian CDR, what Fast DDS writes on these machines

@@ -44,7 +44,7 @@ from .. import topics
 from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
 from ..swingup import INTERCEPTIONS, LAWS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
-from .conversions import BadMessage, JointStateOut, command_stamped_from, estimate_from, float64, measurement_from, stamp_ns, string
+from .conversions import BadMessage, JointStateOut, command_stamped_from_cdr, estimate_from, float64, measurement_from, stamp_ns, string
 from .rig_parameters import declare_rig
 
 #: Default of ``stale_samples``: a controller or the estimator that has not answered for this
@@ -115,8 +115,9 @@ class SupervisorNode(Node):
         self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, PUBLISH_QOS)
         self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
         self.latest: dict[str, tuple[int, float]] = {}
+        # the controllers' answers serialized (raw), parsed like the driver parses this node's
         self.inputs = {name: self.create_subscription(JointState, f"{name}/command_stamped",
-                                                      lambda msg, n=name: self._on_controller(n, msg), SAMPLE_QOS)
+                                                      lambda raw, n=name: self._on_controller(n, raw), SAMPLE_QOS, raw=True)
                        for name in CONTROLLERS}
         self.inputs["state_estimate"] = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
@@ -225,10 +226,13 @@ class SupervisorNode(Node):
             self._health_fault(f"driver {msg.data}")
 
     # ------------------------------------------------------------ per sample
-    def _on_controller(self, name: str, msg: JointState) -> None:
+    def _on_controller(self, name: str, raw: bytes) -> None:
         try:
-            stamp, u = command_stamped_from(msg)
+            stamp, u = command_stamped_from_cdr(raw)
         except BadMessage:
+            self.bad += 1
+            return
+        if not math.isfinite(u):
             self.bad += 1
             return
         self.latest[name] = (stamp, u)
