@@ -91,6 +91,14 @@ def estimate_from(msg: JointState) -> tuple[float, tuple[float, float, float, fl
     return from_time(msg.header.stamp), x, u
 
 
+def stamp_from_cdr(raw: bytes) -> int:
+    """``header.stamp`` [ns] of a serialized message that starts with a Header (JointState):
+    after the 4-byte encapsulation header of little-endian CDR, sec (int32) and nanosec (uint32).
+    struct.error if ``raw`` is shorter than that."""
+    sec, nanosec = struct.unpack_from("<iI", raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
     """(stamp in ns, u) of a serialized ``command_stamped`` (sensor_msgs/JointState in CDR, as a
     ``raw=True`` subscription delivers it); BadMessage unless it is one with exactly 1 effort. u is
@@ -104,7 +112,8 @@ def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
         if raw[0] != 0 or raw[1] != 1:  # little-endian CDR, what Fast DDS writes on these machines
             raise BadMessage(f"not a little-endian CDR message (encapsulation {bytes(raw[:2]).hex()})")
         unpack = struct.unpack_from
-        sec, nanosec, n = unpack("<iII", raw, 4)  # stamp, frame_id length
+        stamp = stamp_from_cdr(raw)
+        (n,) = unpack("<I", raw, 12)  # frame_id length
         o = 16 + n  # offsets count from the end of the 4-byte encapsulation header
         o += -(o - 4) % 4
         (n_names,) = unpack("<I", raw, o)
@@ -127,7 +136,7 @@ def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
                 o += 8 * n
     except (struct.error, IndexError, TypeError) as exc:
         raise BadMessage(f"truncated or malformed JointState: {exc}") from None
-    return sec * 1_000_000_000 + nanosec, u
+    return stamp, u
 
 
 def float64(value: float) -> Float64:

@@ -26,6 +26,7 @@ from ..bag import new_writer
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .common import PUBLISH_DEPTH, Health, descriptor, run_nodes
+from .conversions import stamp_from_cdr
 
 #: deep reader queue: bursts are absorbed, not dropped
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -137,10 +138,7 @@ class RecorderNode(Node):
         if self.stamp_source == "wall":
             self._write(conn, topic, src or time.time_ns(), raw)
         elif topic == topics.JOINT_STATES and len(raw) >= 12:
-            # CDR: 4-byte encapsulation header, then header.stamp sec (int32), nanosec (uint32)
-            sec = int.from_bytes(raw[4:8], "little", signed=True)
-            nsec = int.from_bytes(raw[8:12], "little")
-            self.t_ns = sec * 1_000_000_000 + nsec
+            self.t_ns = stamp_from_cdr(raw)
             self._js_src.append(src)
             self._js_stamp.append(self.t_ns)
             if len(self._js_src) > 20_000:
