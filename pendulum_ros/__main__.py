@@ -20,7 +20,7 @@ EXECUTABLES: dict[str, str] = {
     "lqr_controller": "pendulum_ros.nodes.controllers:main_lqr",
     "dynamic_controller": "pendulum_ros.nodes.controllers:main_dynamic",
     "recorder": "pendulum_ros.nodes.recorder",
-    "bridge_emulator": "pendulum_ros.bridge_emulator",
+    "bridge_emulator": "pendulum_ros.cli.bridge_emulator",
     "trigger": "pendulum_ros.nodes.trigger",
     "bench": "pendulum_ros.nodes.bench",
 }

@@ -368,7 +368,9 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
         Q=r.psd(r.matrix(g("Q", lq, "lqr."), "lqr.Q", 5), "lqr.Q"),
         R=_positive(r, r.number(g("R", lq, "lqr."), "lqr.R"), "lqr.R"),
         conservative_Q=r.psd(r.matrix(g("conservative_Q", lq, "lqr."), "lqr.conservative_Q", 5), "lqr.conservative_Q"),
-        conservative_R=_positive(r, r.number(g("conservative_R", lq, "lqr."), "lqr.conservative_R"), "lqr.conservative_R"),
+        conservative_R=_positive(
+            r, r.number(g("conservative_R", lq, "lqr."), "lqr.conservative_R"), "lqr.conservative_R"
+        ),
         reference_rate_limit=_positive(
             r, r.number(g("reference_rate_limit", lq, "lqr."), "lqr.reference_rate_limit"), "lqr.reference_rate_limit"
         ),
@@ -391,7 +393,10 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
     )
 
     dy = _section(r, params, "dynamic")
-    dvals = {k: r.numbers(g(k, dy, "dynamic."), "dynamic." + k) for k in ("C_phi_num", "C_phi_den", "C_x_num", "C_x_den", "F_corners")}
+    dvals = {
+        k: r.numbers(g(k, dy, "dynamic."), "dynamic." + k)
+        for k in ("C_phi_num", "C_phi_den", "C_x_num", "C_x_den", "F_corners")
+    }
     for k in ("C_phi", "C_x"):
         num, den = dvals[k + "_num"], dvals[k + "_den"]
         if den[0] == 0:
@@ -404,7 +409,9 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
 
     sw = _section(r, params, "swingup")
     svals: dict[str, Any] = {
-        f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name) for f in fields(SwingupParams) if f.type != "bool"
+        f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name)
+        for f in fields(SwingupParams)
+        if f.type != "bool"
     }
     res = g("sine_use_resonance", sw, "swingup.")
     if not isinstance(res, bool):
@@ -418,12 +425,16 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
     swingup = SwingupParams(**svals)
 
     ic = _section(r, params, "interception")
-    ivals = {f.name: r.number(g(f.name, ic, "interception."), "interception." + f.name) for f in fields(InterceptionParams)}
+    ivals = {
+        f.name: r.number(g(f.name, ic, "interception."), "interception." + f.name) for f in fields(InterceptionParams)
+    }
     for k, v in ivals.items():
         if not 0 < v < math.pi / 2:
             raise r.fail("interception." + k, f"must be in (0, pi/2), got {v}")
     if ivals["soft_inner"] >= ivals["soft_outer"]:
-        raise r.fail("interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}")
+        raise r.fail(
+            "interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}"
+        )
     interception = InterceptionParams(**ivals)
 
     sp = _section(r, params, "supervisor")
@@ -435,7 +446,10 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
         raise r.fail("supervisor.auto_reswing", f"must be true or false, got {auto!r}")
     reswing = r.string(g("reswing_law", sp, "supervisor."), "supervisor.reswing_law")
     if reswing not in ("energy", "energy_target", "zero_speed", "zero_angle"):
-        raise r.fail("supervisor.reswing_law", f"must be a feedback law (energy, energy_target, zero_speed, zero_angle), got {reswing!r}")
+        raise r.fail(
+            "supervisor.reswing_law",
+            f"must be a feedback law (energy, energy_target, zero_speed, zero_angle), got {reswing!r}",
+        )
     supervisor = SupervisorParams(
         fall_angle=fall,
         catch_hold=r.number(g("catch_hold", sp, "supervisor."), "supervisor.catch_hold"),

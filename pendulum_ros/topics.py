@@ -6,17 +6,19 @@ graph run produce the same bag layout.
 
 from __future__ import annotations
 
-JOINT_STATES = "joint_states"            # sensor_msgs/JointState, measured positions (driver)
-STATE_ESTIMATE = "state_estimate"        # sensor_msgs/JointState, positions + velocities (estimator)
-COMMAND = "command"                      # std_msgs/Float64, u the supervisor sent (for people, plots, bags)
-COMMAND_STAMPED = "command_stamped"      # sensor_msgs/JointState, the same u stamped with the sample it answers (the driver's input)
-REFERENCE = "reference"                  # std_msgs/Float64, cart/arm position reference
-MODE = "supervisor/mode"                 # std_msgs/String, the supervisor's mode
-GROUND_TRUTH = "sim/ground_truth"        # sensor_msgs/JointState, true state (sim driver only)
-LQR_COMMAND = "lqr/command"              # std_msgs/Float64, the LQ controller's u
-DYNAMIC_COMMAND = "dynamic/command"      # std_msgs/Float64, the dynamic controller's u
-DRIVER_STATUS = "driver/status"          # std_msgs/String, ok | not homed | estop: why | disconnected: why
-DIAGNOSTICS = "diagnostics"              # diagnostic_msgs/DiagnosticArray, every node once a second
+JOINT_STATES = "joint_states"  # sensor_msgs/JointState, measured positions (driver)
+STATE_ESTIMATE = "state_estimate"  # sensor_msgs/JointState, positions + velocities (estimator)
+COMMAND = "command"  # std_msgs/Float64, u the supervisor sent (for people, plots, bags)
+COMMAND_STAMPED = (
+    "command_stamped"  # sensor_msgs/JointState, the same u stamped with the sample it answers (the driver's input)
+)
+REFERENCE = "reference"  # std_msgs/Float64, cart/arm position reference
+MODE = "supervisor/mode"  # std_msgs/String, the supervisor's mode
+GROUND_TRUTH = "sim/ground_truth"  # sensor_msgs/JointState, true state (sim driver only)
+LQR_COMMAND = "lqr/command"  # std_msgs/Float64, the LQ controller's u
+DYNAMIC_COMMAND = "dynamic/command"  # std_msgs/Float64, the dynamic controller's u
+DRIVER_STATUS = "driver/status"  # std_msgs/String, ok | not homed | estop: why | disconnected: why
+DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray, every node once a second
 
 TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",

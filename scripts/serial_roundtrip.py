@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pendulum_ros.params import load_system
-from pendulum_ros.serial_backend import SerialBackend
+from pendulum_ros.rig_io.serial_backend import SerialBackend
 
 
 def main() -> int:
@@ -30,8 +30,22 @@ def main() -> int:
         rig = load_system(system)
         with tempfile.TemporaryDirectory() as tmp:
             link = Path(tmp) / "ttyRIG"
-            emu = subprocess.Popen([sys.executable, "-m", "pendulum_ros", "bridge_emulator", "--system", system,
-                                    "--link", str(link), "--watchdog", "1.0"], stdout=subprocess.PIPE, text=True)
+            emu = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "pendulum_ros",
+                    "bridge_emulator",
+                    "--system",
+                    system,
+                    "--link",
+                    str(link),
+                    "--watchdog",
+                    "1.0",
+                ],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             try:
                 emu.stdout.readline()  # "bridge_emulator: ... on LINK -> /dev/pts/N"
                 backend = SerialBackend(rig, str(link))
@@ -50,8 +64,10 @@ def main() -> int:
                 except subprocess.TimeoutExpired:
                     emu.kill()
         ms = np.percentile(rtt, [50, 99, 100]) * 1e3
-        print(f"{system}: {args.samples} samples, round trip median {ms[0]:.3f} ms, p99 {ms[1]:.3f} ms, "
-              f"max {ms[2]:.1f} ms; lost {counters['lost']}, garbled {counters['garbled']}, retries {counters['retries']}")
+        print(
+            f"{system}: {args.samples} samples, round trip median {ms[0]:.3f} ms, p99 {ms[1]:.3f} ms, "
+            f"max {ms[2]:.1f} ms; lost {counters['lost']}, garbled {counters['garbled']}, retries {counters['retries']}"
+        )
     return 0
 
 

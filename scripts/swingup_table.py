@@ -14,15 +14,17 @@ import argparse
 import math
 from multiprocessing import Pool
 
-from pendulum_ros.closed_loop import Experiment, run_experiment, summarize
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
+from pendulum_ros.loop.swingup import LAWS
 from pendulum_ros.params import load_system
-from pendulum_ros.swingup import LAWS
 
 
 def one(job):
     system, law, controller, interception, duration = job
     rig = load_system(system)
-    s = summarize(run_experiment(rig, Experiment(law=law, controller=controller, interception=interception, duration=duration)))
+    s = summarize(
+        run_experiment(rig, Experiment(law=law, controller=controller, interception=interception, duration=duration))
+    )
     ok = math.isfinite(s.balance_time) and not s.left_balance and s.max_dev_settled < 0.05
     return job, s, ok
 
@@ -31,16 +33,26 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=15.0)
     args = ap.parse_args()
-    jobs = [(sy, law, c, i, args.duration) for sy in ("linear", "rotary") for law in LAWS
-            for c in ("lqr", "dynamic") for i in ("hard", "soft")]
+    jobs = [
+        (sy, law, c, i, args.duration)
+        for sy in ("linear", "rotary")
+        for law in LAWS
+        for c in ("lqr", "dynamic")
+        for i in ("hard", "soft")
+    ]
     with Pool(2) as pool:
         results = pool.map(one, jobs)
-    print("| rig | law | controller | interception | catch [s] | balance [s] | max excursion | swing-ups | RMS(φ−π) balance [rad] | up and settled |")
+    print(
+        "| rig | law | controller | interception | catch [s] | balance [s] | max excursion | swing-ups "
+        "| RMS(φ−π) balance [rad] | up and settled |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for (sy, law, c, i, _d), s, ok in results:
         unit = "m" if sy == "linear" else "rad"
-        print(f"| {sy} | {law} | {c} | {i} | {s.catch_time:.2f} | {s.balance_time:.2f} | {s.max_excursion:.3f} {unit} | "
-              f"{s.swingups} | {s.rms_balance:.4f} | {'yes' if ok else 'no'} |")
+        print(
+            f"| {sy} | {law} | {c} | {i} | {s.catch_time:.2f} | {s.balance_time:.2f} | {s.max_excursion:.3f} {unit} | "
+            f"{s.swingups} | {s.rms_balance:.4f} | {'yes' if ok else 'no'} |"
+        )
     return 0 if all(ok for _j, _s, ok in results) else 1
 
 

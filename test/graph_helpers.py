@@ -57,8 +57,14 @@ class Proc:
     def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
         self.log_path = log
         self._log = open(log, "w")
-        self.p = subprocess.Popen([sys.executable, "-m", "pendulum_ros", *args], cwd=REPO, env=env,
-                                  stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "pendulum_ros", *args],
+            cwd=REPO,
+            env=env,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
     def wait(self, timeout: float) -> int | None:
         try:
@@ -103,7 +109,7 @@ class Graph:
         self.procs.append(proc)
         return proc
 
-    def __enter__(self) -> "Graph":
+    def __enter__(self) -> Graph:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -131,12 +137,20 @@ def wait_graph_connected(obs, ns: str = "", timeout: float = 60) -> None:
     no controller answer at the catch)."""
     wait_for(lambda: "idle" in obs.mode, timeout, "supervisor up")
     keys = ("matched_lqr", "matched_dynamic", "matched_state_estimate")
-    wait_for(lambda: all(int(obs.diag_value(f"{ns}/supervisor", k) or 0) >= 1 for k in keys), timeout,
-             "the supervisor matched to the estimator and both controllers")
+    wait_for(
+        lambda: all(int(obs.diag_value(f"{ns}/supervisor", k) or 0) >= 1 for k in keys),
+        timeout,
+        "the supervisor matched to the estimator and both controllers",
+    )
     # and each controller to the estimator (seen once: lqr had not, never answered, and the
     # supervisor fell back to dynamic at the catch)
-    wait_for(lambda: all(int(obs.diag_value(f"{ns}/{c}_controller", "matched_state_estimate") or 0) >= 1
-                         for c in ("lqr", "dynamic")), timeout, "both controllers matched to the estimator")
+    wait_for(
+        lambda: all(
+            int(obs.diag_value(f"{ns}/{c}_controller", "matched_state_estimate") or 0) >= 1 for c in ("lqr", "dynamic")
+        ),
+        timeout,
+        "both controllers matched to the estimator",
+    )
 
 
 def start_driver(g: Graph, common: list[str], *extra: str):
@@ -199,9 +213,12 @@ class Observer:
         from sensor_msgs.msg import JointState
 
         self.last_stamp = None
-        self.node.create_subscription(JointState, "joint_states",
-                                      lambda m: setattr(self, "last_stamp", m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
-                                      SAMPLE_QOS)
+        self.node.create_subscription(
+            JointState,
+            "joint_states",
+            lambda m: setattr(self, "last_stamp", m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
+            SAMPLE_QOS,
+        )
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.statuses: list[str] = []
@@ -300,7 +317,7 @@ class Observer:
         self.node.destroy_node()
         rclpy.shutdown(context=self.ctx)
 
-    def __enter__(self) -> "Observer":
+    def __enter__(self) -> Observer:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -6,14 +6,17 @@ import json
 import math
 
 from graph_helpers import Proc, new_domain, ros_env
-from pendulum_ros.benchmarks import LoopTimer, figures
+
+from pendulum_ros.perf.benchmarks import LoopTimer, figures
 
 
 def test_quick_bench_produces_every_figure(tmp_path) -> None:
     out_json = tmp_path / "bench.json"
     domain = new_domain()
     # the harness kills what it starts at its own deadlines (and its workers die with it)
-    p = Proc(["bench", "--quick", "--json", str(out_json), "--domain", str(domain)], ros_env(domain), tmp_path / "bench.log")
+    p = Proc(
+        ["bench", "--quick", "--json", str(out_json), "--domain", str(domain)], ros_env(domain), tmp_path / "bench.log"
+    )
     try:
         rc = p.wait(timeout=420)
     finally:
@@ -29,7 +32,7 @@ def test_quick_bench_produces_every_figure(tmp_path) -> None:
         assert key in doc["machine"]
     for f in expected:
         assert f.label in text, f.label
-    table = text[text.index("pendulum_ros bench:"):]
+    table = text[text.index("pendulum_ros bench:") :]
     assert " nan " not in table, table
 
 

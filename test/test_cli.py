@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import run_module
+
 from pendulum_ros.__main__ import EXECUTABLES
 
 
@@ -44,7 +44,9 @@ def test_design_reads_another_config(tmp_path) -> None:
     assert half["B"] == base["B"]
     text = text.replace("      K: 5.98\n      K1: 0.006", "      K: 2.99\n      K1: 0.006")
     (tmp_path / "half.yaml").write_text(text)
-    half = json.loads(run_module("design", "--system", "linear", "--config", str(tmp_path / "half.yaml"), "--json").stdout)
+    half = json.loads(
+        run_module("design", "--system", "linear", "--config", str(tmp_path / "half.yaml"), "--json").stdout
+    )
     # ... and a changed design coefficient changes the computed B (nothing is a pasted number)
     assert half["B"][0][0] == pytest.approx(base["B"][0][0] / 2)
 
@@ -73,10 +75,17 @@ def test_unknown_executable_and_listing() -> None:
 
 
 def test_demo_main_job_runs_the_graph(tmp_path) -> None:
-    from pendulum_ros.bag import read_bag
+    from pendulum_ros.analysis.bag import read_bag
 
-    out = run_module("demo", "--out", str(tmp_path), "--duration", "6", timeout=600,
-                     env={"ROS_DOMAIN_ID": "87", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    out = run_module(
+        "demo",
+        "--out",
+        str(tmp_path),
+        "--duration",
+        "6",
+        timeout=600,
+        env={"ROS_DOMAIN_ID": "87", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "== linear rig" in out.stdout and "== rotary rig" in out.stdout
     assert out.stdout.count("modes: idle -> swingup -> catch -> balance;") == 2, out.stdout

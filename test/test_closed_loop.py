@@ -17,21 +17,17 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.closed_loop import Experiment, run_experiment, summarize
-from pendulum_ros.model import pendulum_energy, wrap_down, wrap_upright
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
+from pendulum_ros.loop.supervisor import Mode
+from pendulum_ros.loop.swingup import LAWS
 from pendulum_ros.params import load_system
-from pendulum_ros.supervisor_logic import Mode
-from pendulum_ros.swingup import LAWS
+from pendulum_ros.plant.model import pendulum_energy, wrap_down, wrap_upright
 
 SWAP_BUMP_BOUND = 0.05  # |u(k) - u(k-1)| at a controller swap, normalized input (docs/control.md)
 
 
 def _swung_up_and_balanced(summary) -> bool:
-    return (
-        math.isfinite(summary.balance_time)
-        and not summary.left_balance
-        and summary.max_dev_settled < 0.05
-    )
+    return math.isfinite(summary.balance_time) and not summary.left_balance and summary.max_dev_settled < 0.05
 
 
 @pytest.mark.parametrize("interception", ["hard", "soft"])
@@ -109,7 +105,9 @@ def test_sinus_reference_tracking_on_the_rotary_rig(rotary_rig) -> None:
     w = run.t >= 12.0
     err = run.r[w] - run.x[w, 1]
     rms_err, rms_ref = float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(run.r[w] ** 2)))
-    print(f"rotary sinus tracking {amp} rad at {freq} rad/s: RMS error {rms_err:.4f} rad of RMS reference {rms_ref:.3f}")
+    print(
+        f"rotary sinus tracking {amp} rad at {freq} rad/s: RMS error {rms_err:.4f} rad of RMS reference {rms_ref:.3f}"
+    )
     assert rms_err < 0.2 * rms_ref
     # the arm really follows: its motion correlates with the reference
     assert np.corrcoef(run.r[w], run.x[w, 1])[0, 1] > 0.95
@@ -119,7 +117,8 @@ def test_sinus_reference_tracking_on_the_rotary_rig(rotary_rig) -> None:
 def test_repeated_swing_up_after_a_knock(rotary_rig, weights) -> None:
     """4.3.2: an impulse knocks the pendulum over; the supervisor swings it up again by itself."""
     run = run_experiment(
-        rotary_rig, Experiment(law="energy", controller="lqr", weights=weights, duration=20.0, disturbances=[(8.0, 15.0)])
+        rotary_rig,
+        Experiment(law="energy", controller="lqr", weights=weights, duration=20.0, disturbances=[(8.0, 15.0)]),
     )
     s = summarize(run)
     assert s.falls == 1 and s.swingups == 2
@@ -149,7 +148,10 @@ def test_swap_mid_balance_keeps_the_pendulum_up_without_a_bump(system, first) ->
         jump = abs(run.u[k] - run.u[k - 1])
         print(f"{system} swap to {to} at {t_swap}: |du| = {jump:.4f}")
         assert jump <= SWAP_BUMP_BOUND
-    assert [e for _t, e in run.events if e.startswith("swap")] == [f"swap: {first} -> {other}", f"swap: {other} -> {first}"]
+    assert [e for _t, e in run.events if e.startswith("swap")] == [
+        f"swap: {first} -> {other}",
+        f"swap: {other} -> {first}",
+    ]
 
 
 def test_runs_are_deterministic(rotary_rig) -> None:

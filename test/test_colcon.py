@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO
+
 from pendulum_ros.__main__ import EXECUTABLES
 
 COLCON = Path(sys.executable).with_name("colcon")
@@ -23,11 +23,28 @@ def install(tmp_path_factory) -> Path:
         pytest.fail(f"colcon is not installed next to {sys.executable}; run scripts/setup.sh")
     base = tmp_path_factory.mktemp("colcon")
     src = base / "src" / "pendulum_ros"
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "*.egg-info", "__pycache__"))
+    shutil.copytree(
+        REPO,
+        src,
+        ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "*.egg-info", "__pycache__"),
+    )
     out = subprocess.run(
-        [str(COLCON), "--log-base", str(base / "log"), "build", "--base-paths", str(base / "src"),
-         "--build-base", str(base / "build"), "--install-base", str(base / "install")],
-        capture_output=True, text=True, timeout=300, cwd=base,
+        [
+            str(COLCON),
+            "--log-base",
+            str(base / "log"),
+            "build",
+            "--base-paths",
+            str(base / "src"),
+            "--build-base",
+            str(base / "build"),
+            "--install-base",
+            str(base / "install"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=base,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     return base / "install"
@@ -59,7 +76,11 @@ def test_installed_executable_runs_from_the_install_tree(install, tmp_path) -> N
     exe = install / "pendulum_ros" / "lib" / "pendulum_ros" / "design"
     out = subprocess.run(
         [sys.executable, str(exe), "--system", "rotary", "--json"],
-        capture_output=True, text=True, timeout=120, env=_env(install), cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=_env(install),
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr
     rep = json.loads(out.stdout)

@@ -18,11 +18,11 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import run_module
-from pendulum_ros.estimators import kalman_gain, observer_design
-from pendulum_ros.lqr import extended_system, lqr_design
-from pendulum_ros.model import C_OUT, design_linearization
+
+from pendulum_ros.loop.estimators import kalman_gain, observer_design
+from pendulum_ros.loop.lqr import extended_system, lqr_design
+from pendulum_ros.plant.model import C_OUT, design_linearization
 
 THESIS_LQR = {
     "linear": dict(

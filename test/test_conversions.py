@@ -16,8 +16,8 @@ def _random_joint_state(rng: random.Random):
     from sensor_msgs.msg import JointState
 
     m = JointState()
-    m.header.stamp.sec = rng.choice([0, 1, -5, 2 ** 31 - 1, -(2 ** 31), rng.randrange(-2 ** 31, 2 ** 31)])
-    m.header.stamp.nanosec = rng.randrange(0, 10 ** 9)
+    m.header.stamp.sec = rng.choice([0, 1, -5, 2**31 - 1, -(2**31), rng.randrange(-(2**31), 2**31)])
+    m.header.stamp.nanosec = rng.randrange(0, 10**9)
     m.header.frame_id = "f" * rng.randrange(0, 9)
     m.name = ["n" * rng.randrange(0, 7) for _ in range(rng.randrange(0, 4))]
     m.position = [rng.uniform(-1e3, 1e3) for _ in range(rng.randrange(0, 4))]

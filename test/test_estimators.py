@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.closed_loop import Experiment, run_experiment, summarize
-from pendulum_ros.estimators import StateEstimator
-from pendulum_ros.model import wrap_upright
-from pendulum_ros.supervisor_logic import Mode
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
+from pendulum_ros.loop.estimators import StateEstimator
+from pendulum_ros.loop.supervisor import Mode
+from pendulum_ros.plant.model import wrap_upright
 
 
 def _rms(v) -> float:

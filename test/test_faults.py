@@ -17,9 +17,17 @@ import time
 import numpy as np
 import pytest
 import yaml
+from graph_helpers import (
+    Graph,
+    Observer,
+    balance_then_stop_lqr,
+    start_driver,
+    start_nodes,
+    wait_for,
+    wait_graph_connected,
+)
 
-from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_driver, start_nodes, wait_for, wait_graph_connected
-from pendulum_ros.bag import read_bag
+from pendulum_ros.analysis.bag import read_bag
 from pendulum_ros.params import load_system
 
 LOCKSTEP = ["-p", "lockstep:=true"]
@@ -69,7 +77,9 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     bag = read_bag(bag_dir)
     modes = bag["/supervisor/mode"].fields["data"]
     lqr = bag["/lqr/command_stamped"]
-    dyn = by_sample(bag["/dynamic/command_stamped"].fields["stamp"], bag["/dynamic/command_stamped"].fields["effort"][:, 0])
+    dyn = by_sample(
+        bag["/dynamic/command_stamped"].fields["stamp"], bag["/dynamic/command_stamped"].fields["effort"][:, 0]
+    )
     balance_t = bag["/supervisor/mode"].t[[m.startswith("balance") for m in modes].index(True)]
     last = last_before_gap(lqr.fields["stamp"], balance_t)
     k_last = int(round(last / DT))
@@ -94,8 +104,10 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
     after = [m for m, tm in zip(modes, bag["/supervisor/mode"].t) if tm > last]
     assert not any(m.startswith("swingup") for m in after), after  # never swung up again
     assert any(m.startswith("balance dynamic") for m in after)
-    figure(f"controller {how}: dynamic in charge {reaction} period(s) after lqr's last answer; "
-           f"{len(checked)} samples after it checked, no swing-up without re-arm")
+    figure(
+        f"controller {how}: dynamic in charge {reaction} period(s) after lqr's last answer; "
+        f"{len(checked)} samples after it checked, no swing-up without re-arm"
+    )
 
 
 # ------------------------------------------------------------------ estimator
@@ -138,22 +150,38 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
     nonzero = t[(t > last) & (u != 0.0)]
     zero_after = int(round(((nonzero.max() if len(nonzero) else last) - last) / DT)) + 1
     assert behind <= 3  # in fault 3 periods after the last estimate
-    figure(f"estimator {how}: fault when the last estimate was {behind} samples behind the driver; "
-           f"u = 0 at the rig {zero_after} period(s) after the last estimate, "
-           f"{int(after.sum())} samples at u = 0 checked")
+    figure(
+        f"estimator {how}: fault when the last estimate was {behind} samples behind the driver; "
+        f"u = 0 at the rig {zero_after} period(s) after the last estimate, "
+        f"{int(after.sum())} samples at u = 0 checked"
+    )
 
 
 # ------------------------------------------------------------------ serial bridge
 @pytest.mark.timeout(300)
 def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, figure) -> None:
-    from pendulum_ros.bridge_emulator import BridgeEmulator
+    from pendulum_ros.rig_io.bridge_emulator import BridgeEmulator
 
     link = tmp_path / "ttyRIG"
     with BridgeEmulator(ROTARY, link, watchdog=0.05) as bridge, Graph(tmp_path) as g:
         # real time on a shared machine: a late estimate or answer is not what this test is about
-        graph = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "backend:=serial",
-                        "-p", f"device:={link}", "-p", "serial_timeout:=0.05", "-p", "driver_timeout:=1.0",
-                        "-p", "stale_samples:=40")
+        graph = g.start(
+            "graph",
+            "supervisor",
+            "--ros-args",
+            "-p",
+            "system:=rotary",
+            "-p",
+            "backend:=serial",
+            "-p",
+            f"device:={link}",
+            "-p",
+            "serial_timeout:=0.05",
+            "-p",
+            "driver_timeout:=1.0",
+            "-p",
+            "stale_samples:=40",
+        )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance through the serial bridge")
             time.sleep(1.0)
@@ -196,9 +224,11 @@ def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, 
         graph.stop()
     assert moved_before_reset == [] and moved_before_rearm == []
     assert garbled is not None and int(garbled) >= 6 and lost is not None and int(lost) >= 3
-    figure(f"serial unplug: driver reported it after {(t_seen - t_unplug) * 1e3:.0f} ms; after the replug "
-           f"0 non-zero commands reached the bridge until reset and re-arm; {garbled} garbled and {lost} lost "
-           f"replies survived while balancing; graph SIGKILLed: the bridge's watchdog set u = 0")
+    figure(
+        f"serial unplug: driver reported it after {(t_seen - t_unplug) * 1e3:.0f} ms; after the replug "
+        f"0 non-zero commands reached the bridge until reset and re-arm; {garbled} garbled and {lost} lost "
+        f"replies survived while balancing; graph SIGKILLed: the bridge's watchdog set u = 0"
+    )
 
 
 # ------------------------------------------------------------------ fuzzing
@@ -231,7 +261,13 @@ def _fuzz_messages():
     shapes = [[], [0.0], [0.0, 0.0, 0.0], [0.0] * 1000]
     for v in floats(2000):  # the driver's input, well-formed but for its value
         yield "command_stamped", js(name=["arm"], effort=[v])
-    for topic in ("joint_states", "state_estimate", "command_stamped", "lqr/command_stamped", "dynamic/command_stamped"):
+    for topic in (
+        "joint_states",
+        "state_estimate",
+        "command_stamped",
+        "lqr/command_stamped",
+        "dynamic/command_stamped",
+    ):
         yield topic, js()  # empty
         yield topic, js(name=["x"] * 5000)
         for field in ("position", "velocity", "effort"):
@@ -239,15 +275,19 @@ def _fuzz_messages():
                 yield topic, js(name=["arm", "pendulum"], **{field: [v, v] if i % 2 else [0.0, v]})
             for shape in shapes * 50:
                 yield topic, js(**{field: shape})
-        for sec in (-(2 ** 31), -1, 2 ** 31 - 1, 0):
+        for sec in (-(2**31), -1, 2**31 - 1, 0):
             yield topic, js(sec=sec, position=[1e300, -1e300], velocity=[math.nan, 0.0], effort=[math.inf])
     texts = ["", " ", "balance", "fault", "catch dynamic", "x" * 100_000, "\u0000", "estop: fuzz", "ok", "idle lqr"]
     for topic in ("supervisor/mode", "driver/status"):
         for i in range(1000):
             yield topic, String(data=texts[i % len(texts)])
     for i in range(1000):
-        st = DiagnosticStatus(level=bytes([i % 256]), name="x" * (i % 300), message="\u00ff" * (i % 50),
-                              values=[KeyValue(key="k", value="v" * (i % 1000))] * (i % 20))
+        st = DiagnosticStatus(
+            level=bytes([i % 256]),
+            name="x" * (i % 300),
+            message="\u00ff" * (i % 50),
+            values=[KeyValue(key="k", value="v" * (i % 1000))] * (i % 20),
+        )
         yield "diagnostics", DiagnosticArray(status=[st] * (i % 5))
 
 
@@ -262,10 +302,16 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
             procs["driver"] = start_driver(g, common)
             # the fuzz hits a loop that is driving the rig (the swing-up has left u = 0), with the
             # recorder listening (it once matched the driver only after the fuzz had faulted the graph)
-            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
-                     60, "running")
-            wait_for(lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4, 60,
-                     "the driver's joint_states matched by all 4 readers")
+            wait_for(
+                lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
+                60,
+                "running",
+            )
+            wait_for(
+                lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4,
+                60,
+                "the driver's joint_states matched by all 4 readers",
+            )
             time.sleep(0.2)
             from pendulum_ros.nodes.common import SAMPLE_QOS, STATE_QOS
 
@@ -275,14 +321,16 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
                 if topic not in pubs:
                     qos = STATE_QOS if topic in ("supervisor/mode", "driver/status") else SAMPLE_QOS
                     pubs[topic] = pub = obs.node.create_publisher(type(msg), topic, qos)
-                    wait_for(lambda: pub.get_subscription_count() > 0, 30, f"a subscriber on {topic}")
+                    wait_for(lambda p=pub: p.get_subscription_count() > 0, 30, f"a subscriber on {topic}")
                 pubs[topic].publish(msg)  # type: ignore[attr-defined]
                 sent[topic] = sent.get(topic, 0) + 1
                 if i % 25 == 0:
                     time.sleep(0.003)  # let the subscribers' queues (depth 10) drain: most inputs arrive
             time.sleep(2.0)
             alive = {name: p.p.poll() is None for name, p in procs.items()}
-            rejected = [obs.diag_value("/driver", f"rejected_{why}") for why in ("nonfinite", "range", "stale", "malformed")]
+            rejected = [
+                obs.diag_value("/driver", f"rejected_{why}") for why in ("nonfinite", "range", "stale", "malformed")
+            ]
         for name, p in procs.items():
             if name != "recorder":
                 p.stop()
@@ -294,10 +342,12 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 1.0
     assert np.max(np.abs(u)) > 0.0  # the driver did apply the graph's commands
     total = sum(sent.values())
-    figure(f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
-           f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
-           f"driver rejected {rejected[0]} non-finite, {rejected[1]} out-of-range, {rejected[2]} stale and "
-           f"{rejected[3]} malformed commands")
+    figure(
+        f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
+        f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
+        f"driver rejected {rejected[0]} non-finite, {rejected[1]} out-of-range, {rejected[2]} stale and "
+        f"{rejected[3]} malformed commands"
+    )
 
 
 # ------------------------------------------------------------------ parameters
@@ -324,7 +374,8 @@ def test_bad_runtime_parameters_are_rejected_with_a_reason_and_old_values_kept(t
     with Graph(tmp_path) as g:
         g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP)
         with Observer(g.domain) as obs:
-            wait_for(lambda: obs.mode.startswith("swingup"), 60, "running")
+            # any running mode: a lockstep run can be past the swing-up before the observer matches
+            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance", "fallen")), 60, "running")
             before = {(n, k): obs.get_parameter(n, k) for n, k, _v in BAD_RUNTIME}
             reasons = []
             for node, name, value in BAD_RUNTIME:
@@ -354,7 +405,9 @@ def test_bad_parameter_files_are_refused_before_anything_moves(tmp_path, executa
         f = tmp_path / f"{label.replace(' ', '_')}.yaml"
         f.write_text(text)
         with Graph(tmp_path) as g:
-            p = g.start(f"{executable}_{f.stem}", executable, "--ros-args", "-p", "system:=rotary", "--params-file", str(f))
+            p = g.start(
+                f"{executable}_{f.stem}", executable, "--ros-args", "-p", "system:=rotary", "--params-file", str(f)
+            )
             with Observer(g.domain) as obs:
                 rc = p.wait(timeout=60)
                 commands = list(obs.commands)
@@ -373,7 +426,9 @@ def test_recorder_stopped_during_a_fault_run_keeps_a_valid_bag_with_the_fault(tm
     """The composed graph recording itself (lockstep), stopped by a signal while in FAULT."""
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        graph = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", f"record:={bag_dir}")
+        graph = g.start(
+            "graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP, "-p", f"record:={bag_dir}"
+        )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")), 60, "swing-up")
             trig = g.start("trigger", "trigger", "driver/estop")  # what an operator types
@@ -410,7 +465,7 @@ class _FailingBackend:
     measurement_lag = 0
 
     def __init__(self) -> None:
-        from pendulum_ros.sim import Measurement
+        from pendulum_ros.rig_io.base import Measurement
 
         self.Measurement = Measurement
         self.samples = 0
@@ -442,11 +497,11 @@ class _FailingBackend:
 @pytest.mark.timeout(120)
 def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -> None:
     import rclpy
+    from graph_helpers import new_domain
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
 
-    from graph_helpers import new_domain
     from pendulum_ros.nodes import driver as driver_module
     from pendulum_ros.nodes.conversions import joint_state
 
@@ -466,7 +521,7 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         assert backend.samples >= 40
         assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
         first_bad = 19  # the 20th sample raised
-        assert backend.applied[first_bad] == 0.5 and set(backend.applied[first_bad + 1:]) == {0.0}
+        assert backend.applied[first_bad] == 0.5 and set(backend.applied[first_bad + 1 :]) == {0.0}
         node.stop_motor()
         ex.shutdown()
         node.destroy_node()
@@ -484,12 +539,18 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
             drv = start_driver(g, common)
-            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
-                     60, "running")
+            wait_for(
+                lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0 for c in obs.commands),
+                60,
+                "running",
+            )
             # the recorder must have matched the driver before the freeze, or the bag starts after it
             # (estimator, supervisor, recorder and this observer)
-            wait_for(lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4, 60,
-                     "the driver's joint_states matched by all 4 readers")
+            wait_for(
+                lambda: int(obs.diag_value("/driver", "joint_states_subscribers") or 0) >= 4,
+                60,
+                "the driver's joint_states matched by all 4 readers",
+            )
             time.sleep(0.5)
             t_stop = time.monotonic()
             drv.signal(signal.SIGSTOP)
@@ -509,8 +570,10 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
     resumed = t > last + 0.5 * DT
     assert resumed.sum() > 100  # it did run again
     assert np.all(u[resumed] == 0.0), u[resumed][:20]
-    figure(f"driver SIGSTOP: supervisor in fault {(t_fault - t_stop) * 1e3:.0f} ms after the freeze "
-           f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0")
+    figure(
+        f"driver SIGSTOP: supervisor in fault {(t_fault - t_stop) * 1e3:.0f} ms after the freeze "
+        f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0"
+    )
 
 
 @contextlib.contextmanager
@@ -518,9 +581,8 @@ def _node_on_a_fake_clock(monkeypatch, module, node_class: str, *params: str):
     """An in-process rotary ``module.node_class`` whose ``time.monotonic`` is ``clock["t"]``;
     yields (node, clock)."""
     import rclpy
-    from rclpy.context import Context
-
     from graph_helpers import new_domain
+    from rclpy.context import Context
 
     clock = {"t": 1000.0}
     monkeypatch.setattr(module.time, "monotonic", lambda: clock["t"])
@@ -538,12 +600,13 @@ def _node_on_a_fake_clock(monkeypatch, module, node_class: str, *params: str):
 def _driver_on_a_fake_clock(monkeypatch, *params: str):
     """A sim driver on a fake clock; yields (node, clock, answer(k, u)), answer delivering a
     command stamped with sample k's stamp."""
-    from pendulum_ros.nodes import driver as driver_module
     from rclpy.serialization import serialize_message
 
+    from pendulum_ros.nodes import driver as driver_module
     from pendulum_ros.nodes.conversions import joint_state
 
     with _node_on_a_fake_clock(monkeypatch, driver_module, "DriverNode", *params) as (node, clock):
+
         def answer(k: int, u: float) -> None:
             node._on_command(serialize_message(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,))))
 
@@ -574,7 +637,7 @@ def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(mon
         before = node.safety.counters.rejected_stale
         tick()  # an overdue tick may run first
         late = [lambda: answer(frozen_at + 1, 0.5), lambda: answer(frozen_at + 1, 0.0)]
-        for deliver in (late if order == "stale answer first" else late[::-1]):
+        for deliver in late if order == "stale answer first" else late[::-1]:
             deliver()
             tick()
         for _ in range(10):
@@ -595,7 +658,11 @@ def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(mon
 def test_lockstep_drops_a_late_answer_instead_of_pairing_it_with_the_next_sample(monkeypatch) -> None:
     # after a lockstep timeout the late answer to the timed-out sample used to drive the next one,
     # and the pipeline stayed one sample out of step (seen in CI: 177 late answers, then a fallback)
-    with _driver_on_a_fake_clock(monkeypatch, "-p", "lockstep:=true", "-p", "lockstep_timeout:=0.2") as (node, clock, answer):
+    with _driver_on_a_fake_clock(monkeypatch, "-p", "lockstep:=true", "-p", "lockstep_timeout:=0.2") as (
+        node,
+        clock,
+        answer,
+    ):
         node._ready = True  # as _start_when_connected does once the graph is matched
         node._publish()
         answer(0, 0.3)
@@ -619,6 +686,7 @@ def _supervisor_on_a_fake_clock(monkeypatch, *params: str):
     from pendulum_ros.nodes import supervisor as sup_module
 
     with _node_on_a_fake_clock(monkeypatch, sup_module, "SupervisorNode", *params) as (node, clock):
+
         def tick(dt: float = sup_module.WATCH_PERIOD) -> None:
             clock["t"] += dt
             node._watchdog()

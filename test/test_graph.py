@@ -13,18 +13,36 @@ import signal
 
 import numpy as np
 import pytest
+from graph_helpers import (
+    Graph,
+    Observer,
+    balance_then_stop_lqr,
+    start_driver,
+    start_nodes,
+    wait_for,
+    wait_graph_connected,
+)
 
-from graph_helpers import Graph, Observer, balance_then_stop_lqr, start_driver, start_nodes, wait_for, wait_graph_connected
-from pendulum_ros.bag import read_bag
-from pendulum_ros.closed_loop import Experiment, run_experiment
+from pendulum_ros.analysis.bag import read_bag
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment
 from pendulum_ros.params import load_system
 
 LOCKSTEP = ["-p", "lockstep:=true"]
 
 
 def composed(system: str, duration: float, bag, *params: str) -> list[str]:
-    return ["supervisor", "--ros-args", "-p", f"system:={system}", *LOCKSTEP, "-p", f"duration:={duration}",
-            "-p", f"record:={bag}", *[a for p in params for a in ("-p", p)]]
+    return [
+        "supervisor",
+        "--ros-args",
+        "-p",
+        f"system:={system}",
+        *LOCKSTEP,
+        "-p",
+        f"duration:={duration}",
+        "-p",
+        f"record:={bag}",
+        *[a for p in params for a in ("-p", p)],
+    ]
 
 
 def modes_of(bag, ns: str = "") -> list[str]:
@@ -40,15 +58,25 @@ def upright_error(bag, ns: str = "") -> np.ndarray:
     return np.abs(np.remainder(phi - math.pi + math.pi, 2 * math.pi) - math.pi)
 
 
-@pytest.mark.parametrize("system,step,controller", [
-    ("rotary", 0.5, "lqr"), ("rotary", 0.5, "dynamic"), ("linear", 0.05, "lqr"), ("linear", 0.05, "dynamic"),
-])
+@pytest.mark.parametrize(
+    "system,step,controller",
+    [
+        ("rotary", 0.5, "lqr"),
+        ("rotary", 0.5, "dynamic"),
+        ("linear", 0.05, "lqr"),
+        ("linear", 0.05, "dynamic"),
+    ],
+)
 def test_lockstep_swing_up_catch_balance_and_step(tmp_path, system, step, controller) -> None:
     duration, t_step = (9.0, 4.5) if system == "rotary" else (10.0, 3.5)
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        p = g.start("graph", *composed(system, duration, bag_dir, f"reference_steps:=['{step}@{t_step}']",
-                                        f"active_controller:={controller}"))
+        p = g.start(
+            "graph",
+            *composed(
+                system, duration, bag_dir, f"reference_steps:=['{step}@{t_step}']", f"active_controller:={controller}"
+            ),
+        )
         rc = p.wait(timeout=240)
         assert rc == 0, p.output()
         assert "0 lockstep timeouts" in p.output()
@@ -82,9 +110,14 @@ def test_lockstep_graph_is_the_core_simulation_bit_for_bit(tmp_path) -> None:
     core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
     # the recorder puts every message at the sample it belongs to: mode changes at the core's times
     texts, times = bag["/supervisor/mode"].fields["data"], bag["/supervisor/mode"].t
-    bag_changes = [(round(t, 6), m.split()[0]) for i, (t, m) in enumerate(zip(times, texts))
-                   if i > 0 and m.split()[0] != texts[i - 1].split()[0] and texts[i - 1].split()[0] != "idle"]
-    core_changes = [(round(core.t[k], 6), core.mode[k].value) for k in range(1, len(core.t)) if core.mode[k] != core.mode[k - 1]]
+    bag_changes = [
+        (round(t, 6), m.split()[0])
+        for i, (t, m) in enumerate(zip(times, texts))
+        if i > 0 and m.split()[0] != texts[i - 1].split()[0] and texts[i - 1].split()[0] != "idle"
+    ]
+    core_changes = [
+        (round(core.t[k], 6), core.mode[k].value) for k in range(1, len(core.t)) if core.mode[k] != core.mode[k - 1]
+    ]
     assert bag_changes == core_changes
     np.testing.assert_allclose(bag["/command"].t[: len(core.t)], core.t, atol=1e-9)
     assert len(commands[0]) == len(core.u) + 1  # the graph also answers the sample at t = 5.0
@@ -120,7 +153,7 @@ def test_runtime_swap_lqr_dynamic_lqr_stays_up(tmp_path) -> None:
     err = upright_error(bag)
     assert err[t > first_balance + 3.0].max() < 0.05
     u = np.array(bag["/command"].fields["data"])
-    assert np.max(np.abs(np.diff(u[len(u) // 2:]))) < 0.2  # no bump at either swap
+    assert np.max(np.abs(np.diff(u[len(u) // 2 :]))) < 0.2  # no bump at either swap
 
 
 def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None:
@@ -173,9 +206,11 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
 
 def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
     with Graph(tmp_path) as g:
-        procs = {ns: g.start(ns, *composed(system, 5.0, tmp_path / ns), "-r", f"__ns:=/{ns}")
-                 for ns, system in (("rig_a", "linear"), ("rig_b", "rotary"))}
-        for ns, p in procs.items():
+        procs = {
+            ns: g.start(ns, *composed(system, 5.0, tmp_path / ns), "-r", f"__ns:=/{ns}")
+            for ns, system in (("rig_a", "linear"), ("rig_b", "rotary"))
+        }
+        for p in procs.values():
             assert p.wait(timeout=240) == 0, p.output()
     for ns, joint, n in (("rig_a", "cart", 5001), ("rig_b", "arm", 1001)):
         bag = read_bag(tmp_path / ns)
@@ -188,8 +223,19 @@ def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
 def test_real_time_graph_swings_up(tmp_path) -> None:
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        p = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "duration:=8.0",
-                    "-p", f"record:={bag_dir}", "-p", "controller_timeout:=0.004")
+        p = g.start(
+            "graph",
+            "supervisor",
+            "--ros-args",
+            "-p",
+            "system:=rotary",
+            "-p",
+            "duration:=8.0",
+            "-p",
+            f"record:={bag_dir}",
+            "-p",
+            "controller_timeout:=0.004",
+        )
         assert p.wait(timeout=120) == 0, p.output()
     bag = read_bag(bag_dir)
     texts = bag["/supervisor/mode"].fields["data"]
@@ -199,11 +245,14 @@ def test_real_time_graph_swings_up(tmp_path) -> None:
     assert np.all(np.abs(bag["/command"].fields["data"]) <= 1.0)
 
 
-@pytest.mark.parametrize("args,words", [
-    (["-p", "system:=furuta"], "unknown system 'furuta'"),
-    (["-p", "system:=linear", "-p", "model.b:=-1.0"], "key 'model.b': friction must be >= 0"),
-    (["-p", "system:=linear", "-p", "swingup_law:=pump"], "swingup_law"),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["-p", "system:=furuta"], "unknown system 'furuta'"),
+        (["-p", "system:=linear", "-p", "model.b:=-1.0"], "key 'model.b': friction must be >= 0"),
+        (["-p", "system:=linear", "-p", "swingup_law:=pump"], "swingup_law"),
+    ],
+)
 def test_bad_configuration_is_one_error_and_the_rig_never_moves(tmp_path, args, words) -> None:
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
@@ -232,8 +281,11 @@ def test_ctrl_c_zeroes_the_command_and_exits_cleanly(tmp_path) -> None:
         p = g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", *LOCKSTEP)
         with Observer(g.domain) as obs:
             # the graph may be past the swing-up by the time the observer has discovered it
-            wait_for(lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0.0 for c in obs.commands),
-                     60, "swing-up")
+            wait_for(
+                lambda: obs.mode.startswith(("swingup", "catch", "balance")) and any(c != 0.0 for c in obs.commands),
+                60,
+                "swing-up",
+            )
             p.signal(signal.SIGINT)
             rc = p.wait(timeout=20)
             wait_for(lambda: obs.commands[-1] == 0.0, 5, "a zero command")

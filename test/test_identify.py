@@ -8,12 +8,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import run_module
-from pendulum_ros.closed_loop import Experiment, run_experiment, summarize
-from pendulum_ros.experiments import default_plan, run_plan
-from pendulum_ros.identify import NAMES, IdentificationError, Record, identify
+
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
 from pendulum_ros.params import load_rig, load_system
+from pendulum_ros.plant.experiments import default_plan, run_plan
+from pendulum_ros.plant.identify import NAMES, IdentificationError, Record, identify
 
 TOLERANCE = {n: 0.03 for n in NAMES} | {"mu": 0.05, "mu_p": 0.05}
 
@@ -84,7 +84,9 @@ def test_bad_records(rotary_rig) -> None:
         identify([_record(rig, 1000, u=np.ones(1000), phi=good.phi[:1000])], rig)
     with pytest.raises(IdentificationError, match="non-finite"):
         identify([_record(rig, 1000, phi=np.full(1000, np.nan))], rig)
-    gappy = Record(t=np.delete(good.t, 500), u=np.delete(good.u, 500), p=np.delete(good.p, 500), phi=np.delete(good.phi, 500))
+    gappy = Record(
+        t=np.delete(good.t, 500), u=np.delete(good.u, 500), p=np.delete(good.p, 500), phi=np.delete(good.phi, 500)
+    )
     with pytest.raises(IdentificationError, match="not evenly spaced"):
         identify([gappy], rig)
     with pytest.raises(IdentificationError, match="no records"):
@@ -95,7 +97,7 @@ def test_bad_bags_are_one_clear_error(tmp_path) -> None:
     # a bag without the driver's measurements
     sim_bag = tmp_path / "sim"
     assert run_module("simulate", "--system", "rotary", "--duration", "1", "--out", str(sim_bag)).returncode == 0
-    from pendulum_ros.bag import new_writer
+    from pendulum_ros.analysis.bag import new_writer
 
     empty = tmp_path / "empty"
     with new_writer(empty) as w:
@@ -104,7 +106,12 @@ def test_bad_bags_are_one_clear_error(tmp_path) -> None:
         w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=get_typestore(Stores.ROS2_KILTED))
     nobag = tmp_path / "nothing"
     short = tmp_path / "short"
-    assert run_module("experiment", "--system", "rotary", "--kind", "step", "--duration", "1", "--out", str(short)).returncode == 0
+    assert (
+        run_module(
+            "experiment", "--system", "rotary", "--kind", "step", "--duration", "1", "--out", str(short)
+        ).returncode
+        == 0
+    )
     cases = [
         (empty, "joint_states is empty"),
         (nobag, "no such bag"),
@@ -128,8 +135,15 @@ def test_bad_bags_are_one_clear_error(tmp_path) -> None:
 
 
 def test_experiment_refuses_unsafe_amplitude_and_overwrite(tmp_path) -> None:
-    out = run_module("experiment", "--system", "linear", "--kind", "step", "--amplitude", "0.9", "--out", str(tmp_path / "a"))
+    out = run_module(
+        "experiment", "--system", "linear", "--kind", "step", "--amplitude", "0.9", "--out", str(tmp_path / "a")
+    )
     assert out.returncode == 2 and "half the input limit" in out.stderr
-    assert run_module("experiment", "--system", "linear", "--kind", "free", "--duration", "2", "--out", str(tmp_path / "b")).returncode == 0
+    assert (
+        run_module(
+            "experiment", "--system", "linear", "--kind", "free", "--duration", "2", "--out", str(tmp_path / "b")
+        ).returncode
+        == 0
+    )
     out = run_module("experiment", "--system", "linear", "--kind", "free", "--out", str(tmp_path / "b"))
     assert out.returncode == 2 and "refusing to overwrite" in out.stderr

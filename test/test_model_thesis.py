@@ -20,7 +20,8 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.model import (
+from pendulum_ros.analysis.report import design_report
+from pendulum_ros.plant.model import (
     design_linearization,
     downward_resonance,
     f,
@@ -28,7 +29,6 @@ from pendulum_ros.model import (
     numerical_jacobian,
     transfer_functions,
 )
-from pendulum_ros.report import design_report
 
 THESIS = {
     "linear": dict(
@@ -109,7 +109,7 @@ def test_transfer_functions_match_the_printed_ones(rig) -> None:
 def test_table_coefficients_do_not_give_the_linear_matrices(linear_rig) -> None:
     """Why the YAML keeps a separate design set: table 2.3 misses (2.19) by far more than 2 %."""
     ref = THESIS["linear"]
-    errors = _row_errors(*(lambda l: (l.A, l.B))(linearize(linear_rig.model)), ref["A"], ref["B"])
+    errors = _row_errors(*(lambda lin: (lin.A, lin.B))(linearize(linear_rig.model)), ref["A"], ref["B"])
     assert errors[0] > 0.05
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -73,7 +74,11 @@ BAD = [
     ("model.mu_p", -1.0, "friction must be >= 0"),
     ("design_model.b", -3.0, "friction must be >= 0"),
     ("lqr.Q", [1, -6, 1, 4, 20], "positive semidefinite"),
-    ("lqr.conservative_Q", [[1, 0, 0, 0, 0], [0, 1, 2, 0, 0], [0, 2, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], "positive semidefinite"),
+    (
+        "lqr.conservative_Q",
+        [[1, 0, 0, 0, 0], [0, 1, 2, 0, 0], [0, 2, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]],
+        "positive semidefinite",
+    ),
     ("lqr.Q", [[1, 1, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], "symmetric"),
     ("estimator.kalman_Q", [1, 0.001, -1, 0.001], "positive semidefinite"),
     ("lqr.R", 0.0, "must be > 0"),
@@ -131,7 +136,7 @@ def test_system_mismatch_and_unknown_system(tmp_path) -> None:
 
 
 def test_parameters_are_frozen(linear_rig) -> None:
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         linear_rig.model.K = 1.0  # type: ignore[misc]
     with pytest.raises(ValueError):
         linear_rig.lqr.Q[0, 0] = 5.0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import run_module
 
 
@@ -14,7 +13,9 @@ def bags(tmp_path_factory):
     out = []
     for law in ("energy", "sine"):
         bag = d / law
-        res = run_module("simulate", "--system", "rotary", "--swingup", law, "--duration", "6", "--step", "0.5@4", "--out", str(bag))
+        res = run_module(
+            "simulate", "--system", "rotary", "--swingup", law, "--duration", "6", "--step", "0.5@4", "--out", str(bag)
+        )
         assert res.returncode == 0, res.stderr
         out.append(bag)
     return out
@@ -41,7 +42,9 @@ def test_plot_one_run(bags, tmp_path) -> None:
 
 
 def test_plot_compare(bags, tmp_path) -> None:
-    res = run_module("plot", *map(str, bags), "--compare", "--labels", "energy (3.3),sine (3.7)", "--out", str(tmp_path))
+    res = run_module(
+        "plot", *map(str, bags), "--compare", "--labels", "energy (3.3),sine (3.7)", "--out", str(tmp_path)
+    )
     assert res.returncode == 0, res.stderr
     for key in ("angle", "position", "control"):
         _nontrivial(tmp_path / f"compare_{key}.png")
@@ -52,7 +55,7 @@ def test_plot_bad_input(tmp_path, bags) -> None:
     assert res.returncode == 2 and "no such bag" in res.stderr
     from rosbags.typesys import Stores, get_typestore
 
-    from pendulum_ros.bag import new_writer
+    from pendulum_ros.analysis.bag import new_writer
 
     empty = tmp_path / "empty"
     with new_writer(empty) as w:

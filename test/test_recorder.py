@@ -8,9 +8,9 @@ import time
 
 import pytest
 import yaml
-
 from graph_helpers import Graph, Observer, wait_for
-from pendulum_ros.bag import read_bag
+
+from pendulum_ros.analysis.bag import read_bag
 
 
 def _custom(bag_dir) -> dict:
@@ -21,14 +21,35 @@ def _custom(bag_dir) -> dict:
 def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        p = g.start("graph", "supervisor", "--ros-args", "-p", "system:=linear", "-p", "lockstep:=true",
-                    "-p", "duration:=20.0", "-p", f"record:={bag_dir}", "-p", "reference_steps:=['0.05@8']")
+        p = g.start(
+            "graph",
+            "supervisor",
+            "--ros-args",
+            "-p",
+            "system:=linear",
+            "-p",
+            "lockstep:=true",
+            "-p",
+            "duration:=20.0",
+            "-p",
+            f"record:={bag_dir}",
+            "-p",
+            "reference_steps:=['0.05@8']",
+        )
         assert p.wait(timeout=600) == 0, p.output()
         out = p.output()
     n = 20001  # samples t = 0 ... 20 s at 1 ms, each answered by every node
-    expected = {"joint_states": n, "sim/ground_truth": n, "state_estimate": n, "command": n,
-                "reference": n, "lqr/command": n, "dynamic/command": n, "lqr/command_stamped": n,
-                "dynamic/command_stamped": n}
+    expected = {
+        "joint_states": n,
+        "sim/ground_truth": n,
+        "state_estimate": n,
+        "command": n,
+        "reference": n,
+        "lqr/command": n,
+        "dynamic/command": n,
+        "lqr/command_stamped": n,
+        "dynamic/command_stamped": n,
+    }
     bag = read_bag(bag_dir)
     counts = {t.lstrip("/"): len(v) for t, v in bag.items()}
     for topic, count in expected.items():
@@ -61,7 +82,9 @@ def test_recorder_closes_a_valid_bag_on_a_signal(tmp_path, sig) -> None:
         assert rec.wait(timeout=20) == 0, rec.output()
     bag = read_bag(bag_dir)
     assert (bag_dir / "metadata.yaml").exists()
-    assert len(bag["/joint_states"]) > 100 and "balance" in {m.split()[0] for m in bag["/supervisor/mode"].fields["data"]}
+    assert len(bag["/joint_states"]) > 100 and "balance" in {
+        m.split()[0] for m in bag["/supervisor/mode"].fields["data"]
+    }
     assert _custom(bag_dir)["pendulum_ros.lost"] == "0"
 
 
@@ -98,9 +121,26 @@ def test_recorder_refuses_to_overwrite(tmp_path) -> None:
 def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary", "-p", "lockstep:=true", "-p", "standalone:=false")
-        rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}",
-                      "-p", "topics:=['joint_states', 'supervisor/mode']")
+        g.start(
+            "graph",
+            "supervisor",
+            "--ros-args",
+            "-p",
+            "system:=rotary",
+            "-p",
+            "lockstep:=true",
+            "-p",
+            "standalone:=false",
+        )
+        rec = g.start(
+            "recorder",
+            "recorder",
+            "--ros-args",
+            "-p",
+            f"record:={bag_dir}",
+            "-p",
+            "topics:=['joint_states', 'supervisor/mode']",
+        )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance")
         assert rec.stop() == 0, rec.output()
@@ -108,5 +148,10 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
         assert bad.wait(timeout=30) == 2 and "unknown topic(s) odom" in bad.output()
     assert sorted(read_bag(bag_dir)) == ["/joint_states", "/supervisor/mode"]
     meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0] for t in meta["topics_with_message_count"]}
-    assert qos["/supervisor/mode"]["durability"] == "transient_local" and qos["/joint_states"]["reliability"] == "reliable"
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+        for t in meta["topics_with_message_count"]
+    }
+    assert (
+        qos["/supervisor/mode"]["durability"] == "transient_local" and qos["/joint_states"]["reliability"] == "reliable"
+    )

@@ -14,14 +14,14 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.closed_loop import Experiment, run_experiment
+from pendulum_ros.loop.balance import BalanceRunner
+from pendulum_ros.loop.closed_loop import Experiment, run_experiment
+from pendulum_ros.loop.driver import DriverSafety, coast_distance
+from pendulum_ros.loop.estimators import StateEstimator
+from pendulum_ros.loop.lqr import LqController
+from pendulum_ros.loop.supervisor import Supervisor
 from pendulum_ros.params import load_system
-from pendulum_ros.safety import DriverSafety, coast_distance
-from pendulum_ros.sim import RigSimulator
-from pendulum_ros.balance import BalanceRunner
-from pendulum_ros.estimators import StateEstimator
-from pendulum_ros.lqr import LqController
-from pendulum_ros.supervisor_logic import Supervisor
+from pendulum_ros.plant.sim import RigSimulator
 
 
 def safety(rig, **kw) -> DriverSafety:
@@ -92,8 +92,10 @@ def test_full_speed_toward_a_rail_stops_inside_the_hard_limit(rig, figure) -> No
         worst = max(worst, abs(sim.state[1]))
     assert s.latched and "travel limit" in s.estop_reason
     assert worst < rig.travel_limit  # the margin absorbs the velocity estimate's lag and the pendulum's push
-    figure(f"{rig.system}: u = +1 from rest stops at {worst:.3f} (soft limit {s.soft_limit:.3f}, "
-           f"hard limit {rig.travel_limit:.3f})")
+    figure(
+        f"{rig.system}: u = +1 from rest stops at {worst:.3f} (soft limit {s.soft_limit:.3f}, "
+        f"hard limit {rig.travel_limit:.3f})"
+    )
 
 
 def test_homing_holds_u_at_zero_until_home(linear_rig) -> None:
@@ -142,8 +144,12 @@ def _adversarial_run(rig, rng) -> tuple[float, bool]:
     # any start the driver could still have stopped in range: moving, but not already coasting past it
     m = rig.model
     while True:
-        x0 = [rng.uniform(-1, 1) * m.K / m.b, rng.uniform(-0.8, 0.8) * s.soft_limit,
-              rng.uniform(-10, 10), rng.uniform(-math.pi, math.pi)]
+        x0 = [
+            rng.uniform(-1, 1) * m.K / m.b,
+            rng.uniform(-0.8, 0.8) * s.soft_limit,
+            rng.uniform(-10, 10),
+            rng.uniform(-math.pi, math.pi),
+        ]
         if abs(x0[1] + coast_distance(x0[0], m.b, m.mu)) < 0.95 * s.soft_limit:
             break
     sim = RigSimulator(rig, x0, seed=int(rng.integers(1 << 31)))
@@ -224,7 +230,9 @@ def test_1000_randomized_runs_never_pass_the_hard_limit(figure) -> None:
     for name in rigs:
         w = max(r[2] for r in results if r[0] == name)
         figure(f"{name}: {sum(r[0] == name for r in results)} runs, max |p| = {w:.3f} of the hard limit")
-    figure(f"1000 runs survived: {sum(r[2] < 1.0 for r in results)}, e-stops latched in {estops}, "
-           f"worst max |p| = {worst:.3f} of travel_limit")
+    figure(
+        f"1000 runs survived: {sum(r[2] < 1.0 for r in results)}, e-stops latched in {estops}, "
+        f"worst max |p| = {worst:.3f} of travel_limit"
+    )
     assert worst < 1.0
     assert estops > 100  # the adversaries did reach the soft limit: the latch was exercised

@@ -13,11 +13,13 @@ from pathlib import Path
 import pytest
 
 from pendulum_ros import serial_link as link
-from pendulum_ros.backends import BackendError, SimBackend, make_backend
-from pendulum_ros.bridge_emulator import BridgeEmulator
 from pendulum_ros.params import load_system
-from pendulum_ros.serial_backend import SerialBackend
-from pendulum_ros.sim import RigSimulator
+from pendulum_ros.plant.sim import RigSimulator
+from pendulum_ros.rig_io.backends import make_backend
+from pendulum_ros.rig_io.base import BackendError
+from pendulum_ros.rig_io.bridge_emulator import BridgeEmulator
+from pendulum_ros.rig_io.serial_backend import SerialBackend
+from pendulum_ros.rig_io.sim_backend import SimBackend
 
 REPO = Path(__file__).resolve().parent.parent
 TIMEOUT = 0.2  # s per reply; generous: the machines are shared and noisy

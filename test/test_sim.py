@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pendulum_ros.model import frictionless, linearize, total_energy
-from pendulum_ros.sim import RigSimulator, quantize
+from pendulum_ros.plant.model import frictionless, linearize, total_energy
+from pendulum_ros.plant.sim import RigSimulator, quantize
 
 
 def _run(sim: RigSimulator, seconds: float, u: float = 0.0) -> np.ndarray:
@@ -110,7 +110,7 @@ def test_zero_order_hold_matches_an_adaptive_solver(rig) -> None:
     """u is held over each sample: 50 samples of a varying input against solve_ivp (Coulomb off)."""
     from scipy.integrate import solve_ivp
 
-    from pendulum_ros.model import f
+    from pendulum_ros.plant.model import f
 
     c = replace(rig.model, mu=0.0, mu_p=0.0)
     sim = RigSimulator(rig, [0.0, 0.0, 0.0, 0.5], quantized=False, noise=False, coefficients=c)
@@ -118,7 +118,7 @@ def test_zero_order_hold_matches_an_adaptive_solver(rig) -> None:
     for k in range(50):
         u = 0.6 * math.sin(0.3 * k)
         sim.step(u)
-        x = solve_ivp(lambda t, s: f(t, s, u, c), (0.0, sim.dt), x, rtol=1e-11, atol=1e-13).y[:, -1]
+        x = solve_ivp(lambda t, s, u=u: f(t, s, u, c), (0.0, sim.dt), x, rtol=1e-11, atol=1e-13).y[:, -1]
     np.testing.assert_allclose(sim.state, x, rtol=1e-7, atol=1e-10)
     assert sim.t == pytest.approx(50 * rig.sample_period)
 

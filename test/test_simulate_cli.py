@@ -6,16 +6,29 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import run_module
-from pendulum_ros.bag import read_bag
+
+from pendulum_ros.analysis.bag import read_bag
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_simulate_writes_a_bag_with_every_topic(tmp_path, storage) -> None:
     out = tmp_path / "run"
-    res = run_module("simulate", "--system", "rotary", "--swingup", "energy", "--duration", "8", "--step", "0.5@5",
-                     "--out", str(out), "--storage", storage)
+    res = run_module(
+        "simulate",
+        "--system",
+        "rotary",
+        "--swingup",
+        "energy",
+        "--duration",
+        "8",
+        "--step",
+        "0.5@5",
+        "--out",
+        str(out),
+        "--storage",
+        storage,
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("rotary energy/hard/lqr: catch ")
     bag = read_bag(out)

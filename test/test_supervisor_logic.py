@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from pendulum_ros.supervisor_logic import Mode, Supervisor
-from pendulum_ros.swingup import Interception, make_law
+from pendulum_ros.loop.supervisor import Mode, Supervisor
+from pendulum_ros.loop.swingup import Interception, make_law
 
 UP = (0.0, 0.0, 0.0, math.pi)
 DOWN = (0.0, 0.0, 0.0, 0.0)

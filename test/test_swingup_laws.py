@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.model import accelerations, pendulum_energy
-from pendulum_ros.swingup import EnergyTargetSwingUp, make_law
+from pendulum_ros.loop.swingup import EnergyTargetSwingUp, make_law
+from pendulum_ros.plant.model import accelerations, pendulum_energy
 
 
 def energy_rate(rig, x, u: float) -> float:
@@ -72,12 +72,14 @@ def test_zero_speed_and_zero_angle_laws(rig) -> None:
 
 
 def test_sine_law_frequency_from_the_model_resonance(rig) -> None:
-    from pendulum_ros.model import downward_resonance
+    from pendulum_ros.plant.model import downward_resonance
 
     law = make_law(rig, "sine")
     assert rig.swingup.sine_use_resonance
     assert law.frequency == pytest.approx(downward_resonance(rig))
     printed = make_law(rig, "sine", frequency=rig.swingup.sine_frequency)
     law.reset(2.0)
-    assert law(2.0, (0, 0, 0, 0)) == pytest.approx(rig.swingup.sine_amplitude * math.sin(rig.swingup.sine_phase), abs=1e-12)
+    assert law(2.0, (0, 0, 0, 0)) == pytest.approx(
+        rig.swingup.sine_amplitude * math.sin(rig.swingup.sine_phase), abs=1e-12
+    )
     assert printed.frequency == rig.swingup.sine_frequency

@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from ..bag import summarize_bag
-from ..lqr import lqr_design
+from ..analysis.bag import summarize_bag
+from ..loop.lqr import lqr_design
 from ..params import SYSTEMS, load_system
 from .common import parse, run_tool
 
@@ -29,11 +29,26 @@ def run_graph(system: str, bag: Path, duration: float, deadline: float) -> tuple
     """One composed lockstep graph run with a hard deadline (SIGINT, then SIGKILL)."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    cmd = [sys.executable, "-m", "pendulum_ros", "supervisor", "--ros-args", "-p", f"system:={system}",
-           "-p", "lockstep:=true", "-p", f"duration:={duration}", "-p", f"record:={bag}",
-           "-p", f"reference_steps:=['{STEPS[system]}@4.0']"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "pendulum_ros",
+        "supervisor",
+        "--ros-args",
+        "-p",
+        f"system:={system}",
+        "-p",
+        "lockstep:=true",
+        "-p",
+        f"duration:={duration}",
+        "-p",
+        f"record:={bag}",
+        "-p",
+        f"reference_steps:=['{STEPS[system]}@4.0']",
+    ]
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     try:
         out, _ = proc.communicate(timeout=deadline)
     except subprocess.TimeoutExpired:
@@ -69,10 +84,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"   graph run failed (exit {rc}):\n{out}")
                 continue
             s = summarize_bag(folder / system)
-            print(f"   graph run: {s['duration']:.2f} s of rig time in {wall:.1f} s wall, {s['samples']} samples recorded")
-            print(f"   modes: {' -> '.join(s['modes'])}; catch at {s['catch_time']:.2f} s, balance at {s['balance_time']:.2f} s")
-            print(f"   max excursion {s['max_excursion']:.3f} {unit}; step to {s['final_reference']:.3f} {unit}: "
-                  f"position {s['final_position']:.3f} {unit} over the last second")
+            print(
+                f"   graph run: {s['duration']:.2f} s of rig time in {wall:.1f} s wall, {s['samples']} samples recorded"
+            )
+            modes = " -> ".join(s["modes"])
+            print(f"   modes: {modes}; catch at {s['catch_time']:.2f} s, balance at {s['balance_time']:.2f} s")
+            print(
+                f"   max excursion {s['max_excursion']:.3f} {unit}; step to {s['final_reference']:.3f} {unit}: "
+                f"position {s['final_position']:.3f} {unit} over the last second"
+            )
             print(f"   max |phi - pi| over the last second: {s['final_upright_error']:.4f} rad")
             print(f"   bag: {folder / system}")
         return 1 if failed else 0

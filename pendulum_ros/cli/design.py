@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Sequence
 
-from ..report import design_report, format_report
+from ..analysis.report import design_report, format_report
 from .common import add_rig_arguments, load_from_args, parse, run_tool
 
 

@@ -6,9 +6,9 @@ import argparse
 import sys
 from typing import Sequence
 
-from ..backends import BACKENDS
-from ..bag import BagError, write_record
-from ..experiments import KINDS, default_plan, run_plan
+from ..analysis.bag import BagError, write_record
+from ..plant.experiments import KINDS, default_plan, run_plan
+from ..rig_io.backends import BACKENDS
 from .common import add_rig_arguments, load_from_args, parse, run_tool
 
 
@@ -39,8 +39,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         except BagError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        print(f"{rig.system} {plan.kind}: {len(record.t)} samples, amplitude {plan.amplitude}, "
-              f"initial angle {plan.angle} rad -> {args.out}")
+        print(
+            f"{rig.system} {plan.kind}: {len(record.t)} samples, amplitude {plan.amplitude}, "
+            f"initial angle {plan.angle} rad -> {args.out}"
+        )
         return 0
 
     return run_tool(body)

@@ -9,9 +9,9 @@ from typing import Sequence
 
 import yaml
 
-from ..bag import read_record
-from ..identify import NAMES, IdentificationError, identify
+from ..analysis.bag import read_record
 from ..params import ConfigError, default_config, load_rig
+from ..plant.identify import NAMES, IdentificationError, identify
 from .common import parse, run_tool
 
 DESIGN_KEYS = ("K", "K1", "K2", "b", "omega_n", "delta")
@@ -45,16 +45,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             new, old = getattr(res.model, n), getattr(rig.model, n)
             change = f"{100 * (new / old - 1):+.2f}%" if old else "-"
             print(f"{n:12s} {new:12.6g} {res.stderr[n]:11.2g} {old:11.6g} {change:>8s}")
-        print(f"fit: NRMSE p {res.nrmse['p']:.2e}, phi {res.nrmse['phi']:.2e} over {res.windows} windows "
-              f"of {len(records)} records")
+        print(
+            f"fit: NRMSE p {res.nrmse['p']:.2e}, phi {res.nrmse['phi']:.2e} over {res.windows} windows "
+            f"of {len(records)} records"
+        )
         document = yaml.safe_load(base_path.read_text())
         params = next(iter(document.values()))["ros__parameters"]
         for n in NAMES:
             params["model"][n] = float(f"{getattr(res.model, n):.6g}")
-        params["design_model"] = {"source": f"identified from {', '.join(Path(b).name for b in args.bags)}",
-                                  **{k: float(f"{getattr(res.model, k):.6g}") for k in DESIGN_KEYS}}
-        header = (f"# Rig parameters identified by 'pendulum_ros identify' from {', '.join(args.bags)}\n"
-                  f"# (starting from {base_path}); every gain is recomputed from these at start-up.\n")
+        params["design_model"] = {
+            "source": f"identified from {', '.join(Path(b).name for b in args.bags)}",
+            **{k: float(f"{getattr(res.model, k):.6g}") for k in DESIGN_KEYS},
+        }
+        header = (
+            f"# Rig parameters identified by 'pendulum_ros identify' from {', '.join(args.bags)}\n"
+            f"# (starting from {base_path}); every gain is recomputed from these at start-up.\n"
+        )
         out.write_text(header + yaml.safe_dump(document, sort_keys=False))
         load_rig(out)  # the written file must load
         print(f"wrote {out}")

@@ -6,8 +6,8 @@ import argparse
 import sys
 from typing import Sequence
 
-from ..bag import BagError
-from ..plots import plot_compare, plot_run
+from ..analysis.bag import BagError
+from ..analysis.plots import plot_compare, plot_run
 from .common import parse, run_tool
 
 
@@ -23,7 +23,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     def body() -> int:
         try:
             if args.compare:
-                files = plot_compare(args.bags, args.out, args.labels.split(",") if args.labels else None, args.namespace)
+                files = plot_compare(
+                    args.bags, args.out, args.labels.split(",") if args.labels else None, args.namespace
+                )
             else:
                 files = [f for b in args.bags for f in plot_run(b, args.out, args.namespace)]
         except BagError as exc:

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..bag import BagError, new_writer
+from ..analysis.bag import BagError, new_writer
 from .common import parse, run_tool
 
 

@@ -6,10 +6,10 @@ import argparse
 import sys
 from typing import Sequence
 
-from ..bag import BagError, write_run
-from ..closed_loop import Experiment, run_experiment, summarize
-from ..supervisor_logic import CONTROLLERS
-from ..swingup import INTERCEPTIONS, LAWS
+from ..analysis.bag import BagError, write_run
+from ..loop.closed_loop import Experiment, run_experiment, summarize
+from ..loop.supervisor import CONTROLLERS
+from ..loop.swingup import INTERCEPTIONS, LAWS
 from .common import add_rig_arguments, load_from_args, parse, run_tool
 
 
@@ -74,16 +74,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--interception", choices=INTERCEPTIONS, default="hard", help="hard or soft switch (3.3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="balance controller (chapter 4)")
     p.add_argument("--weights", choices=("standard", "conservative"), default="standard", help="LQ weight set (4.1.1)")
-    p.add_argument("--estimator", choices=("kalman", "place", "ekf"), default=None, help="linear observer near upright (default: YAML)")
+    p.add_argument(
+        "--estimator",
+        choices=("kalman", "place", "ekf"),
+        default=None,
+        help="linear observer near upright (default: YAML)",
+    )
     p.add_argument("--duration", type=float, default=15.0, help="run length [s]")
-    p.add_argument("--step", type=step_arg, action="append", default=[], metavar="VALUE@T", help="reference step to VALUE at T (repeatable)")
-    p.add_argument("--sine", type=sine_arg, default=None, metavar="AMP,FREQ@T", help="sinusoidal reference from T (FREQ in rad/s)")
-    p.add_argument("--disturbance", type=kick_arg, action="append", default=[], metavar="IMPULSE@T", help="pendulum speed jump [rad/s] at T (repeatable)")
-    p.add_argument("--swap", type=swap_arg, action="append", default=[], metavar="CONTROLLER@T", help="select another balance controller at T (repeatable)")
+    p.add_argument(
+        "--step",
+        type=step_arg,
+        action="append",
+        default=[],
+        metavar="VALUE@T",
+        help="reference step to VALUE at T (repeatable)",
+    )
+    p.add_argument(
+        "--sine", type=sine_arg, default=None, metavar="AMP,FREQ@T", help="sinusoidal reference from T (FREQ in rad/s)"
+    )
+    p.add_argument(
+        "--disturbance",
+        type=kick_arg,
+        action="append",
+        default=[],
+        metavar="IMPULSE@T",
+        help="pendulum speed jump [rad/s] at T (repeatable)",
+    )
+    p.add_argument(
+        "--swap",
+        type=swap_arg,
+        action="append",
+        default=[],
+        metavar="CONTROLLER@T",
+        help="select another balance controller at T (repeatable)",
+    )
     p.add_argument("--u-max", type=float, default=None, help="override the swing-up amplitude of the YAML")
-    p.add_argument("--sine-frequency", type=frequency_arg, default=None, help="sine swing-up frequency [rad/s] or 'resonance'")
+    p.add_argument(
+        "--sine-frequency", type=frequency_arg, default=None, help="sine swing-up frequency [rad/s] or 'resonance'"
+    )
     p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--out", default=None, help="bag directory to write (refuses to overwrite); omit to only print the summary")
+    p.add_argument(
+        "--out", default=None, help="bag directory to write (refuses to overwrite); omit to only print the summary"
+    )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     return p
 
@@ -97,9 +129,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         rig = load_from_args(args)
         exp = Experiment(
-            law=args.swingup, interception=args.interception, controller=args.controller, duration=args.duration,
-            steps=args.step, sine=args.sine, disturbances=args.disturbance, swaps=args.swap, seed=args.seed,
-            weights=args.weights, estimator=args.estimator, u_max=args.u_max, sine_frequency=args.sine_frequency,
+            law=args.swingup,
+            interception=args.interception,
+            controller=args.controller,
+            duration=args.duration,
+            steps=args.step,
+            sine=args.sine,
+            disturbances=args.disturbance,
+            swaps=args.swap,
+            seed=args.seed,
+            weights=args.weights,
+            estimator=args.estimator,
+            u_max=args.u_max,
+            sine_frequency=args.sine_frequency,
         )
         run = run_experiment(rig, exp)
         unit = "m" if rig.system == "linear" else "rad"

@@ -46,7 +46,7 @@ from typing import Sequence
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from ..benchmarks import DONE, MEASURE, LoopTimer, figures, machine, median, process_cpu_seconds, table
+from ..perf.benchmarks import DONE, MEASURE, LoopTimer, figures, machine, median, process_cpu_seconds, table
 from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_nodes
 from .driver import DriverNode
 
@@ -68,17 +68,24 @@ class BenchDriverNode(DriverNode):
     """The driver, timing each sample from ``joint_states`` out to ``command`` back.
 
     Real time: the window of ``bench_window`` s starts after ``bench_warmup`` s of
-    answered samples and a drain (see :class:`~pendulum_ros.benchmarks.LoopTimer`);
+    answered samples and a drain (see :class:`~pendulum_ros.perf.benchmarks.LoopTimer`);
     the node finishes at its end. Lockstep: wall time from the first sample to the
     last (the ``duration`` parameter ends the run as usual).
     """
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        window = self.declare_parameter("bench_window", 30.0, descriptor("measurement window [s]", read_only=True)).value
-        warmup = self.declare_parameter("bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)).value
-        self.with_recorder = self.declare_parameter("bench_recorder", False, descriptor(
-            "a recorder must have matched the driver's publishers before the window", read_only=True)).value
+        window = self.declare_parameter(
+            "bench_window", 30.0, descriptor("measurement window [s]", read_only=True)
+        ).value
+        warmup = self.declare_parameter(
+            "bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)
+        ).value
+        self.with_recorder = self.declare_parameter(
+            "bench_recorder",
+            False,
+            descriptor("a recorder must have matched the driver's publishers before the window", read_only=True),
+        ).value
         self.timer = LoopTimer(self.dt, window, warmup=warmup, on_phase=self._phase)
         self._perf = time.perf_counter
         self._k_first = self._k_last = -1
@@ -104,8 +111,11 @@ class BenchDriverNode(DriverNode):
     def _realtime_tick(self) -> None:
         if self.finished:
             return
-        if self.with_recorder and self.timer.phase == "warmup" and (
-                self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1):
+        if (
+            self.with_recorder
+            and self.timer.phase == "warmup"
+            and (self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1)
+        ):
             self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):
             if self.timer.done:
@@ -130,8 +140,11 @@ class BenchDriverNode(DriverNode):
         if self.lockstep and math.isnan(self._lockstep_t1):
             self._lockstep_t1 = time.perf_counter()
         if self.lockstep:
-            res = {"wall_s": self._lockstep_t1 - self._lockstep_t0, "samples": float(self.k),
-                   "timeouts": float(self.lockstep_timeouts)}
+            res = {
+                "wall_s": self._lockstep_t1 - self._lockstep_t0,
+                "samples": float(self.k),
+                "timeouts": float(self.lockstep_timeouts),
+            }
         else:
             res = self.timer.summary()
             res["published_total"] = float(self.k)
@@ -147,8 +160,12 @@ class PingNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("bench_ping", **kwargs)
         period = self.declare_parameter("period", 0.001, descriptor("loop period [s]", read_only=True)).value
-        window = self.declare_parameter("bench_window", 30.0, descriptor("measurement window [s]", read_only=True)).value
-        warmup = self.declare_parameter("bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)).value
+        window = self.declare_parameter(
+            "bench_window", 30.0, descriptor("measurement window [s]", read_only=True)
+        ).value
+        warmup = self.declare_parameter(
+            "bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)
+        ).value
         self.timer = LoopTimer(period, window, warmup=warmup, on_phase=_marker)
         self.pub = self.create_publisher(Float64, "bench/ping", PUBLISH_QOS)
         self.create_subscription(Float64, "bench/pong", self._on_pong, SAMPLE_QOS)
@@ -188,6 +205,7 @@ def _worker(kind: str, args: list[str]) -> int:
         def build() -> Node:
             holder[cls.__name__] = cls()
             return holder[cls.__name__]
+
         return build
 
     def finished() -> bool:
@@ -243,9 +261,16 @@ class _Proc:
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "w")
         self.t_start = time.monotonic()
-        self.p = subprocess.Popen([sys.executable, "-m", "pendulum_ros", *args], env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
-                                  preexec_fn=_die_with_parent)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "pendulum_ros", *args],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
         self.thread = threading.Thread(target=self._read, daemon=True)
         self.thread.start()
 
@@ -295,7 +320,7 @@ class BenchError(RuntimeError):
 class _Group:
     """Processes of one figure; the primary prints the window markers and the result."""
 
-    def __init__(self, bench: "_Bench") -> None:
+    def __init__(self, bench: _Bench) -> None:
         self.bench = bench
         self.procs: list[_Proc] = []
 
@@ -339,7 +364,7 @@ class _Group:
                 t1 = time.monotonic()
                 cpu = {p.name: 100.0 * (p.cpu() - cpu0.get(p.name, math.nan)) / (t1 - t0) for p in self.procs}
             elif line.startswith(RESULT):
-                result = json.loads(line[len(RESULT):])
+                result = json.loads(line[len(RESULT) :])
         if result is None:
             raise BenchError(f"{primary.name}: no result within {timeout:.0f} s (killed)\n{primary.tail()}")
         try:
@@ -350,7 +375,7 @@ class _Group:
             raise BenchError(f"{primary.name}: failed (exit {primary.p.returncode})\n{primary.tail()}")
         return result, cpu, t1 - t0
 
-    def __enter__(self) -> "_Group":
+    def __enter__(self) -> _Group:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -374,11 +399,24 @@ class _Bench:
         self.deadline = args.startup_timeout + args.duration + args.warmup + 30.0
 
     def _rt(self, rig: str) -> list[str]:
-        return ["-p", f"system:={rig}", "-p", f"bench_window:={self.args.duration}", "-p", f"bench_warmup:={self.args.warmup}"]
+        return [
+            "-p",
+            f"system:={rig}",
+            "-p",
+            f"bench_window:={self.args.duration}",
+            "-p",
+            f"bench_warmup:={self.args.warmup}",
+        ]
 
     def pingpong(self, rig: str, two: bool) -> dict[str, float]:
-        period = ["-p", f"period:={PERIODS[rig]}", "-p", f"bench_window:={self.args.duration}",
-                  "-p", f"bench_warmup:={self.args.warmup}"]
+        period = [
+            "-p",
+            f"period:={PERIODS[rig]}",
+            "-p",
+            f"bench_window:={self.args.duration}",
+            "-p",
+            f"bench_warmup:={self.args.warmup}",
+        ]
         with _Group(self) as g:
             if two:
                 g.start(f"{rig}_pong", "bench", "--worker", "pong", "--ros-args")
@@ -412,8 +450,19 @@ class _Bench:
     def lockstep(self, rig: str) -> dict[str, float]:
         d = self.args.lockstep_duration
         with _Group(self) as g:
-            p = g.start(f"{rig}_lockstep", "bench", "--worker", "composed", "--ros-args", "-p", f"system:={rig}",
-                        "-p", "lockstep:=true", "-p", f"duration:={d}")
+            p = g.start(
+                f"{rig}_lockstep",
+                "bench",
+                "--worker",
+                "composed",
+                "--ros-args",
+                "-p",
+                f"system:={rig}",
+                "-p",
+                "lockstep:=true",
+                "-p",
+                f"duration:={d}",
+            )
             res, cpu, _w = g.run(p, self.args.startup_timeout + 60.0 * d + 30.0)
             res["process_wall_s"] = time.monotonic() - p.t_start
         res["cpu_pct"] = cpu.get(p.name, math.nan)
@@ -422,7 +471,7 @@ class _Bench:
         return res
 
     def core(self, rig: str) -> dict[str, float]:
-        from ..closed_loop import Experiment, run_experiment
+        from ..loop.closed_loop import Experiment, run_experiment
         from ..params import load_system
 
         system = load_system(rig)
@@ -438,8 +487,16 @@ class _Bench:
         with _Group(self) as g:
             rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag}")
             g.wait_line(rec, "recording", self.args.startup_timeout)
-            graph = g.start("recorder_graph", "bench", "--worker", "composed", "--ros-args", *self._rt("linear"),
-                            "-p", "bench_recorder:=true")
+            graph = g.start(
+                "recorder_graph",
+                "bench",
+                "--worker",
+                "composed",
+                "--ros-args",
+                *self._rt("linear"),
+                "-p",
+                "bench_recorder:=true",
+            )
             res, cpu, window = g.run(graph, self.deadline)
             graph.p.wait(timeout=30)
             # a recorder that fell behind still works through its reader queues: let it finish
@@ -485,15 +542,22 @@ def per_topic_rate(per_topic: dict, res: dict) -> float:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pendulum_ros bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=30.0, help="real-time measurement window per figure [s]")
-    p.add_argument("--lockstep-duration", type=float, default=20.0, help="rig time of the lockstep / core experiment [s]")
+    p.add_argument(
+        "--lockstep-duration", type=float, default=20.0, help="rig time of the lockstep / core experiment [s]"
+    )
     p.add_argument("--warmup", type=float, default=2.0, help="answered real-time samples before each window [s]")
     p.add_argument("--runs", type=int, default=1, help="repeat everything this many times; the table shows medians")
     p.add_argument("--rigs", default="linear,rotary", help="comma-separated rigs")
-    p.add_argument("--only", default=",".join(GROUPS),
-                   help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})")
+    p.add_argument(
+        "--only",
+        default=",".join(GROUPS),
+        help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})",
+    )
     p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
     p.add_argument("--quick", action="store_true", help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run")
-    p.add_argument("--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)")
+    p.add_argument(
+        "--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)"
+    )
     p.add_argument("--startup-timeout", type=float, default=90.0, help="wall seconds a process may take to come up")
     p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
     return p
@@ -556,7 +620,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     rigs = [r for r in args.rigs.split(",") if r]
     bad = [r for r in rigs if r not in PERIODS]
     if bad or not rigs or args.runs < 1 or args.duration <= 0 or args.lockstep_duration <= 0:
-        print(f"error: --rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})", file=sys.stderr)
+        print(
+            f"error: --rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})", file=sys.stderr
+        )
         return 2
     only = {g for g in args.only.split(",") if g}
     if not only <= set(GROUPS):
@@ -600,12 +666,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             tmp.cleanup()
     fig_list = [f for f in figures(rigs) if _group_of(f.key) in only]
     load_med = {g: median(ld.get(g, math.nan) for ld in loads) for g in {k for ld in loads for k in ld}}
-    print(f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
-          f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
-          f"lockstep {args.lockstep_duration:g} s; medians over runs; load1 = 1-min load average at the figure's start")
+    print(
+        f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
+        f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
+        f"lockstep {args.lockstep_duration:g} s; medians over runs; load1 = 1-min load average at the figure's start"
+    )
     print(table(fig_list, runs, load_med))
-    print("latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "
-          "its depth-10 reader queues) the n-th-command pairing shifts and the latency figures are not meaningful")
+    print(
+        "latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "
+        "its depth-10 reader queues) the n-th-command pairing shifts and the latency figures are not meaningful"
+    )
     print(f"total wall {time.monotonic() - t_all:.0f} s; load average at the end {os.getloadavg()}")
     if args.json:
         keys = sorted({k for r in runs for k in r})

@@ -23,8 +23,12 @@ SAMPLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, histor
 PUBLISH_DEPTH = 1000
 PUBLISH_QOS = QoSProfile(depth=PUBLISH_DEPTH, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 #: Mode and other state topics: the last value reaches late joiners.
-STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 #: Diagnostics (and heartbeat): one DiagnosticArray per node per second.
@@ -60,11 +64,17 @@ class Health:
     arriving is a dead or frozen node: the diagnostics double as a heartbeat.
     """
 
-    def __init__(self, node: Node, period: float | None, values: Callable[[], dict] | None = None,
-                 level: Callable[[], tuple[int, str]] | None = None, hardware_id: str = "") -> None:
+    def __init__(
+        self,
+        node: Node,
+        period: float | None,
+        values: Callable[[], dict] | None = None,
+        level: Callable[[], tuple[int, str]] | None = None,
+        hardware_id: str = "",
+    ) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from ..loopstats import LoopStats
+        from ..perf.loopstats import LoopStats
 
         self.node = node
         self.stats = LoopStats(period)
@@ -79,8 +89,12 @@ class Health:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         level, message = self.level()
-        st = DiagnosticStatus(level=bytes([level]), name=self.node.get_fully_qualified_name(),
-                              message=message, hardware_id=self.hardware_id)
+        st = DiagnosticStatus(
+            level=bytes([level]),
+            name=self.node.get_fully_qualified_name(),
+            message=message,
+            hardware_id=self.hardware_id,
+        )
         items = {**self.stats.window(), **self.values()}
         st.values = [KeyValue(key=k, value=(f"{v:.4g}" if isinstance(v, float) else str(v))) for k, v in items.items()]
         arr = self._msg_type()
@@ -89,8 +103,14 @@ class Health:
         self.pub.publish(arr)
 
 
-def descriptor(description: str, *, read_only: bool = False, low: float | None = None, high: float | None = None,
-               constraints: str = "") -> ParameterDescriptor:
+def descriptor(
+    description: str,
+    *,
+    read_only: bool = False,
+    low: float | None = None,
+    high: float | None = None,
+    constraints: str = "",
+) -> ParameterDescriptor:
     d = ParameterDescriptor(description=description, read_only=read_only, additional_constraints=constraints)
     if low is not None and high is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
@@ -169,8 +189,12 @@ class _SideExecutor:
         self.thread.join(timeout=5.0)
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              until: Callable[[], bool] | None = None, on_exit: Callable[[], None] | None = None) -> int:
+def run_nodes(
+    factories: Sequence[Callable[[], Node]],
+    args: Sequence[str] | None = None,
+    until: Callable[[], bool] | None = None,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
     """Create the nodes in one process and spin them in one executor.
 
     Exits 0 on Ctrl-C / SIGTERM or when ``until()`` becomes true, 2 on a bad
@@ -181,8 +205,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
 
     # our own SIGINT/SIGTERM handling: the context stays up until the command is zeroed
     try:
-        rclpy.init(args=["pendulum_ros", *args] if args is not None else sys.argv,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=["pendulum_ros", *args] if args is not None else sys.argv,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
     except Exception as exc:  # noqa: BLE001 - rcl's own error type: a malformed --params-file or --ros-args
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"error: bad ROS arguments or parameter file: {first}", file=sys.stderr)

@@ -18,10 +18,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from .. import topics
-from ..balance import BalanceRunner
-from ..dynamic import DynamicController
-from ..lqr import LqController
-from ..supervisor_logic import Mode
+from ..loop.balance import BalanceRunner
+from ..loop.dynamic import DynamicController
+from ..loop.lqr import LqController
+from ..loop.supervisor import Mode
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
 from .conversions import BadMessage, JointStateOut, estimate_from, float_from
 from .rig_parameters import declare_rig
@@ -47,11 +47,18 @@ class ControllerNode(Node):
         self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
         self.sub_est = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
-        self.health = Health(self, self.rig.sample_period, lambda: {
-            "bad_messages": self.bad, "mode": self.mode.value,
-            # publishers matched to its input: 0 means it cannot answer yet (a late DDS match)
-            "matched_state_estimate": self.sub_est.get_publisher_count()},
-                             lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
+        self.health = Health(
+            self,
+            self.rig.sample_period,
+            lambda: {
+                "bad_messages": self.bad,
+                "mode": self.mode.value,
+                # publishers matched to its input: 0 means it cannot answer yet (a late DDS match)
+                "matched_state_estimate": self.sub_est.get_publisher_count(),
+            },
+            lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"),
+            hardware_id=self.rig.system,
+        )
 
     def _on_mode(self, msg: String) -> None:
         words = msg.data.split(maxsplit=1)
@@ -92,8 +99,11 @@ class ControllerNode(Node):
 class LqrControllerNode(ControllerNode):
     def __init__(self, **kwargs) -> None:
         def make(node: Node) -> LqController:
-            weights = node.declare_parameter("weights", "standard", descriptor(
-                "LQ weight set of the rig YAML", read_only=True, constraints="standard, conservative")).value
+            weights = node.declare_parameter(
+                "weights",
+                "standard",
+                descriptor("LQ weight set of the rig YAML", read_only=True, constraints="standard, conservative"),
+            ).value
             if weights not in ("standard", "conservative"):
                 raise ValueError(f"parameter 'weights': must be standard or conservative, got {weights!r}")
             return LqController(node.rig, weights)

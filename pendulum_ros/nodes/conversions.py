@@ -29,8 +29,13 @@ def stamp_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def joint_state(t: float, names: Sequence[str], position: Sequence[float], velocity: Sequence[float] = (),
-                effort: Sequence[float] = ()) -> JointState:
+def joint_state(
+    t: float,
+    names: Sequence[str],
+    position: Sequence[float],
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+) -> JointState:
     msg = JointState()
     ns = int(round(t * 1e9))
     stamp = msg.header.stamp  # filled in place: no second Time() per message
@@ -83,7 +88,9 @@ def measurement_from(msg: JointState) -> tuple[float, float, float, float]:
 def estimate_from(msg: JointState) -> tuple[float, tuple[float, float, float, float], float]:
     """(t, x_hat = (p', p, phi', phi), u_held) of a ``state_estimate`` message."""
     if len(msg.position) != 2 or len(msg.velocity) != 2:
-        raise BadMessage(f"state_estimate needs 2 positions and 2 velocities, got {len(msg.position)}, {len(msg.velocity)}")
+        raise BadMessage(
+            f"state_estimate needs 2 positions and 2 velocities, got {len(msg.position)}, {len(msg.velocity)}"
+        )
     x = (float(msg.velocity[0]), float(msg.position[0]), float(msg.velocity[1]), float(msg.position[1]))
     u = float(msg.effort[0]) if len(msg.effort) >= 1 else 0.0
     if not all(math.isfinite(v) for v in x) or not math.isfinite(u):

@@ -41,8 +41,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..backends import BACKENDS, BackendError, make_backend
-from ..safety import DriverSafety
+from ..loop.driver import DriverSafety
+from ..rig_io.backends import BACKENDS, make_backend
+from ..rig_io.base import BackendError
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
 from .conversions import BadMessage, command_stamped_from_cdr, joint_state, to_time
 from .rig_parameters import declare_rig
@@ -60,35 +61,91 @@ class DriverNode(Node):
         self.rig = declare_rig(self)
         dt = self.rig.sample_period
         dp = self.declare_parameter
-        self.backend_name = dp("backend", "sim", descriptor("rig I/O backend", read_only=True, constraints=", ".join(BACKENDS))).value
+        self.backend_name = dp(
+            "backend", "sim", descriptor("rig I/O backend", read_only=True, constraints=", ".join(BACKENDS))
+        ).value
         device = dp("device", "/dev/ttyACM0", descriptor("serial: the bridge's device file", read_only=True)).value
         baud = dp("baud", 1_000_000, descriptor("serial: baud rate", read_only=True)).value
-        serial_timeout = dp("serial_timeout", 0.0, descriptor(
-            "serial: wall seconds to wait for the bridge's reply; 0: one sample period + 2 ms", read_only=True, low=0.0, high=1.0)).value
-        self.lockstep = dp("lockstep", False, descriptor("step the backend only when the graph answered", read_only=True)).value
-        self.lockstep_timeout = dp("lockstep_timeout", 10.0, descriptor("wall seconds to wait for an answer in lockstep (more than the supervisor's controller_timeout)", low=0.001, high=60.0)).value
-        watchdog = dp("watchdog_periods", max(3, math.ceil(0.01 / dt - 1e-9)), descriptor(
-            "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)", read_only=True)).value
-        margin = dp("travel_margin", 0.1 * self.rig.travel_limit, descriptor(
-            "the e-stop latches this far inside travel_limit [m or rad]", read_only=True, low=0.0, high=1e3)).value
-        homing = dp("require_homing", self.rig.system == "linear" and self.backend_name != "sim", descriptor(
-            "hold u = 0 until driver/home (default: linear rig on hardware)", read_only=True)).value
-        initial_angle = dp("initial_angle", 0.0, descriptor("sim: initial pendulum angle [rad]", read_only=True, low=-10.0, high=10.0)).value
+        serial_timeout = dp(
+            "serial_timeout",
+            0.0,
+            descriptor(
+                "serial: wall seconds to wait for the bridge's reply; 0: one sample period + 2 ms",
+                read_only=True,
+                low=0.0,
+                high=1.0,
+            ),
+        ).value
+        self.lockstep = dp(
+            "lockstep", False, descriptor("step the backend only when the graph answered", read_only=True)
+        ).value
+        self.lockstep_timeout = dp(
+            "lockstep_timeout",
+            10.0,
+            descriptor(
+                "wall seconds to wait for an answer in lockstep (more than the supervisor's controller_timeout)",
+                low=0.001,
+                high=60.0,
+            ),
+        ).value
+        watchdog = dp(
+            "watchdog_periods",
+            max(3, math.ceil(0.01 / dt - 1e-9)),
+            descriptor(
+                "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)",
+                read_only=True,
+            ),
+        ).value
+        margin = dp(
+            "travel_margin",
+            0.1 * self.rig.travel_limit,
+            descriptor("the e-stop latches this far inside travel_limit [m or rad]", read_only=True, low=0.0, high=1e3),
+        ).value
+        homing = dp(
+            "require_homing",
+            self.rig.system == "linear" and self.backend_name != "sim",
+            descriptor("hold u = 0 until driver/home (default: linear rig on hardware)", read_only=True),
+        ).value
+        initial_angle = dp(
+            "initial_angle", 0.0, descriptor("sim: initial pendulum angle [rad]", read_only=True, low=-10.0, high=10.0)
+        ).value
         seed = dp("seed", 0, descriptor("sim: noise seed", read_only=True)).value
-        self.start_readers = dp("start_readers", 1, descriptor(
-            "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator "
-            "is one; the supervisor, a recorder and a test observer are others)", read_only=True)).value
-        self.duration = dp("duration", 0.0, descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6)).value
+        self.start_readers = dp(
+            "start_readers",
+            1,
+            descriptor(
+                "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator "
+                "is one; the supervisor, a recorder and a test observer are others)",
+                read_only=True,
+            ),
+        ).value
+        self.duration = dp(
+            "duration",
+            0.0,
+            descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6),
+        ).value
         if not isinstance(watchdog, int) or watchdog < 1:
             raise ValueError(f"parameter 'watchdog_periods': must be an integer >= 1, got {watchdog!r}")
         if not isinstance(self.start_readers, int) or not 1 <= self.start_readers <= 100:
             raise ValueError(f"parameter 'start_readers': must be an integer in [1, 100], got {self.start_readers!r}")
         if self.lockstep and self.backend_name != "sim":
-            raise ValueError(f"parameter 'lockstep': needs backend sim (a real rig runs in real time), got backend {self.backend_name!r}")
+            raise ValueError(
+                "parameter 'lockstep': needs backend sim (a real rig runs in real time), "
+                f"got backend {self.backend_name!r}"
+            )
         self.add_on_set_parameters_callback(self._check)
-        self.safety = DriverSafety(self.rig, watchdog_periods=watchdog, margin=float(margin), require_homing=bool(homing))
-        self.backend = make_backend(self.backend_name, self.rig, initial_angle=initial_angle, seed=seed,
-                                    device=device, baud=baud, timeout=serial_timeout)
+        self.safety = DriverSafety(
+            self.rig, watchdog_periods=watchdog, margin=float(margin), require_homing=bool(homing)
+        )
+        self.backend = make_backend(
+            self.backend_name,
+            self.rig,
+            initial_angle=initial_angle,
+            seed=seed,
+            device=device,
+            baud=baud,
+            timeout=serial_timeout,
+        )
         self.dt = dt
         self.names = list(self.rig.joints)
         self.pub_js = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
@@ -96,11 +153,15 @@ class DriverNode(Node):
         self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
         self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
         # serialized (raw): the driver parses the stamp and u itself (conversions.command_stamped_from_cdr)
-        self.sub_cmd = self.create_subscription(JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True)
+        self.sub_cmd = self.create_subscription(
+            JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True
+        )
         self.create_service(Trigger, "driver/estop", self._srv_estop)
         self.create_service(Trigger, "driver/reset", self._srv_reset)
         self.create_service(Trigger, "driver/home", self._srv_home)
-        self.health = Health(self, dt, self._diag_values, self._diag_level, hardware_id=f"{self.rig.system}/{self.backend_name}")
+        self.health = Health(
+            self, dt, self._diag_values, self._diag_level, hardware_id=f"{self.rig.system}/{self.backend_name}"
+        )
         self.k = 0
         self.u_held = 0.0
         self._u_last = 0.0
@@ -132,14 +193,18 @@ class DriverNode(Node):
             create_timer(self, dt, self._realtime_tick)
         self.get_logger().info(
             f"{self.rig.system} rig, backend {self.backend_name}, {'lockstep' if self.lockstep else 'real time'}, "
-            f"sample period {dt * 1e3:g} ms, watchdog {watchdog} samples, soft travel limit +-{self.safety.soft_limit:g}"
-            + (", waiting for driver/home" if homing else "")
+            f"sample period {dt * 1e3:g} ms, watchdog {watchdog} samples, "
+            f"soft travel limit +-{self.safety.soft_limit:g}" + (", waiting for driver/home" if homing else "")
         )
 
     def _check(self, params):
         for p in params:
-            if p.name == "lockstep_timeout" and not (isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0):
-                return SetParametersResult(successful=False, reason=f"{p.name} must be a finite number > 0, got {p.value!r}")
+            if p.name == "lockstep_timeout" and not (
+                isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0
+            ):
+                return SetParametersResult(
+                    successful=False, reason=f"{p.name} must be a finite number > 0, got {p.value!r}"
+                )
         for p in params:
             if p.name == "lockstep_timeout":
                 self.lockstep_timeout = p.value
@@ -236,7 +301,9 @@ class DriverNode(Node):
             c.clock = to_time(stamp_t)
             self.pub_clock.publish(c)
         m = self._meas
-        self.pub_js.publish(joint_state(stamp_t, self.names, (m.position - self.offset, m.angle), (), (self.u_held, 0.0)))
+        self.pub_js.publish(
+            joint_state(stamp_t, self.names, (m.position - self.offset, m.angle), (), (self.u_held, 0.0))
+        )
         truth = self.backend.ground_truth()
         if truth is not None:
             self.pub_truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
@@ -312,8 +379,11 @@ class DriverNode(Node):
         # start once the graph can answer: an estimator is up and a command publisher is matched to
         # our subscription (not merely seen in the graph: a first command sent before the match
         # completes is lost, and lockstep would then wait lockstep_timeout for it)
-        if (self.pub_js.get_subscription_count() >= self.start_readers and self.count_publishers(topics.STATE_ESTIMATE) > 0
-                and self.sub_cmd.get_publisher_count() > 0):
+        if (
+            self.pub_js.get_subscription_count() >= self.start_readers
+            and self.count_publishers(topics.STATE_ESTIMATE) > 0
+            and self.sub_cmd.get_publisher_count() > 0
+        ):
             self._ready = True
             self._publish()
 
@@ -325,7 +395,9 @@ class DriverNode(Node):
             return
         if time.monotonic() - self._published_at > self.lockstep_timeout:
             self.lockstep_timeouts += 1
-            self.get_logger().warning(f"lockstep: no command for sample {self.k} within {self.lockstep_timeout} s; u = 0")
+            self.get_logger().warning(
+                f"lockstep: no command for sample {self.k} within {self.lockstep_timeout} s; u = 0"
+            )
             self.answered = True
             self.safety.output()
             self._advance(0.0)
@@ -353,12 +425,20 @@ class DriverNode(Node):
     def _diag_values(self) -> dict:
         c = self.safety.counters
         return {
-            "status": self._status, "estop": self.safety.latched, "estop_reason": self.safety.estop_reason,
-            "homed": self.safety.homed, "connected": self.connected, "commands": c.commands,
-            "rejected_nonfinite": c.rejected_nonfinite, "rejected_range": c.rejected_range,
-            "rejected_stale": c.rejected_stale, "rejected_malformed": c.rejected_malformed,
-            "watchdog_trips": c.watchdog_trips, "lockstep_timeouts": self.lockstep_timeouts,
-            "backend_errors": self.backend_errors, "position": self.safety.position,
+            "status": self._status,
+            "estop": self.safety.latched,
+            "estop_reason": self.safety.estop_reason,
+            "homed": self.safety.homed,
+            "connected": self.connected,
+            "commands": c.commands,
+            "rejected_nonfinite": c.rejected_nonfinite,
+            "rejected_range": c.rejected_range,
+            "rejected_stale": c.rejected_stale,
+            "rejected_malformed": c.rejected_malformed,
+            "watchdog_trips": c.watchdog_trips,
+            "lockstep_timeouts": self.lockstep_timeouts,
+            "backend_errors": self.backend_errors,
+            "position": self.safety.position,
             "joint_states_subscribers": self.pub_js.get_subscription_count(),
             **{f"backend_{k}": v for k, v in self.backend.counters().items()},
         }
@@ -373,12 +453,14 @@ class DriverNode(Node):
     def report(self) -> str:
         c = self.safety.counters
         backend = ", ".join(f"{k} {v}" for k, v in self.backend.counters().items())
-        return (f"driver: {self.k} samples, {self.lockstep_timeouts} lockstep timeouts, "
-                f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
-                f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
-                f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {self.backend_errors} backend errors"
-                + (f", backend: {backend}" if backend else "")
-                + (f"; status {self._status}" if self._status != "ok" else ""))
+        return (
+            f"driver: {self.k} samples, {self.lockstep_timeouts} lockstep timeouts, "
+            f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
+            f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
+            f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {self.backend_errors} backend errors"
+            + (f", backend: {backend}" if backend else "")
+            + (f"; status {self._status}" if self._status != "ok" else "")
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

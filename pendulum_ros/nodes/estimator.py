@@ -13,12 +13,11 @@ import time
 from typing import Sequence
 
 import numpy as np
-
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from .. import topics
-from ..estimators import StateEstimator
+from ..loop.estimators import StateEstimator
 from .common import PUBLISH_QOS, SAMPLE_QOS, Health, descriptor, run_nodes
 from .conversions import BadMessage, JointStateOut, measurement_from
 from .rig_parameters import declare_rig
@@ -30,9 +29,15 @@ class EstimatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("estimator", **kwargs)
         self.rig = declare_rig(self)
-        kind = self.declare_parameter("kind", "yaml", descriptor(
-            "linear observer near upright: yaml (the rig file's), kalman, place, or ekf everywhere",
-            read_only=True, constraints=", ".join(KINDS))).value
+        kind = self.declare_parameter(
+            "kind",
+            "yaml",
+            descriptor(
+                "linear observer near upright: yaml (the rig file's), kalman, place, or ekf everywhere",
+                read_only=True,
+                constraints=", ".join(KINDS),
+            ),
+        ).value
         if kind not in KINDS:
             raise ValueError(f"parameter 'kind': must be one of {', '.join(KINDS)}, got {kind!r}")
         self.kind = None if kind == "yaml" else kind
@@ -45,8 +50,13 @@ class EstimatorNode(Node):
         self.out = JointStateOut(self.names, 2, 2, 2)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
-        self.health = Health(self, self.rig.sample_period, lambda: {"bad_messages": self.bad, "restarts": self.restarts},
-                             lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"), hardware_id=self.rig.system)
+        self.health = Health(
+            self,
+            self.rig.sample_period,
+            lambda: {"bad_messages": self.bad, "restarts": self.restarts},
+            lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"),
+            hardware_id=self.rig.system,
+        )
 
     def _on_joint_states(self, msg: JointState) -> None:
         self.health.stats.tick(time.monotonic())

@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import Sequence
 
 from rclpy.node import Node
-
-from .. import topics
-from ..bag import new_writer
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .. import topics
+from ..analysis.bag import new_writer
 from .common import PUBLISH_DEPTH, Health, descriptor, run_nodes
 from .conversions import stamp_from_cdr
 
@@ -33,8 +32,12 @@ RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, hist
 #: The state topics (mode, driver status): transient local like their writers, but a deep reader
 #: queue, so a mode that lasted a few samples is not replaced before this node takes it (a lockstep
 #: bag once lost "catch" between "swingup" and "balance" with depth 1)
-RECORD_STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RECORD_STATE_QOS = QoSProfile(
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 MSG_CLASSES = {
     "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
@@ -43,7 +46,9 @@ MSG_CLASSES = {
     "diagnostic_msgs/msg/DiagnosticArray": ("diagnostic_msgs.msg", "DiagnosticArray"),
 }
 # command_stamped is left out: the same u as command, which a bag of the core simulation has too
-RECORDED = [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [f"{c}/command_stamped" for c in ("lqr", "dynamic")]
+RECORDED = [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [
+    f"{c}/command_stamped" for c in ("lqr", "dynamic")
+]
 
 
 def _offered_qos(latched: bool):
@@ -52,10 +57,17 @@ def _offered_qos(latched: bool):
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
     never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
-    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else PUBLISH_DEPTH, reliability=QosReliability.RELIABLE,
-               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
-               deadline=never, lifespan=never, liveliness=QosLiveliness.AUTOMATIC,
-               liveliness_lease_duration=never, avoid_ros_namespace_conventions=False)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=1 if latched else PUBLISH_DEPTH,
+        reliability=QosReliability.RELIABLE,
+        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+        deadline=never,
+        lifespan=never,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=never,
+        avoid_ros_namespace_conventions=False,
+    )
 
 
 def _msg_class(msgtype: str):
@@ -73,9 +85,14 @@ class RecorderNode(Node):
         super().__init__("recorder", **kwargs)
         out = self.declare_parameter("record", "", descriptor("bag folder to write", read_only=True)).value
         storage = self.declare_parameter("storage", "mcap", descriptor("mcap or sqlite3", read_only=True)).value
-        self.stamp_source = self.declare_parameter("stamp_source", "rig", descriptor("rig (joint_states stamps) or wall", read_only=True)).value
-        self.flush_period = self.declare_parameter("flush_period", 1.0, descriptor(
-            "close and flush an MCAP chunk this often [wall s]", read_only=True, low=0.05, high=60.0)).value
+        self.stamp_source = self.declare_parameter(
+            "stamp_source", "rig", descriptor("rig (joint_states stamps) or wall", read_only=True)
+        ).value
+        self.flush_period = self.declare_parameter(
+            "flush_period",
+            1.0,
+            descriptor("close and flush an MCAP chunk this often [wall s]", read_only=True, low=0.05, high=60.0),
+        ).value
         if not out:
             raise ValueError("parameter 'record': a bag folder is needed")
         from rosbags.typesys import Stores, get_typestore
@@ -96,8 +113,15 @@ class RecorderNode(Node):
         self._pending: list[tuple] = []
         self._js_src: list[int] = []
         self._js_stamp: list[int] = []
-        wanted = [t for t in self.declare_parameter("topics", [""], descriptor(
-            "topics to record (relative names); empty: all of the graph's", read_only=True)).value if t]
+        wanted = [
+            t
+            for t in self.declare_parameter(
+                "topics",
+                [""],
+                descriptor("topics to record (relative names); empty: all of the graph's", read_only=True),
+            ).value
+            if t
+        ]
         unknown = [t for t in wanted if t not in RECORDED]
         if unknown:
             raise ValueError(f"parameter 'topics': unknown topic(s) {', '.join(unknown)}; known: {', '.join(RECORDED)}")
@@ -106,16 +130,32 @@ class RecorderNode(Node):
             msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
             latched = topic in topics.LATCHED
             qos = RECORD_STATE_QOS if latched else RECORD_QOS
-            conn = self.writer.add_connection(f"{ns}/{topic}", msgtype, typestore=ts,
-                                              offered_qos_profiles=[_offered_qos(latched)])
+            conn = self.writer.add_connection(
+                f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=[_offered_qos(latched)]
+            )
             self.per_topic[topic] = 0
-            self.create_subscription(_msg_class(msgtype), topic,
-                                     lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info), qos, raw=True)
-        self.health = Health(self, None, lambda: {"received": self.received, "lost": self.lost,
-                                                  "superseded": self.superseded, "bag": str(self.path)},
-                             lambda: (1, f"{self.lost} messages lost") if self.lost else (0, "recording"))
-        self.get_logger().info(f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
-                               f"rebuild the bag with: python -m pendulum_ros recover {path}")
+            self.create_subscription(
+                _msg_class(msgtype),
+                topic,
+                lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info),
+                qos,
+                raw=True,
+            )
+        self.health = Health(
+            self,
+            None,
+            lambda: {
+                "received": self.received,
+                "lost": self.lost,
+                "superseded": self.superseded,
+                "bag": str(self.path),
+            },
+            lambda: (1, f"{self.lost} messages lost") if self.lost else (0, "recording"),
+        )
+        self.get_logger().info(
+            f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
+            f"rebuild the bag with: python -m pendulum_ros recover {path}"
+        )
 
     def _on(self, conn, topic: str, raw: bytes, info=None) -> None:
         src = 0
@@ -204,9 +244,11 @@ class RecorderNode(Node):
             writer.close()
             self.writer = None
             level = self.get_logger().warning if self.lost else self.get_logger().info
-            level(f"closed {self.path}: {self.received} messages written, {self.lost} lost"
-                  + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
-                  + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else ""))
+            level(
+                f"closed {self.path}: {self.received} messages written, {self.lost} lost"
+                + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
+                + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
+            )
         super().destroy_node()
 
 

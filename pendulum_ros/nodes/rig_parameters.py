@@ -17,11 +17,22 @@ import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from ..params import SYSTEMS, ConfigError, RigParams, default_config, ros_parameters, rig_from_dict
+from ..params import SYSTEMS, ConfigError, RigParams, default_config, rig_from_dict, ros_parameters
 
 RIG_KEYS = (
-    "joints", "sample_period", "input_limit", "travel_limit", "encoder", "model", "design_model",
-    "lqr", "estimator", "dynamic", "swingup", "interception", "supervisor",
+    "joints",
+    "sample_period",
+    "input_limit",
+    "travel_limit",
+    "encoder",
+    "model",
+    "design_model",
+    "lqr",
+    "estimator",
+    "dynamic",
+    "swingup",
+    "interception",
+    "supervisor",
 )
 
 
@@ -56,10 +67,10 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def declare_rig(node: Node) -> RigParams:
     """Declare ``system``, ``config`` and the rig keys; return the validated rig (ConfigError if bad)."""
-    system = node.declare_parameter(
-        "system", "linear", read_only("which rig", "one of: " + ", ".join(SYSTEMS))
+    system = node.declare_parameter("system", "linear", read_only("which rig", "one of: " + ", ".join(SYSTEMS))).value
+    config = node.declare_parameter(
+        "config", "", read_only("rig YAML file; empty: packaged config/<system>.yaml")
     ).value
-    config = node.declare_parameter("config", "", read_only("rig YAML file; empty: packaged config/<system>.yaml")).value
     if system not in SYSTEMS:
         raise ConfigError(f"parameter 'system': unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
     path = config or str(default_config(system))

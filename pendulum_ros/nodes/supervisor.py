@@ -41,10 +41,19 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..supervisor_logic import CONTROLLED, CONTROLLERS, Mode, Supervisor
-from ..swingup import INTERCEPTIONS, LAWS
+from ..loop.supervisor import CONTROLLED, CONTROLLERS, Mode, Supervisor
+from ..loop.swingup import INTERCEPTIONS, LAWS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
-from .conversions import BadMessage, JointStateOut, command_stamped_from_cdr, estimate_from, float64, measurement_from, stamp_ns, string
+from .conversions import (
+    BadMessage,
+    JointStateOut,
+    command_stamped_from_cdr,
+    estimate_from,
+    float64,
+    measurement_from,
+    stamp_ns,
+    string,
+)
 from .rig_parameters import declare_rig
 
 #: Default of ``stale_samples``: a controller or the estimator that has not answered for this
@@ -76,27 +85,63 @@ class SupervisorNode(Node):
         super().__init__("supervisor", **kwargs)
         self.rig = declare_rig(self)
         dp = self.declare_parameter
-        law = dp("swingup_law", "energy", descriptor("swing-up law (chapter 3)", read_only=True, constraints=", ".join(LAWS))).value
-        interception = dp("interception", "hard", descriptor("hard or soft switch (3.3)", read_only=True, constraints="hard, soft")).value
-        active = dp("active_controller", "lqr", descriptor("balance controller in charge; may change at any time", constraints="lqr, dynamic")).value
-        self.reference = dp("reference", 0.0, descriptor("cart [m] / arm [rad] position reference", low=-1e3, high=1e3)).value
-        steps = dp("reference_steps", [""], descriptor("scripted reference steps VALUE@T (T in rig seconds from the start)", read_only=True)).value
+        law = dp(
+            "swingup_law", "energy", descriptor("swing-up law (chapter 3)", read_only=True, constraints=", ".join(LAWS))
+        ).value
+        interception = dp(
+            "interception", "hard", descriptor("hard or soft switch (3.3)", read_only=True, constraints="hard, soft")
+        ).value
+        active = dp(
+            "active_controller",
+            "lqr",
+            descriptor("balance controller in charge; may change at any time", constraints="lqr, dynamic"),
+        ).value
+        self.reference = dp(
+            "reference", 0.0, descriptor("cart [m] / arm [rad] position reference", low=-1e3, high=1e3)
+        ).value
+        steps = dp(
+            "reference_steps",
+            [""],
+            descriptor("scripted reference steps VALUE@T (T in rig seconds from the start)", read_only=True),
+        ).value
         self.autostart = dp("autostart", True, descriptor("start the swing-up by itself", read_only=True)).value
-        self.duration = dp("duration", 0.0, descriptor("end the run after this much rig time [s]; 0: run until Ctrl-C", read_only=True, low=0.0, high=1e6)).value
-        dp("standalone", False, descriptor("run the supervisor alone (other nodes as separate processes)", read_only=True))
+        self.duration = dp(
+            "duration",
+            0.0,
+            descriptor(
+                "end the run after this much rig time [s]; 0: run until Ctrl-C", read_only=True, low=0.0, high=1e6
+            ),
+        ).value
+        dp(
+            "standalone",
+            False,
+            descriptor("run the supervisor alone (other nodes as separate processes)", read_only=True),
+        )
         dp("record", "", descriptor("record the run to this bag folder (composed graph only)", read_only=True))
         self.lockstep = dp("lockstep", False, descriptor("the driver runs in lockstep", read_only=True)).value
         # lockstep: generous, so a machine that stalls a process for a while does not change the run
         default_wait = 5.0 if self.lockstep else 0.8 * self.rig.sample_period
-        self.controller_timeout = dp("controller_timeout", default_wait, descriptor(
-            "wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0)).value
-        self.stale = dp("stale_samples", STALE_SAMPLES, descriptor(
-            "a controller or the estimator this many samples behind counts as gone", read_only=True)).value
+        self.controller_timeout = dp(
+            "controller_timeout",
+            default_wait,
+            descriptor("wall seconds to wait for the active controller's answer to a sample", low=0.0, high=60.0),
+        ).value
+        self.stale = dp(
+            "stale_samples",
+            STALE_SAMPLES,
+            descriptor("a controller or the estimator this many samples behind counts as gone", read_only=True),
+        ).value
         if not isinstance(self.stale, int) or self.stale < 1:
             raise ValueError(f"parameter 'stale_samples': must be an integer >= 1, got {self.stale!r}")
-        self.driver_timeout = dp("driver_timeout", 30.0 if self.lockstep else 0.1, descriptor(
-            "fault when no joint_states came for this many seconds of the supervisor's own run time",
-            low=0.001, high=600.0)).value
+        self.driver_timeout = dp(
+            "driver_timeout",
+            30.0 if self.lockstep else 0.1,
+            descriptor(
+                "fault when no joint_states came for this many seconds of the supervisor's own run time",
+                low=0.001,
+                high=600.0,
+            ),
+        ).value
         if law not in LAWS:
             raise ValueError(f"parameter 'swingup_law': must be one of {', '.join(LAWS)}, got {law!r}")
         if interception not in INTERCEPTIONS:
@@ -116,17 +161,28 @@ class SupervisorNode(Node):
         self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
         self.latest: dict[str, tuple[int, float]] = {}
         # the controllers' answers serialized (raw), parsed like the driver parses this node's
-        self.inputs = {name: self.create_subscription(JointState, f"{name}/command_stamped",
-                                                      lambda raw, n=name: self._on_controller(n, raw), SAMPLE_QOS, raw=True)
-                       for name in CONTROLLERS}
-        self.inputs["state_estimate"] = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.inputs = {
+            name: self.create_subscription(
+                JointState,
+                f"{name}/command_stamped",
+                lambda raw, n=name: self._on_controller(n, raw),
+                SAMPLE_QOS,
+                raw=True,
+            )
+            for name in CONTROLLERS
+        }
+        self.inputs["state_estimate"] = self.create_subscription(
+            JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS
+        )
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
         self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
         self.create_service(Trigger, "start", self._srv(self._start, "swing-up started"))
         self.create_service(Trigger, "stop", self._srv(lambda t: self.core.stop(t), "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", self._srv(self._rearm, "re-armed; idle"))
         create_timer(self, WATCH_PERIOD, self._watchdog)
-        self.health = Health(self, self.rig.sample_period, self._diag_values, self._diag_level, hardware_id=self.rig.system)
+        self.health = Health(
+            self, self.rig.sample_period, self._diag_values, self._diag_level, hardware_id=self.rig.system
+        )
         self.dt_ns = int(round(self.rig.sample_period * 1e9))
         self.est_stamp: int | None = None
         self.js_stamp: int | None = None
@@ -151,12 +207,18 @@ class SupervisorNode(Node):
     def _on_set(self, params) -> SetParametersResult:
         for p in params:
             if p.name == "active_controller" and p.value not in CONTROLLERS:
-                return SetParametersResult(successful=False, reason=f"active_controller must be lqr or dynamic, got {p.value!r}")
+                return SetParametersResult(
+                    successful=False, reason=f"active_controller must be lqr or dynamic, got {p.value!r}"
+                )
             if p.name == "reference" and not (isinstance(p.value, float) and math.isfinite(p.value)):
-                return SetParametersResult(successful=False, reason=f"reference must be a finite number, got {p.value!r}")
+                return SetParametersResult(
+                    successful=False, reason=f"reference must be a finite number, got {p.value!r}"
+                )
             if p.name == "controller_timeout" and not (isinstance(p.value, float) and p.value >= 0):
                 return SetParametersResult(successful=False, reason="controller_timeout must be >= 0")
-            if p.name == "driver_timeout" and not (isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0):
+            if p.name == "driver_timeout" and not (
+                isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0
+            ):
                 return SetParametersResult(successful=False, reason="driver_timeout must be a finite number > 0")
         for p in params:
             if p.name == "active_controller" and not self._setting_active:
@@ -285,7 +347,9 @@ class SupervisorNode(Node):
         # lockstep: wait for every live controller (their state must not depend on
         # scheduling); real time: only for the active one, and only when it acts
         if self.lockstep:
-            waiting = [n for n in CONTROLLERS if (alive(n) or n == active and self.core.mode in CONTROLLED) and not answered(n)]
+            waiting = [
+                n for n in CONTROLLERS if (alive(n) or n == active and self.core.mode in CONTROLLED) and not answered(n)
+            ]
         else:
             waiting = [active] if self.core.mode in CONTROLLED and not answered(active) else []
         if waiting and not force and time.monotonic() < deadline:
@@ -299,8 +363,9 @@ class SupervisorNode(Node):
         if (self.core.mode, self.core.active) != before:
             if self.core.active != before[1]:
                 gone = self.latest.get(before[1])
-                note = (f"fallback: {before[1]} -> {self.core.active} (last answer from {before[1]}: "
-                        + (f"sample t={gone[0] * 1e-9:.4f} s)" if gone else "none)"))
+                note = f"fallback: {before[1]} -> {self.core.active} (last answer from {before[1]}: " + (
+                    f"sample t={gone[0] * 1e-9:.4f} s)" if gone else "none)"
+                )
             else:
                 note = self.core.fault_reason
             self.get_logger().warning(f"t={t:.3f}: {note}")
@@ -351,21 +416,31 @@ class SupervisorNode(Node):
             if behind < self.stale * self.dt_ns:
                 self.est_suspect = False  # the estimates caught up
             elif on_time:
-                self._health_fault(f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
-                                   f"{behind / self.dt_ns:.0f} samples behind joint_states")
+                self._health_fault(
+                    f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
+                    f"{behind / self.dt_ns:.0f} samples behind joint_states"
+                )
         if self.js_wall is not None and self.silent > self.driver_timeout:
             last = self.js_stamp if self.js_stamp is not None else self.est_stamp
-            self._health_fault(f"driver silent: no joint_states or state_estimate for {self.silent:.3f} s of "
-                               f"supervisor run time ({now - self.js_wall:.3f} s wall) after the one at "
-                               f"t={(last or 0) * 1e-9:.4f} s")
+            self._health_fault(
+                f"driver silent: no joint_states or state_estimate for {self.silent:.3f} s of "
+                f"supervisor run time ({now - self.js_wall:.3f} s wall) after the one at "
+                f"t={(last or 0) * 1e-9:.4f} s"
+            )
 
     def _diag_values(self) -> dict:
-        return {"mode": self.core.mode.value, "active_controller": self.core.active,
-                "fault_reason": self.core.fault_reason, "needs_rearm": self.core.needs_rearm,
-                "driver_status": self.driver_status, "swingups": self.core.swingups,
-                "late_controller_answers": self.late_answers, "bad_messages": self.bad,
-                # publishers matched to each input: is the graph connected yet?
-                **{f"matched_{name}": sub.get_publisher_count() for name, sub in self.inputs.items()}}
+        return {
+            "mode": self.core.mode.value,
+            "active_controller": self.core.active,
+            "fault_reason": self.core.fault_reason,
+            "needs_rearm": self.core.needs_rearm,
+            "driver_status": self.driver_status,
+            "swingups": self.core.swingups,
+            "late_controller_answers": self.late_answers,
+            "bad_messages": self.bad,
+            # publishers matched to each input: is the graph connected yet?
+            **{f"matched_{name}": sub.get_publisher_count() for name, sub in self.inputs.items()},
+        }
 
     def _diag_level(self) -> tuple[int, str]:
         if self.core.mode == Mode.FAULT:
@@ -374,8 +449,10 @@ class SupervisorNode(Node):
 
     def report(self) -> str:
         """What happened, for the person who started the run."""
-        return (f"supervisor: {self.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {self.core.swingups}, "
-                f"mode {self.core.mode.value}, active {self.core.active}, late controller answers {self.late_answers}")
+        return (
+            f"supervisor: {self.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {self.core.swingups}, "
+            f"mode {self.core.mode.value}, active {self.core.active}, late controller answers {self.late_answers}"
+        )
 
     def end_run(self) -> None:
         """The driver ended its run (its ``duration``): u = 0, no more health checks."""

@@ -7,7 +7,8 @@ the firmware's obligations, is ``msg_docs/serial.md``.
 
 | type | dir | payload |
 |---|---|---|
-| COMMAND 0x01 | host -> bridge | int16 u * 32767 (latch the counts, apply u until the next COMMAND, reply the latched counts) |
+| COMMAND 0x01 | host -> bridge | int16 u * 32767 (latch the counts, apply u until the next COMMAND, |
+| | | reply the latched counts) |
 | ZERO 0x02 | host -> bridge | uint8 mask (bit0 position, bit1 angle counter := 0) |
 | PING 0x03 | host -> bridge | none (report the counts, change nothing) |
 | STATE 0x81 | bridge -> host | int32 position counts, int32 angle counts, uint8 status |

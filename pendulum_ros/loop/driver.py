@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .params import RigParams
+from ..params import RigParams
 
 
 def coast_distance(v: float, b: float, mu: float) -> float:
@@ -148,9 +148,11 @@ class DriverSafety:
             return True, "not latched"
         if not self._inside():
             self.counters.resets_refused += 1
-            return False, (f"still outside the travel range: position {self.position:.3f}, "
-                           f"coasting to {self.position + self._coast():.3f}, soft limit +-{self.soft_limit:.3f}; "
-                           "move it back by hand")
+            return False, (
+                f"still outside the travel range: position {self.position:.3f}, "
+                f"coasting to {self.position + self._coast():.3f}, soft limit +-{self.soft_limit:.3f}; "
+                "move it back by hand"
+            )
         cleared, self.estop_reason = self.estop_reason, ""
         self.counters.resets += 1
         self.u_cmd = 0.0
@@ -204,8 +206,10 @@ class DriverSafety:
         self._dt = dt
         self.velocity = (h[-1] - h[0]) / (dt * (len(h) - 1)) if len(h) > 1 else 0.0
         if self.homed and not self._inside():
-            self.estop(f"travel limit: position {position:.3f}, coasting to {position + self._coast():.3f}, "
-                       f"soft limit +-{self.soft_limit:.3f}")
+            self.estop(
+                f"travel limit: position {position:.3f}, coasting to {position + self._coast():.3f}, "
+                f"soft limit +-{self.soft_limit:.3f}"
+            )
 
     def _coast(self) -> float:
         """Where the cart/arm may still get to: the coasting distance from the current speed,

@@ -19,26 +19,23 @@ status bit when no COMMAND came for ``watchdog`` wall seconds; in the emulator,
 where the model only advances on a COMMAND, it shows as ``applied_u`` and the
 status bit.
 
-Run alone: ``python -m pendulum_ros bridge_emulator --system rotary --link /tmp/ttyRIG``.
+Run alone: ``python -m pendulum_ros bridge_emulator --system rotary --link /tmp/ttyRIG``
+(:mod:`pendulum_ros.cli.bridge_emulator`).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import select
-import signal
 import threading
 import time
 import tty
 from collections import deque
 from pathlib import Path
-from typing import Sequence
 
+from ..params import RigParams
+from ..plant.sim import RigSimulator
 from . import serial_link as link
-from .cli.common import add_rig_arguments, load_from_args, parse, run_tool
-from .params import RigParams
-from .sim import RigSimulator
 
 
 class BridgeEmulator:
@@ -284,34 +281,3 @@ class BridgeEmulator:
         os.close(self._slave)
         self._master = self._slave = -1
         self._generation += 1
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="pendulum_ros bridge_emulator", description=__doc__.split("\n")[0])
-    add_rig_arguments(parser)
-    parser.add_argument("--link", required=True, help="symlink path the driver opens, e.g. /tmp/ttyRIG")
-    parser.add_argument("--initial-angle", type=float, default=0.0, help="initial pendulum angle [rad]")
-    parser.add_argument("--watchdog", type=float, default=0.1, help="u = 0 after this many seconds without a command")
-    parser.add_argument("--noise", action="store_true", help="add the YAML's encoder noise")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed")
-    args = parse(parser, argv)
-
-    def body() -> int:
-        rig = load_from_args(args)
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
-        bridge = BridgeEmulator(
-            rig, args.link, initial_angle=args.initial_angle, noise=args.noise, seed=args.seed, watchdog=args.watchdog
-        )
-        with bridge:
-            print(f"bridge_emulator: {rig.system} rig on {bridge.link} -> {bridge.device}", flush=True)
-            stop.wait()
-        print(f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips", flush=True)
-        return 0
-
-    return run_tool(body)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backends import Backend, SimBackend
+from ..params import RigParams
+from ..rig_io.base import Backend
+from ..rig_io.sim_backend import SimBackend
 from .identify import Record
-from .params import RigParams
 
 KINDS = ("free", "step", "chirp")
 
@@ -49,11 +50,17 @@ def default_plan(rig: RigParams, kind: str, duration: float | None = None, ampli
     amp = amplitude if amplitude is not None else safe.get(kind, 0.0)
     if not 0 <= amp <= 0.5 * rig.input_limit:
         raise ValueError(f"amplitude must be in [0, {0.5 * rig.input_limit}] (half the input limit), got {amp}")
-    return Plan(kind, duration if duration is not None else {"free": 8.0, "step": 8.0, "chirp": 10.0}[kind], amp,
-                0.8 if kind == "free" else 0.0)
+    return Plan(
+        kind,
+        duration if duration is not None else {"free": 8.0, "step": 8.0, "chirp": 10.0}[kind],
+        amp,
+        0.8 if kind == "free" else 0.0,
+    )
 
 
-def run_plan(rig: RigParams, plan: Plan, backend: Backend | None = None, seed: int = 0) -> tuple[Record, np.ndarray | None]:
+def run_plan(
+    rig: RigParams, plan: Plan, backend: Backend | None = None, seed: int = 0
+) -> tuple[Record, np.ndarray | None]:
     """Run the plan on ``backend`` (default: the sim backend, the initial angle set); return the
     record and the ground truth (N x 4, or None on hardware)."""
     backend = backend or SimBackend(rig, initial_angle=plan.angle, seed=seed)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from .params import ModelCoefficients, RigParams
+from ..params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
 NAMES = ("K", "K1", "K2", "b", "mu", "omega_n", "delta", "mu_p")
@@ -65,14 +65,22 @@ def check_record(rec: Record, rig: RigParams) -> None:
     dt = rig.sample_period
     name = rec.label or "record"
     if len(rec.t) < int(2.0 / dt):
-        raise IdentificationError(f"{name}: too short ({len(rec.t)} samples, {len(rec.t) * dt:.2f} s); need at least 2 s")
+        raise IdentificationError(
+            f"{name}: too short ({len(rec.t)} samples, {len(rec.t) * dt:.2f} s); need at least 2 s"
+        )
     if not all(np.all(np.isfinite(a)) for a in (rec.u, rec.p, rec.phi)):
         raise IdentificationError(f"{name}: holds non-finite samples")
-    if np.ptp(rec.phi) < 20 * abs(rig.encoder.angle_per_count) and np.ptp(rec.p) < 20 * abs(rig.encoder.position_per_count):
-        raise IdentificationError(f"{name}: motionless (pendulum and {rig.joints[0]} moved by less than 20 encoder counts)")
+    if np.ptp(rec.phi) < 20 * abs(rig.encoder.angle_per_count) and np.ptp(rec.p) < 20 * abs(
+        rig.encoder.position_per_count
+    ):
+        raise IdentificationError(
+            f"{name}: motionless (pendulum and {rig.joints[0]} moved by less than 20 encoder counts)"
+        )
     sat = np.mean(np.abs(rec.u) >= 0.999 * rig.input_limit)
     if sat > 0.2:
-        raise IdentificationError(f"{name}: input saturated in {100 * sat:.0f} % of the samples; use a smaller amplitude")
+        raise IdentificationError(
+            f"{name}: input saturated in {100 * sat:.0f} % of the samples; use a smaller amplitude"
+        )
     gaps = np.diff(rec.t)
     if np.any(np.abs(gaps - dt) > 0.25 * dt):
         raise IdentificationError(f"{name}: samples are not evenly spaced at the sample period {dt} s (lost samples?)")
@@ -81,8 +89,11 @@ def check_record(rec: Record, rig: RigParams) -> None:
 def _derivatives(y: Array, dt: float, win: int) -> tuple[Array, Array, Array]:
     from scipy.signal import savgol_filter
 
-    return (savgol_filter(y, win, 3, deriv=0), savgol_filter(y, win, 3, deriv=1, delta=dt),
-            savgol_filter(y, win, 3, deriv=2, delta=dt))
+    return (
+        savgol_filter(y, win, 3, deriv=0),
+        savgol_filter(y, win, 3, deriv=1, delta=dt),
+        savgol_filter(y, win, 3, deriv=2, delta=dt),
+    )
 
 
 def _window(rig: RigParams) -> int:
@@ -108,7 +119,11 @@ def equation_error(records: list[Record], rig: RigParams) -> ModelCoefficients:
         vphi = np.quantile(np.abs(phid[s]), 0.2) if len(phid[s]) else 0.0
         m1 = np.abs(pd[s]) > vp
         m2 = np.abs(phid[s]) > vphi
-        A1.append(np.column_stack([u[s], -pd[s], -np.sign(pd[s]), -(phidd[s] * np.cos(phi[s]) - phid[s] ** 2 * np.sin(phi[s]))])[m1])
+        A1.append(
+            np.column_stack(
+                [u[s], -pd[s], -np.sign(pd[s]), -(phidd[s] * np.cos(phi[s]) - phid[s] ** 2 * np.sin(phi[s]))]
+            )[m1]
+        )
         y1.append(pdd[s][m1])
         A2.append(np.column_stack([-phid[s], -np.sign(phid[s]), -np.sin(phi[s]), -pdd[s] * np.cos(phi[s])])[m2])
         y2.append(phidd[s][m2])
@@ -118,8 +133,13 @@ def equation_error(records: list[Record], rig: RigParams) -> ModelCoefficients:
         raise IdentificationError("the records do not excite the pendulum enough to estimate omega_n")
     return replace(
         rig.model,
-        K=float(th1[0]), b=max(0.0, float(th1[1])), mu=max(0.0, float(th1[2])), K1=float(th1[3]),
-        delta=max(0.0, float(th2[0]) / 2), mu_p=max(0.0, float(th2[1])), omega_n=math.sqrt(float(th2[2])),
+        K=float(th1[0]),
+        b=max(0.0, float(th1[1])),
+        mu=max(0.0, float(th1[2])),
+        K1=float(th1[3]),
+        delta=max(0.0, float(th2[0]) / 2),
+        mu_p=max(0.0, float(th2[1])),
+        omega_n=math.sqrt(float(th2[2])),
         K2=float(th2[3]),
     )
 
@@ -176,9 +196,9 @@ def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5,
         phi, phid, _ = _derivatives(rec.phi, dt, win)
         for start in range(win, len(rec.t) - N - win, N):
             X0.append([pd[start], p[start], phid[start], phi[start]])
-            U.append(rec.u[start:start + N])
-            YP.append(rec.p[start:start + N])
-            YPH.append(rec.phi[start:start + N])
+            U.append(rec.u[start : start + N])
+            YP.append(rec.p[start : start + N])
+            YPH.append(rec.phi[start : start + N])
     if len(U) < 4:
         raise IdentificationError(f"records too short for {window_seconds} s windows")
     X0, U, YP, YPH = (np.array(a) for a in (X0, U, YP, YPH))
@@ -195,8 +215,8 @@ def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5,
     def unpack(z: Array) -> tuple[Array, Array]:
         th = z[:8] * scale
         x0 = X0.copy()
-        x0[:, 0] = z[8:8 + W] * vscale[0]
-        x0[:, 2] = z[8 + W:] * vscale[1]
+        x0[:, 0] = z[8 : 8 + W] * vscale[0]
+        x0[:, 2] = z[8 + W :] * vscale[1]
         return th, x0
 
     def residuals(z: Array) -> Array:
@@ -214,8 +234,16 @@ def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5,
             sparsity[rows, 8 + w] = 1
             sparsity[rows, 8 + W + w] = 1
     lower = np.concatenate([np.array([-np.inf, -np.inf, -np.inf, 0, 0, 0, 0, 0]), np.full(2 * W, -np.inf)])
-    sol = least_squares(residuals, z0, bounds=(lower, np.inf), max_nfev=max_nfev, method="trf",
-                        diff_step=1e-4, jac_sparsity=sparsity, x_scale="jac")
+    sol = least_squares(
+        residuals,
+        z0,
+        bounds=(lower, np.inf),
+        max_nfev=max_nfev,
+        method="trf",
+        diff_step=1e-4,
+        jac_sparsity=sparsity,
+        x_scale="jac",
+    )
     th, x0 = unpack(sol.x)
     r = sol.fun
     dof = max(1, len(r) - len(sol.x))
@@ -231,4 +259,6 @@ def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5,
         "phi": float(np.sqrt(np.mean((PH - YPH) ** 2)) / max(np.ptp(YPH), 1e-12)),
     }
     model = replace(rig.model, **{n: float(v) for n, v in zip(NAMES, th)})
-    return Identification(model=model, stderr=stderr, nrmse=nrmse, first_stage=first, windows=len(U), cost=float(sol.cost))
+    return Identification(
+        model=model, stderr=stderr, nrmse=nrmse, first_stage=first, windows=len(U), cost=float(sol.cost)
+    )

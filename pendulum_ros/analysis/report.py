@@ -6,11 +6,11 @@ from typing import Any
 
 import numpy as np
 
-from .dynamic import dynamic_design
-from .estimators import observer_design
-from .lqr import lqr_design
-from .model import design_linearization, downward_resonance, linearize, transfer_functions
-from .params import RigParams
+from ..loop.dynamic import dynamic_design
+from ..loop.estimators import observer_design
+from ..loop.lqr import lqr_design
+from ..params import RigParams
+from ..plant.model import design_linearization, downward_resonance, linearize, transfer_functions
 
 
 def complex_pairs(values: Any) -> list[list[float]]:

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from ..params import ModelCoefficients, RigParams
+from ..rig_io.base import Measurement
 from .model import acceleration_function, accelerations
-from .params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
 
@@ -82,14 +82,6 @@ def rk4_stepper(c: ModelCoefficients):
         return [pd, p, phid, phi]
 
     return step
-
-
-@dataclass
-class Measurement:
-    """What the rig's I/O reports at the end of a sample: positions only (m or rad, rad)."""
-
-    position: float
-    angle: float
 
 
 class RigSimulator:

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .model import design_linearization, wrap_upright
-from .params import RigParams
+from ..params import RigParams
+from ..plant.model import design_linearization, wrap_upright
 
 Array = npt.NDArray[np.float64]
 
@@ -141,10 +141,15 @@ def dynamic_design(rig: RigParams) -> DynamicDesign:
     cphi = control.tf2ss(d.C_phi_num, d.C_phi_den, inputs="e_phi", outputs="u", name="C_phi")
     cx = control.tf2ss(d.C_x_num, d.C_x_den, inputs="e_x", outputs="w", name="C_x")
     loop = control.interconnect(
-        [plant, cphi, cx,
-         control.summing_junction(["w", "-phi"], "e_phi", name="sum_phi"),
-         control.summing_junction(["r", "-p"], "e_x", name="sum_x")],
-        inputs="r", outputs=["p", "phi", "u"],
+        [
+            plant,
+            cphi,
+            cx,
+            control.summing_junction(["w", "-phi"], "e_phi", name="sum_phi"),
+            control.summing_junction(["r", "-p"], "e_x", name="sum_x"),
+        ],
+        inputs="r",
+        outputs=["p", "phi", "u"],
     )
     f_num, f_den = prefilter_tf(d.F_corners)
     c_phi = tf_to_discrete(d.C_phi_num, d.C_phi_den, dt)

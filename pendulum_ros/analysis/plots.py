@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import Sequence
 
-from . import topics
+from .. import topics
 from .bag import BagError, read_bag
 
 MODE_COLORS = {"swingup": "#fde2b3", "catch": "#c6e2ff", "balance": "#d4f4d0", "fallen": "#f7c6c6", "fault": "#e0a0a0"}
@@ -158,8 +158,9 @@ def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Pat
     return files
 
 
-def plot_compare(paths: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
-                 namespace: str = "") -> list[Path]:
+def plot_compare(
+    paths: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None, namespace: str = ""
+) -> list[Path]:
     """Overlay several runs: angle, position, control action (one figure each)."""
     plt = _mpl()
     runs = [RunData(p, namespace) for p in paths]
@@ -169,8 +170,11 @@ def plot_compare(paths: Sequence[str | Path], out: str | Path, labels: Sequence[
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = []
-    for key, ylabel in (("angle", "pendulum angle φ [rad]"), ("position", f"{runs[0].joints[0]} position [{runs[0].unit}]"),
-                        ("control", "control action u [-]")):
+    for key, ylabel in (
+        ("angle", "pendulum angle φ [rad]"),
+        ("position", f"{runs[0].joints[0]} position [{runs[0].unit}]"),
+        ("control", "control action u [-]"),
+    ):
         fig, ax = plt.subplots(figsize=(8, 3.6))
         for run, label in zip(runs, labels):
             if key == "angle":

@@ -1,6 +1,6 @@
 """rosbag2 bags of runs, written and read with the ``rosbags`` library (no ROS needed).
 
-:func:`write_run` stores a core :class:`~pendulum_ros.closed_loop.Run` with the
+:func:`write_run` stores a core :class:`~pendulum_ros.loop.closed_loop.Run` with the
 graph's topic layout (``pendulum_ros.topics``) under a namespace, so the same
 tools read simulated runs and recorded graph runs. :func:`read_bag` returns
 the messages of a bag per topic as arrays.
@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from . import topics
+from .. import topics
 
 
 class BagError(ValueError):
@@ -34,7 +34,11 @@ class _Serializer:
     def __init__(self) -> None:
         self.ts = _typestore()
         t = self.ts.types
-        self._js, self._header, self._time = t["sensor_msgs/msg/JointState"], t["std_msgs/msg/Header"], t["builtin_interfaces/msg/Time"]
+        self._js, self._header, self._time = (
+            t["sensor_msgs/msg/JointState"],
+            t["std_msgs/msg/Header"],
+            t["builtin_interfaces/msg/Time"],
+        )
         self._f64, self._str = t["std_msgs/msg/Float64"], t["std_msgs/msg/String"]
         self._empty = np.array([], dtype=np.float64)
 
@@ -83,8 +87,14 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
     with writer as w:
         conns = {
             topic: w.add_connection(full_name(namespace, topic), topics.TYPES[topic], typestore=m.ts)
-            for topic in (topics.JOINT_STATES, topics.STATE_ESTIMATE, topics.COMMAND, topics.REFERENCE,
-                          topics.MODE, topics.GROUND_TRUTH)
+            for topic in (
+                topics.JOINT_STATES,
+                topics.STATE_ESTIMATE,
+                topics.COMMAND,
+                topics.REFERENCE,
+                topics.MODE,
+                topics.GROUND_TRUTH,
+            )
         }
         last_mode, last_mode_t = None, -math.inf
         for k in range(len(run.t)):
@@ -118,7 +128,8 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
     """Read a rosbag2 bag (mcap or sqlite3). Keys are the full topic names.
 
     JointState topics give fields ``position``, ``velocity`` and ``effort`` (n x 2
-    arrays, NaN where absent), ``stamp`` (header stamps [s]) and ``frame_id`` (list of str), Float64 ``data`` (n), String ``data`` (list of str),
+    arrays, NaN where absent), ``stamp`` (header stamps [s]) and ``frame_id`` (list of str),
+    Float64 ``data`` (n), String ``data`` (list of str),
     DiagnosticArray ``status`` (per message a list of dicts: name, level, message,
     values).
     """
@@ -131,7 +142,7 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
     wanted = set(topic_names) if topic_names is not None else None
     try:
         reader = Reader(path)
-    except Exception as exc:  # rosbags raises its own error types for broken bags
+    except Exception as exc:  # noqa: BLE001 - rosbags raises its own, unrelated error types for broken bags
         raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from None
     out: dict[str, dict[str, list]] = {}
     types: dict[str, str] = {}
@@ -152,15 +163,30 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
                 rec.setdefault("stamp", []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
                 rec.setdefault("name", msg.name)
             elif conn.msgtype == "diagnostic_msgs/msg/DiagnosticArray":
-                rec.setdefault("status", []).append([
-                    {"name": st.name, "level": int(st.level[0]) if isinstance(st.level, (bytes, bytearray)) else int(st.level),
-                     "message": st.message, "values": {kv.key: kv.value for kv in st.values}} for st in msg.status])
+                rec.setdefault("status", []).append(
+                    [
+                        {
+                            "name": st.name,
+                            "level": int(st.level[0]) if isinstance(st.level, (bytes, bytearray)) else int(st.level),
+                            "message": st.message,
+                            "values": {kv.key: kv.value for kv in st.values},
+                        }
+                        for st in msg.status
+                    ]
+                )
             else:
                 rec.setdefault("data", []).append(msg.data)
     result = {}
     for topic, rec in out.items():
-        fields = {k: (np.array(v) if k in ("position", "velocity", "effort", "stamp") or types[topic] == "std_msgs/msg/Float64" else v)
-                  for k, v in rec.items() if k != "t"}
+        fields = {
+            k: (
+                np.array(v)
+                if k in ("position", "velocity", "effort", "stamp") or types[topic] == "std_msgs/msg/Float64"
+                else v
+            )
+            for k, v in rec.items()
+            if k != "t"
+        }
         result[topic] = TopicData(types[topic], np.array(rec["t"]), fields)
     return result
 
@@ -208,11 +234,15 @@ def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
         "max_excursion": float(np.max(np.abs(pos[:, 0]))),
         "final_upright_error": float(np.max(err)),
         "final_position": float(np.mean(pos[last, 0])),
-        "final_reference": float(np.mean(ref.fields["data"][ref.t - t0 >= t[-1] - 1.0])) if ref is not None and len(ref) else math.nan,
+        "final_reference": float(np.mean(ref.fields["data"][ref.t - t0 >= t[-1] - 1.0]))
+        if ref is not None and len(ref)
+        else math.nan,
     }
 
 
-def write_record(record: Any, rig: Any, path: str | Path, truth: np.ndarray | None = None, storage: str = "mcap") -> Path:
+def write_record(
+    record: Any, rig: Any, path: str | Path, truth: np.ndarray | None = None, storage: str = "mcap"
+) -> Path:
     """Write an identification record as the driver would publish it: joint_states
     (positions, ``effort[0]`` = u held), command, and sim/ground_truth where known."""
     path = Path(path)
@@ -222,7 +252,11 @@ def write_record(record: Any, rig: Any, path: str | Path, truth: np.ndarray | No
     with writer as w:
         c_js = w.add_connection(f"/{topics.JOINT_STATES}", topics.TYPES[topics.JOINT_STATES], typestore=m.ts)
         c_cmd = w.add_connection(f"/{topics.COMMAND}", topics.TYPES[topics.COMMAND], typestore=m.ts)
-        c_gt = w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=m.ts) if truth is not None else None
+        c_gt = (
+            w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=m.ts)
+            if truth is not None
+            else None
+        )
         u_prev = 0.0
         for k in range(len(record.t)):
             t_ns = int(round(record.t[k] * 1e9))
@@ -243,7 +277,7 @@ def read_record(path: str | Path, namespace: str = "") -> Any:
     """
     from rosbags.rosbag2 import Reader
 
-    from .identify import IdentificationError, Record
+    from ..plant.identify import IdentificationError, Record
 
     path = Path(path)
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
@@ -260,13 +294,17 @@ def read_record(path: str | Path, namespace: str = "") -> Any:
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             have = ", ".join(sorted(c.topic for c in reader.connections)) or "none"
-            raise IdentificationError(f"{path}: no topic {topic} (the driver's measurements); topics in the bag: {have}")
+            raise IdentificationError(
+                f"{path}: no topic {topic} (the driver's measurements); topics in the bag: {have}"
+            )
         for conn, t_ns, raw in reader.messages(connections=conns):
             msg = ts.deserialize_cdr(raw, conn.msgtype)
             if len(msg.position) != 2:
                 raise IdentificationError(f"{path}: a {topic} message has {len(msg.position)} positions, expected 2")
             if len(msg.effort) < 1:
-                raise IdentificationError(f"{path}: {topic} carries no input (effort[0]); record the driver's joint_states")
+                raise IdentificationError(
+                    f"{path}: {topic} carries no input (effort[0]); record the driver's joint_states"
+                )
             t.append(t_ns * 1e-9)
             p.append(float(msg.position[0]))
             phi.append(float(msg.position[1]))

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from .params import ModelCoefficients, RigParams
+from ..params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
 
@@ -71,6 +71,7 @@ def acceleration_function(c: ModelCoefficients):
     sin, cos, tanh = math.sin, math.cos, math.tanh
 
     if mu and mu_p:
+
         def acc(pd: float, phid: float, phi: float, Ku: float) -> tuple[float, float]:
             s, co = sin(phi), cos(phi)
             f1 = Ku - b * pd + K1 * phid * phid * s - mu * tanh(pd / eps)
@@ -78,6 +79,7 @@ def acceleration_function(c: ModelCoefficients):
             det = 1.0 - k1k2 * co * co
             return (f1 - K1 * co * f2) / det, (f2 - K2 * co * f1) / det
     else:
+
         def acc(pd: float, phid: float, phi: float, Ku: float) -> tuple[float, float]:
             s, co = sin(phi), cos(phi)
             f1 = Ku - b * pd + K1 * phid * phid * s
@@ -88,6 +90,7 @@ def acceleration_function(c: ModelCoefficients):
                 f2 -= mu_p * tanh(phid / eps)
             det = 1.0 - k1k2 * co * co
             return (f1 - K1 * co * f2) / det, (f2 - K2 * co * f1) / det
+
     return acc
 
 
@@ -188,7 +191,9 @@ def linearize(c: ModelCoefficients, phi0: float = math.pi) -> LinearModel:
     return LinearModel(A=A, B=B, C=C_OUT.copy(), D=np.zeros((2, 1)), phi0=float(phi0))
 
 
-def numerical_jacobian(c: ModelCoefficients, x0: npt.ArrayLike, u0: float = 0.0, h: float = 1e-6) -> tuple[Array, Array]:
+def numerical_jacobian(
+    c: ModelCoefficients, x0: npt.ArrayLike, u0: float = 0.0, h: float = 1e-6
+) -> tuple[Array, Array]:
     """Central-difference Jacobians (df/dx, df/du) of :func:`f`, for checking :func:`linearize`."""
     x0 = np.asarray(x0, dtype=float)
     A = np.zeros((4, 4))
@@ -238,7 +243,9 @@ def transfer_functions(lin: LinearModel) -> tuple[TransferFunction, TransferFunc
         num, den = ss2tf(lin.A, lin.B, lin.C[row : row + 1], lin.D[row : row + 1])
         num = np.trim_zeros(np.where(np.abs(num[0]) < 1e-9 * np.max(np.abs(num[0])), 0.0, num[0]), "f")
         num, den = _cancel_common_roots(num, den)
-        out.append(TransferFunction(num=tuple(float(v) for v in num / den[0]), den=tuple(float(v) for v in den / den[0])))
+        out.append(
+            TransferFunction(num=tuple(float(v) for v in num / den[0]), den=tuple(float(v) for v in den / den[0]))
+        )
     return out[0], out[1]
 
 

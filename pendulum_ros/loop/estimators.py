@@ -25,9 +25,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
-from .model import C_OUT, acceleration_function, design_linearization, wrap_upright
-from .params import ModelCoefficients, RigParams
-from .sim import rk4_stepper
+from ..params import ModelCoefficients, RigParams
+from ..plant.model import C_OUT, acceleration_function, design_linearization, wrap_upright
+from ..plant.sim import rk4_stepper
 
 Array = npt.NDArray[np.float64]
 

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy.typing as npt
 
-from .supervisor_logic import Mode
+from .supervisor import Mode
 
 
 class BalanceController(Protocol):

@@ -4,7 +4,7 @@ One sample of the loop, in the order the graph runs it:
 
 1. the rig reports y = (phi, p) (quantized, noisy as configured) and the u it held;
 2. the estimator turns y and that u into x_hat;
-3. both balance controllers run (:class:`~pendulum_ros.balance.BalanceRunner`) on
+3. both balance controllers run (:class:`~pendulum_ros.loop.balance.BalanceRunner`) on
    x_hat with the supervisor's mode and reference of the previous sample, as the
    controller nodes do;
 4. the supervisor updates its mode (catch, balance, fall ...) and forms the
@@ -24,14 +24,14 @@ from typing import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from ..params import RigParams
+from ..plant.model import downward_resonance, wrap_upright
+from ..plant.sim import RigSimulator
 from .balance import BalanceRunner
 from .dynamic import DynamicController
 from .estimators import StateEstimator
 from .lqr import LqController
-from .model import downward_resonance, wrap_upright
-from .params import RigParams
-from .sim import RigSimulator
-from .supervisor_logic import CONTROLLERS, Mode, Supervisor
+from .supervisor import CONTROLLERS, Mode, Supervisor
 from .swingup import make_law
 
 Array = npt.NDArray[np.float64]
@@ -158,16 +158,16 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
 class Summary:
     """Figures of a run (NaN where they do not apply)."""
 
-    catch_time: float          # first entry into CATCH [s]
-    balance_time: float        # first entry into BALANCE [s]
-    max_excursion: float       # max |p| over the run [m or rad]
-    swingup_excursion: float   # max |p| before the first BALANCE
-    settle_time: float         # after the last step: time to stay within 5 % of the step [s]
-    rms_balance: float         # RMS of phi - pi over BALANCE samples [rad]
-    max_dev_after_catch: float # max |phi - pi| from first BALANCE to the end [rad]
-    max_dev_settled: float     # max |phi - pi| from SETTLE_ALLOWANCE after first BALANCE to the end [rad]
-    left_balance: bool         # the mode left BALANCE after first reaching it
-    swingups: int              # number of swing-ups started
+    catch_time: float  # first entry into CATCH [s]
+    balance_time: float  # first entry into BALANCE [s]
+    max_excursion: float  # max |p| over the run [m or rad]
+    swingup_excursion: float  # max |p| before the first BALANCE
+    settle_time: float  # after the last step: time to stay within 5 % of the step [s]
+    rms_balance: float  # RMS of phi - pi over BALANCE samples [rad]
+    max_dev_after_catch: float  # max |phi - pi| from first BALANCE to the end [rad]
+    max_dev_settled: float  # max |phi - pi| from SETTLE_ALLOWANCE after first BALANCE to the end [rad]
+    left_balance: bool  # the mode left BALANCE after first reaching it
+    swingups: int  # number of swing-ups started
     falls: int
     steady_state_error: float  # mean of r - p over the last second, if balancing [m or rad]
 
@@ -211,7 +211,9 @@ def summarize(run: Run) -> Summary:
             settled = float(np.max(dev[window]))
     last = t >= t[-1] - 1.0
     sse = float(np.mean(run.r[last] - p[last])) if in_bal[last].all() else math.nan
-    swingups = sum(1 for i in range(len(modes)) if modes[i] == Mode.SWINGUP and (i == 0 or modes[i - 1] != Mode.SWINGUP))
+    swingups = sum(
+        1 for i in range(len(modes)) if modes[i] == Mode.SWINGUP and (i == 0 or modes[i - 1] != Mode.SWINGUP)
+    )
     falls = sum(1 for _t, e in run.events if e == "fallen")
     return Summary(
         catch_time=float(t[catch_idx]) if catch_idx is not None else math.nan,

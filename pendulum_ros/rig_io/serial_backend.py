@@ -28,10 +28,9 @@ import select
 import termios
 import time
 
+from ..params import RigParams
 from . import serial_link as link
-from .backends import BackendError
-from .params import RigParams
-from .sim import Measurement
+from .base import BackendError, Measurement
 
 DEFAULT_BAUD = 1_000_000
 _POLL_DEAD = select.POLLHUP | select.POLLERR | select.POLLNVAL
@@ -42,8 +41,16 @@ def _configure(fd: int, baud: int) -> None:
     speed = getattr(termios, f"B{baud}")
     iflag, oflag, cflag, lflag, _ispeed, _ospeed, cc = termios.tcgetattr(fd)
     iflag &= ~(
-        termios.IGNBRK | termios.BRKINT | termios.PARMRK | termios.ISTRIP | termios.INLCR
-        | termios.IGNCR | termios.ICRNL | termios.IXON | termios.IXOFF | termios.IXANY
+        termios.IGNBRK
+        | termios.BRKINT
+        | termios.PARMRK
+        | termios.ISTRIP
+        | termios.INLCR
+        | termios.IGNCR
+        | termios.ICRNL
+        | termios.IXON
+        | termios.IXOFF
+        | termios.IXANY
     )
     oflag &= ~termios.OPOST
     lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
@@ -218,8 +225,7 @@ class SerialBackend:
             self._close_fd()
             raise BackendError(f"serial device {self.device} failed: {exc.strerror or exc}") from exc
         raise BackendError(
-            f"no valid reply from the serial bridge on {self.device} to {tries} tries "
-            f"of {self.timeout * 1e3:.1f} ms"
+            f"no valid reply from the serial bridge on {self.device} to {tries} tries of {self.timeout * 1e3:.1f} ms"
         )
 
     def _write(self, frame: bytes) -> None:

@@ -13,7 +13,7 @@ the estimate; the returned flags say whether this is a catch and whether
 integrators may run), then :meth:`Supervisor.command` (the applied u from the
 swing-up law, the interception blend and the active controller's output).
 The balance controllers themselves follow the published mode through
-:class:`~pendulum_ros.balance.BalanceRunner` (restarted outside CATCH/BALANCE,
+:class:`~pendulum_ros.loop.balance.BalanceRunner` (restarted outside CATCH/BALANCE,
 integrating only in BALANCE, 4.1.1).
 
 u is 0 in IDLE, FALLEN and FAULT. The active balance controller can be changed
@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Mapping
 
-from .model import wrap_upright
-from .params import RigParams
+from ..params import RigParams
+from ..plant.model import wrap_upright
 from .swingup import Interception, SwingUpLaw, make_law
 
 CONTROLLERS = ("lqr", "dynamic")
@@ -197,8 +197,14 @@ class Supervisor:
             return self._limit(self.law(t, x_hat))
         u_ctrl = outputs.get(self.active)
         if u_ctrl is None or not math.isfinite(u_ctrl):
-            other = next((c for c in CONTROLLERS if c != self.active and outputs.get(c) is not None
-                          and math.isfinite(outputs[c])), None)  # type: ignore[arg-type]
+            other = next(
+                (
+                    c
+                    for c in CONTROLLERS
+                    if c != self.active and outputs.get(c) is not None and math.isfinite(outputs[c])
+                ),
+                None,
+            )  # type: ignore[arg-type]
             if other is None:
                 self.fault(t, f"no balance controller alive (active {self.active})")
                 return 0.0

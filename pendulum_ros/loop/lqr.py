@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .model import design_linearization, wrap_upright
-from .params import RigParams
+from ..params import RigParams
+from ..plant.model import design_linearization, wrap_upright
 
 Array = npt.NDArray[np.float64]
 

@@ -20,8 +20,8 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from .model import pendulum_energy, wrap_down, wrap_upright
-from .params import RigParams
+from ..params import RigParams
+from ..plant.model import pendulum_energy, wrap_down, wrap_upright
 
 LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine")
 
@@ -162,7 +162,7 @@ def make_law(rig: RigParams, name: str, *, u_max: float | None = None, frequency
         return ZeroAngleSwingUp(u_max if u_max is not None else s.zero_angle_u_max)
     if name == "sine":
         if frequency is None:
-            from .model import downward_resonance
+            from ..plant.model import downward_resonance
 
             frequency = downward_resonance(rig) if s.sine_use_resonance else s.sine_frequency
         return SineSwingUp(u_max if u_max is not None else s.sine_amplitude, frequency, s.sine_phase)
@@ -187,7 +187,7 @@ class Interception:
     soft_inner: float
 
     @classmethod
-    def from_rig(cls, rig: RigParams, kind: str) -> "Interception":
+    def from_rig(cls, rig: RigParams, kind: str) -> Interception:
         if kind not in INTERCEPTIONS:
             raise ValueError(f"unknown interception {kind!r}; expected 'hard' or 'soft'")
         i = rig.interception

@@ -44,8 +44,15 @@ class LoopTimer:
     on_phase : called with the new phase name when the phase changes
     """
 
-    def __init__(self, period: float, window: float, warmup: float = 1.0, quiet: float = 0.02,
-                 max_wait: float = 120.0, on_phase: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        period: float,
+        window: float,
+        warmup: float = 1.0,
+        quiet: float = 0.02,
+        max_wait: float = 120.0,
+        on_phase: Callable[[str], None] | None = None,
+    ) -> None:
         self.period = period
         self.window = window
         self.warmup = warmup
@@ -247,10 +254,14 @@ class Figure:
 
 def _latency_figures(prefix: str, label: str, targets: Mapping[str, tuple[str, float]]) -> list[Figure]:
     rows = [
-        ("latency_p50_ms", "latency p50", "ms"), ("latency_p99_ms", "latency p99", "ms"),
-        ("latency_max_ms", "latency max", "ms"), ("on_time_pct", "periods on time", "%"),
-        ("late", "late answers", "samples"), ("missed", "missed answers", "samples"),
-        ("timer_overruns", "timer overruns (>1.5 T)", "ticks"), ("cpu_pct", "CPU", "% core"),
+        ("latency_p50_ms", "latency p50", "ms"),
+        ("latency_p99_ms", "latency p99", "ms"),
+        ("latency_max_ms", "latency max", "ms"),
+        ("on_time_pct", "periods on time", "%"),
+        ("late", "late answers", "samples"),
+        ("missed", "missed answers", "samples"),
+        ("timer_overruns", "timer overruns (>1.5 T)", "ticks"),
+        ("cpu_pct", "CPU", "% core"),
     ]
     return [Figure(f"{prefix}.{k}", f"{label}: {name}", unit, targets.get(k)) for k, name, unit in rows]
 
@@ -260,8 +271,12 @@ def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
     out: list[Figure] = []
     for rig in rigs:
         if rig == "linear":
-            rt = {"latency_p50_ms": ("<=", 0.3), "latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.5),
-                  "cpu_pct": ("<=", 50.0)}
+            rt = {
+                "latency_p50_ms": ("<=", 0.3),
+                "latency_p99_ms": ("<=", 1.0),
+                "on_time_pct": (">=", 99.5),
+                "cpu_pct": ("<=", 50.0),
+            }
             ratio, lockstep_rtf = ("<=", 3.0), (">=", 2.0)
             core_rtf = None
         else:
@@ -271,9 +286,19 @@ def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
         out += _latency_figures(f"{p}.pingpong", f"{p} ping-pong floor (1 process)", {})
         out += _latency_figures(f"{p}.pingpong2", f"{p} ping-pong floor (2 processes)", {})
         out += _latency_figures(f"{p}.composed", f"{p} composed graph, real time", rt)
-        out.append(Figure(f"{p}.composed.p50_over_floor", f"{p} composed graph, real time: latency p50 / floor p50", "x", ratio))
+        out.append(
+            Figure(
+                f"{p}.composed.p50_over_floor", f"{p} composed graph, real time: latency p50 / floor p50", "x", ratio
+            )
+        )
         out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", {})
-        out.append(Figure(f"{p}.multiproc.p50_over_floor", f"{p} graph in 5 processes, real time: latency p50 / 2-process floor p50", "x"))
+        out.append(
+            Figure(
+                f"{p}.multiproc.p50_over_floor",
+                f"{p} graph in 5 processes, real time: latency p50 / 2-process floor p50",
+                "x",
+            )
+        )
         out += [
             Figure(f"{p}.lockstep.wall_s", f"{p} lockstep composed graph: wall time of the experiment", "s"),
             Figure(f"{p}.lockstep.rtf", f"{p} lockstep composed graph: real-time factor", "x", lockstep_rtf),
@@ -288,10 +313,24 @@ def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
         ]
     if recorder:
         out += [
-            Figure("recorder.lost", "recorder (own process) at 1 kHz, all topics: messages lost (sequence gaps)", "msgs", ("==", 0.0)),
-            Figure("recorder.missing_joint_states", "recorder (own process) at 1 kHz: window's joint_states published - recorded", "msgs", ("==", 0.0)),
+            Figure(
+                "recorder.lost",
+                "recorder (own process) at 1 kHz, all topics: messages lost (sequence gaps)",
+                "msgs",
+                ("==", 0.0),
+            ),
+            Figure(
+                "recorder.missing_joint_states",
+                "recorder (own process) at 1 kHz: window's joint_states published - recorded",
+                "msgs",
+                ("==", 0.0),
+            ),
             Figure("recorder.messages_per_s", "recorder (own process) at 1 kHz: messages written per second", "msg/s"),
-            Figure("recorder.drain_after_graph_s", "recorder (own process) at 1 kHz: still writing after the graph ended", "s"),
+            Figure(
+                "recorder.drain_after_graph_s",
+                "recorder (own process) at 1 kHz: still writing after the graph ended",
+                "s",
+            ),
             Figure("recorder.cpu_pct", "recorder (own process) at 1 kHz: recorder CPU", "% core", ("<=", 10.0)),
             Figure("recorder.graph_cpu_pct", "recorder (own process) at 1 kHz: graph process CPU", "% core"),
         ]
@@ -326,5 +365,7 @@ def table(figs: Sequence[Figure], runs: Sequence[Mapping[str, float]], load: Map
         verdict = "" if ok is None else "yes" if ok else "MISS"
         group = f.key.rsplit(".", 1)[0]
         ld = load.get(group, math.nan)
-        lines.append(f"{f.label:<{label_w}}  {f.unit:<7} {_fmt(med[f.key]):>9} {rng:>17}  {tgt:>9}  {verdict:<4} {_fmt(ld)}")
+        lines.append(
+            f"{f.label:<{label_w}}  {f.unit:<7} {_fmt(med[f.key]):>9} {rng:>17}  {tgt:>9}  {verdict:<4} {_fmt(ld)}"
+        )
     return "\n".join(lines)
