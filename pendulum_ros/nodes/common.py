@@ -103,6 +103,20 @@ class Health:
         self.pub.publish(arr)
 
 
+class BadMessages:
+    """Counts a node's unusable input messages and logs the first one and every 1000th
+    (one warning per burst, not one per sample)."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.count = 0
+
+    def __call__(self, topic: str, reason: object) -> None:
+        self.count += 1
+        if self.count == 1 or self.count % 1000 == 0:
+            self.node.get_logger().warning(f"ignored {topic} ({self.count} so far): {reason}")
+
+
 def descriptor(
     description: str,
     *,
