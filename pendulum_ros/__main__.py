@@ -14,7 +14,7 @@ EXECUTABLES: dict[str, str] = {
     "identify": "pendulum_ros.cli.identify",
     "plot": "pendulum_ros.cli.plot",
     "recover": "pendulum_ros.cli.recover",
-    "supervisor": "pendulum_ros.nodes.supervisor",
+    "supervisor": "pendulum_ros.nodes.graph:run_graph",
     "driver": "pendulum_ros.nodes.driver",
     "estimator": "pendulum_ros.nodes.estimator",
     "lqr_controller": "pendulum_ros.nodes.controllers:main_lqr",

@@ -203,21 +203,11 @@ class _SideExecutor:
         self.thread.join(timeout=5.0)
 
 
-def run_nodes(
-    factories: Sequence[Callable[[], Node]],
-    args: Sequence[str] | None = None,
-    until: Callable[[], bool] | None = None,
-    on_exit: Callable[[], None] | None = None,
-) -> int:
-    """Create the nodes in one process and spin them in one executor.
-
-    Exits 0 on Ctrl-C / SIGTERM or when ``until()`` becomes true, 2 on a bad
-    configuration (one line on stderr, nothing published). ``on_exit`` runs
-    before shutdown (the supervisor zeroes the command there).
-    """
+def init_ros(args: Sequence[str] | None) -> bool:
+    """rclpy.init with our own SIGINT/SIGTERM handling (the context stays up until the command
+    is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file."""
     from rclpy.signals import SignalHandlerOptions
 
-    # our own SIGINT/SIGTERM handling: the context stays up until the command is zeroed
     try:
         rclpy.init(
             args=["pendulum_ros", *args] if args is not None else sys.argv,
@@ -226,59 +216,78 @@ def run_nodes(
     except Exception as exc:  # noqa: BLE001 - rcl's own error type: a malformed --params-file or --ros-args
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"error: bad ROS arguments or parameter file: {first}", file=sys.stderr)
+        return False
+    return True
+
+
+def spin(nodes: Sequence[Node], stop: Callable[[], bool], until: Callable[[], bool] | None) -> None:
+    """Spin ``nodes`` until ``stop()`` (a signal) or ``until()``; nodes that need MessageInfo
+    (the recorder) on a side executor, drained before returning."""
+    executor = _main_executor()
+    side = [n for n in nodes if getattr(n, "needs_message_info", False)]
+    main_nodes = [n for n in nodes if n not in side]
+    _one_diagnostics_timer(main_nodes)
+    for n in main_nodes:
+        executor.add_node(n)
+    side_loop = _SideExecutor(side) if side else None
+    done = Future()
+
+    def check() -> None:
+        if not done.done() and (stop() or (until is not None and until())):
+            done.set_result(True)
+
+    # the end of the run is checked by a 10 ms timer, not after every callback: the executor
+    # stays in its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
+    watcher = create_timer(main_nodes[0], 0.01, check) if main_nodes else None
+    try:
+        while rclpy.ok() and not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=0.05)
+            check()
+        if watcher is not None:
+            main_nodes[0].destroy_timer(watcher)
+        if until is not None and until() and not stop():
+            # end of run: deliver what is still in flight (e.g. to the recorder) before closing
+            end = time.monotonic() + 0.3
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if side_loop is not None:
+            side_loop.drain()
+            side_loop.stop()
+
+
+def run_process(
+    build: Callable[[list[Node]], None],
+    args: Sequence[str] | None = None,
+    until: Callable[[], bool] | None = None,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
+    """rclpy.init with ``args``, ``build(nodes)`` (appends the process's nodes as it creates
+    them), spin them until Ctrl-C / SIGTERM or ``until()``, ``on_exit()``, destroy, shut down.
+
+    Exits 0 at the end of the run, 2 on a bad configuration: a ConfigError or ValueError from
+    ``build`` is one line on stderr, and the nodes built so far are destroyed before anything
+    is published per sample.
+    """
+    if not init_ros(args):
         return 2
     nodes: list[Node] = []
-    stop = {"flag": False}
+    stopped = [False]
 
     def on_term(_sig, _frame):
-        stop["flag"] = True
+        stopped[0] = True
 
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, on_term)
     try:
         try:
-            for make in factories:
-                nodes.append(make())
-        except ConfigError as exc:
+            build(nodes)
+        except (ConfigError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        executor = _main_executor()
-        side = [n for n in nodes if getattr(n, "needs_message_info", False)]
-        _one_diagnostics_timer([n for n in nodes if n not in side])
-        for n in nodes:
-            if n not in side:
-                executor.add_node(n)
-        side_loop = _SideExecutor(side) if side else None
-        done = Future()
-
-        def check() -> None:
-            if not done.done() and (stop["flag"] or (until is not None and until())):
-                done.set_result(True)
-
-        # the end of the run is checked by a 10 ms timer, not after every callback: the executor
-        # stays in its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
-        main_nodes = [n for n in nodes if n not in side]
-        watcher = create_timer(main_nodes[0], 0.01, check) if main_nodes else None
-        try:
-            while rclpy.ok() and not done.done():
-                executor.spin_until_future_complete(done, timeout_sec=0.05)
-                check()
-            if watcher is not None:
-                main_nodes[0].destroy_timer(watcher)
-            if until is not None and until() and not stop["flag"]:
-                # end of run: deliver what is still in flight (e.g. to the recorder) before closing
-                end = time.monotonic() + 0.3
-                while rclpy.ok() and time.monotonic() < end:
-                    executor.spin_once(timeout_sec=0.02)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            if side_loop is not None:
-                side_loop.drain()
-                side_loop.stop()
+        spin(nodes, lambda: stopped[0], until)
         return 0
     finally:
         if on_exit is not None:
@@ -290,3 +299,39 @@ def run_nodes(
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def run_nodes(
+    factories: Sequence[Callable[[], Node]],
+    args: Sequence[str] | None = None,
+    until: Callable[[], bool] | None = None,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
+    """Create the nodes of ``factories`` in one process and spin them (:func:`run_process`)."""
+
+    def build(nodes: list[Node]) -> None:
+        for make in factories:
+            nodes.append(make())
+
+    return run_process(build, args, until, on_exit)
+
+
+def run_node(
+    factory: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    until: Callable[[Node], bool] | None = None,
+    on_exit: Callable[[Node], None] | None = None,
+) -> int:
+    """One node in its own process (:func:`run_nodes`); ``until`` and ``on_exit`` get the node."""
+    built: list[Node] = []
+
+    def make() -> Node:
+        built.append(factory())
+        return built[0]
+
+    return run_nodes(
+        [make],
+        args,
+        until=(lambda: bool(built) and until(built[0])) if until is not None else None,
+        on_exit=(lambda: built and on_exit(built[0])) if on_exit is not None else None,
+    )

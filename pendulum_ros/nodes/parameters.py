@@ -118,3 +118,11 @@ def watch(
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
+
+
+#: The supervisor's composition parameters: the supervisor node declares them (so they show
+#: with its other parameters) and the composition (nodes/graph.py) reads them to choose the nodes.
+COMPOSITION = (
+    Param("standalone", False, "run the supervisor alone (the other nodes as separate processes)"),
+    Param("record", "", "record the run to this bag folder (composed graph only); empty: no recording"),
+)

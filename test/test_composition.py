@@ -1,0 +1,73 @@
+"""The composition module: which nodes the supervisor's process runs, from rclpy's own
+parsing of the arguments (``-p``, ``--params-file``), and a caller's factory in a role."""
+
+from __future__ import annotations
+
+import contextlib
+
+import pytest
+import rclpy
+from graph_helpers import new_domain, release_domain
+from rclpy.context import Context
+
+from pendulum_ros.nodes.graph import Composition, Graph, factories, read_composition
+
+
+@contextlib.contextmanager
+def ros(*args: str, default: bool = False):
+    domain = new_domain()
+    ctx = None if default else Context()
+    rclpy.init(context=ctx, domain_id=domain, args=["x", "--ros-args", *args])
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)
+        release_domain(domain)
+
+
+def test_composition_defaults_to_the_whole_graph_without_a_recorder() -> None:
+    with ros("-p", "system:=rotary") as ctx:
+        comp = read_composition(ctx)
+    assert comp == Composition(standalone=False, record="")
+    roles = [r for r, _ in factories(comp)]
+    assert roles == ["estimator", "lqr_controller", "dynamic_controller", "supervisor", "driver"]
+
+
+def test_params_file_sections_choose_standalone_and_record(tmp_path) -> None:
+    f = tmp_path / "run.yaml"
+    f.write_text(f"supervisor:\n  ros__parameters:\n    record: {tmp_path / 'bag'}\n")
+    with ros("--params-file", str(f)) as ctx:
+        comp = read_composition(ctx)
+    assert comp.record == str(tmp_path / "bag") and not comp.standalone
+    assert [r for r, _ in factories(comp)][0] == "recorder"
+    g = tmp_path / "alone.yaml"
+    g.write_text("/**:\n  ros__parameters:\n    standalone: true\n")
+    with ros("--params-file", str(g)) as ctx:
+        assert [r for r, _ in factories(read_composition(ctx))] == ["supervisor"]
+
+
+def test_a_bad_composition_parameter_is_one_error() -> None:
+    with ros("-p", "standalone:=maybe") as ctx, pytest.raises(ValueError, match="standalone"):
+        read_composition(ctx)
+
+
+def test_a_callers_driver_factory_takes_the_drivers_role() -> None:
+    made = []
+
+    def driver():
+        from pendulum_ros.nodes.driver import DriverNode
+
+        made.append(DriverNode())
+        return made[-1]
+
+    built: list = []
+    with ros("-p", "system:=rotary", "-p", "lockstep:=true", default=True):
+        graph = Graph(driver)
+        try:
+            graph.build(built)
+            assert list(graph.nodes) == ["estimator", "lqr_controller", "dynamic_controller", "supervisor", "driver"]
+            assert graph.nodes["driver"] is made[0]
+            assert not graph.finished()
+        finally:
+            for n in built:
+                n.destroy_node()
