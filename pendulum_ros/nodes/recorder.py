@@ -10,22 +10,26 @@ log and in the bag's metadata (``custom_data``). MCAP chunks are closed and
 flushed every ``flush_period`` seconds, so a killed recorder loses at most that
 much (``python -m pendulum_ros recover BAG`` rebuilds such a bag). Refuses to
 overwrite a bag; closes it when the node is destroyed (end of run, Ctrl-C,
-SIGTERM).
+SIGTERM). The rules per message are the ROS-free
+``pendulum_ros.analysis.recording.RecordLedger``; this node converts and writes.
 """
 
 from __future__ import annotations
 
+import importlib
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import topics
 from ..analysis.bag import new_writer
-from .common import PUBLISH_DEPTH, Health, descriptor, run_nodes
-from .conversions import stamp_from_cdr
+from ..analysis.recording import RECORDED, RECORDED_TYPES, RecordLedger
+from .common import PUBLISH_DEPTH, Health, run_nodes
+from .parameters import Param, declare
 
 #: deep reader queue: bursts are absorbed, not dropped
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -39,16 +43,35 @@ RECORD_STATE_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-MSG_CLASSES = {
-    "sensor_msgs/msg/JointState": ("sensor_msgs.msg", "JointState"),
-    "std_msgs/msg/Float64": ("std_msgs.msg", "Float64"),
-    "std_msgs/msg/String": ("std_msgs.msg", "String"),
-    "diagnostic_msgs/msg/DiagnosticArray": ("diagnostic_msgs.msg", "DiagnosticArray"),
-}
-# command_stamped is left out: the same u as command, which a bag of the core simulation has too
-RECORDED = [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [
-    f"{c}/command_stamped" for c in ("lqr", "dynamic")
-]
+
+def _unknown_topics(wanted: Sequence[str]) -> str:
+    unknown = [t for t in wanted if t and t not in RECORDED]
+    return f"unknown topic(s) {', '.join(unknown)}; known: {', '.join(RECORDED)}" if unknown else ""
+
+
+PARAMS = (
+    Param("record", "", "bag folder to write", check=lambda v: "" if v else "a bag folder is needed"),
+    Param("storage", "mcap", "mcap or sqlite3"),  # an unknown one: BagError from new_writer
+    Param("stamp_source", "rig", "rig (joint_states stamps) or wall"),
+    Param("flush_period", 1.0, "close and flush an MCAP chunk this often", unit="wall s", low=0.05, high=60.0),
+    Param("topics", [""], "topics to record (relative names); empty: all of the graph's", check=_unknown_topics),
+)
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters (msg_docs/recorder.md)."""
+
+    record: Path  # bag folder (must not exist)
+    storage: str  # mcap | sqlite3
+    stamp_source: str  # rig | wall
+    flush_period: float  # between two flushed MCAP chunks [wall s]
+    topics: tuple[str, ...]  # relative names; all of RECORDED when none was given
+
+    @classmethod
+    def from_values(cls, v: Mapping[str, Any]) -> RecorderConfig:
+        wanted = tuple(t for t in v["topics"] if t) or tuple(RECORDED)
+        return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted)
 
 
 def _offered_qos(latched: bool):
@@ -71,10 +94,20 @@ def _offered_qos(latched: bool):
 
 
 def _msg_class(msgtype: str):
-    import importlib
+    package, _, name = msgtype.split("/")  # "sensor_msgs/msg/JointState"
+    return getattr(importlib.import_module(f"{package}.msg"), name)
 
-    module, name = MSG_CLASSES[msgtype]
-    return getattr(importlib.import_module(module), name)
+
+def _message_info(info) -> tuple[int, int, bytes]:
+    """(source time [ns], publication sequence number, publisher gid) of a MessageInfo (0s if none)."""
+    if info is None:
+        return 0, 0, b""
+    gid = info.get("publisher_gid") or {}
+    return (
+        int(info.get("source_timestamp") or 0),
+        info.get("publication_sequence_number") or 0,
+        bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"",
+    )
 
 
 class RecorderNode(Node):
@@ -83,144 +116,56 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("recorder", **kwargs)
-        out = self.declare_parameter("record", "", descriptor("bag folder to write", read_only=True)).value
-        storage = self.declare_parameter("storage", "mcap", descriptor("mcap or sqlite3", read_only=True)).value
-        self.stamp_source = self.declare_parameter(
-            "stamp_source", "rig", descriptor("rig (joint_states stamps) or wall", read_only=True)
-        ).value
-        self.flush_period = self.declare_parameter(
-            "flush_period",
-            1.0,
-            descriptor("close and flush an MCAP chunk this often [wall s]", read_only=True, low=0.05, high=60.0),
-        ).value
-        if not out:
-            raise ValueError("parameter 'record': a bag folder is needed")
-        from rosbags.typesys import Stores, get_typestore
-
-        path = Path(out)
-        self.writer = new_writer(path, storage)  # BagError (a ValueError) if it exists or storage is unknown
-        ts = get_typestore(Stores.ROS2_KILTED)
+        self.config = cfg = RecorderConfig.from_values(declare(self, PARAMS))
+        self.path = cfg.record
+        self.ledger = RecordLedger(cfg.topics, self._write, cfg.stamp_source, cfg.flush_period, time.monotonic())
+        self._conns: dict[str, object] = {}
+        self.writer = new_writer(cfg.record, cfg.storage)  # BagError (a ValueError) if it exists or storage is unknown
         self.writer.open()
-        self.path = path
-        self.t_ns = 0
-        self.received = 0
-        self.lost = 0
-        self.lost_per_topic: dict[str, int] = {}
-        self.superseded = 0
-        self.per_topic: dict[str, int] = {}
-        self._seq: dict[tuple[str, bytes], int] = {}
-        self._last_flush = time.monotonic()
-        self._pending: list[tuple] = []
-        self._js_src: list[int] = []
-        self._js_stamp: list[int] = []
-        wanted = [
-            t
-            for t in self.declare_parameter(
-                "topics",
-                [""],
-                descriptor("topics to record (relative names); empty: all of the graph's", read_only=True),
-            ).value
-            if t
-        ]
-        unknown = [t for t in wanted if t not in RECORDED]
-        if unknown:
-            raise ValueError(f"parameter 'topics': unknown topic(s) {', '.join(unknown)}; known: {', '.join(RECORDED)}")
-        ns = self.get_namespace().rstrip("/")
-        for topic in wanted or RECORDED:
-            msgtype = topics.TYPES.get(topic, "sensor_msgs/msg/JointState")
-            latched = topic in topics.LATCHED
-            qos = RECORD_STATE_QOS if latched else RECORD_QOS
-            conn = self.writer.add_connection(
-                f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=[_offered_qos(latched)]
-            )
-            self.per_topic[topic] = 0
-            self.create_subscription(
-                _msg_class(msgtype),
-                topic,
-                lambda raw, info, c=conn, tp=topic: self._on(c, tp, raw, info),
-                qos,
-                raw=True,
-            )
+        self._subscribe(cfg.topics)
+        led = self.ledger
         self.health = Health(
             self,
             None,
-            lambda: {
-                "received": self.received,
-                "lost": self.lost,
-                "superseded": self.superseded,
-                "bag": str(self.path),
-            },
-            lambda: (1, f"{self.lost} messages lost") if self.lost else (0, "recording"),
+            lambda: {"received": led.received, "lost": led.lost, "superseded": led.superseded, "bag": str(self.path)},
+            lambda: (1, f"{led.lost} messages lost") if led.lost else (0, "recording"),
         )
         self.get_logger().info(
-            f"recording {len(RECORDED)} topics to {path}; if this process is killed, "
-            f"rebuild the bag with: python -m pendulum_ros recover {path}"
+            f"recording {len(RECORDED)} topics to {self.path}; if this process is killed, "
+            f"rebuild the bag with: python -m pendulum_ros recover {self.path}"
         )
 
-    def _on(self, conn, topic: str, raw: bytes, info=None) -> None:
-        src = 0
-        if info is not None:
-            src = int(info.get("source_timestamp") or 0)
-            seq = info.get("publication_sequence_number")
-            gid = info.get("publisher_gid") or {}
-            if seq:
-                key = (topic, bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"")
-                last = self._seq.get(key)
-                if last is not None and seq > last + 1:
-                    if topic in topics.LATCHED:
-                        # a depth-1 state topic: the writer replaced a value before this reader
-                        # fetched it, as its QoS allows; the newest value is never lost
-                        self.superseded += seq - last - 1
-                    else:
-                        self.lost += seq - last - 1
-                        self.lost_per_topic[topic] = self.lost_per_topic.get(topic, 0) + seq - last - 1
-                self._seq[key] = seq
-        if self.stamp_source == "wall":
-            self._write(conn, topic, src or time.time_ns(), raw)
-        elif topic == topics.JOINT_STATES and len(raw) >= 12:
-            self.t_ns = stamp_from_cdr(raw)
-            self._js_src.append(src)
-            self._js_stamp.append(self.t_ns)
-            if len(self._js_src) > 20_000:
-                del self._js_src[:10_000], self._js_stamp[:10_000]
-            self._write(conn, topic, self.t_ns, raw)
-            if self._pending:
-                still = []
-                for item in self._pending:
-                    if item[2] < src:
-                        self._write(item[0], item[1], self._sample_of(item[2]), item[3])
-                    else:
-                        still.append(item)
-                self._pending = still
-        elif self._js_src and src < self._js_src[-1]:
-            self._write(conn, topic, self._sample_of(src), raw)
-        else:
-            # published after the newest joint_states seen: wait for the next one
-            self._pending.append((conn, topic, src, raw))
-            if len(self._pending) > 100_000:  # no joint_states coming: do not hold memory forever
-                self._drain_pending()
+    @property
+    def received(self) -> int:
+        """Messages written so far (run_nodes' side executor waits until this stops growing)."""
+        return self.ledger.received
 
-    def _sample_of(self, src: int) -> int:
-        """Stamp of the last joint_states published before source time ``src``."""
-        import bisect
+    def _subscribe(self, names: Sequence[str]) -> None:
+        from rosbags.typesys import Stores, get_typestore
 
-        i = bisect.bisect_left(self._js_src, src) - 1
-        return self._js_stamp[i] if i >= 0 else (self._js_stamp[0] if self._js_stamp else 0)
+        ts = get_typestore(Stores.ROS2_KILTED)
+        ns = self.get_namespace().rstrip("/")
+        for topic in names:
+            msgtype = RECORDED_TYPES[topic]
+            latched = topic in topics.LATCHED
+            self._conns[topic] = self.writer.add_connection(
+                f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=[_offered_qos(latched)]
+            )
+            self.create_subscription(
+                _msg_class(msgtype),
+                topic,
+                lambda raw, info, tp=topic: self._on(tp, raw, info),
+                RECORD_STATE_QOS if latched else RECORD_QOS,
+                raw=True,
+            )
 
-    def _drain_pending(self) -> None:
-        for conn, topic, _src, raw in self._pending:
-            self._write(conn, topic, self.t_ns, raw)
-        self._pending = []
-
-    def _write(self, conn, topic: str, t: int, raw: bytes) -> None:
-        # a stamp before the epoch (a broken or hostile publisher) is not a bag time
-        self.writer.write(conn, t if t >= 0 else 0, raw)
-        self.received += 1
-        self.per_topic[topic] += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_period:
+    def _on(self, topic: str, raw: bytes, info=None) -> None:
+        src, seq, gid = _message_info(info)
+        if self.ledger.take(topic, raw, src, seq, gid, time.monotonic(), time.time_ns()):
             self._flush()
-            self._last_flush = now
+
+    def _write(self, topic: str, t_ns: int, raw: bytes) -> None:
+        self.writer.write(self._conns[topic], t_ns, raw)
 
     def _flush(self) -> None:
         storage = getattr(self.writer, "storage", None)
@@ -233,22 +178,13 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         writer = getattr(self, "writer", None)
         if writer is not None:
-            import json
-
-            self._drain_pending()
-            writer.set_custom_data("pendulum_ros.received", str(self.received))
-            writer.set_custom_data("pendulum_ros.lost", str(self.lost))
-            writer.set_custom_data("pendulum_ros.lost_per_topic", json.dumps(self.lost_per_topic))
-            writer.set_custom_data("pendulum_ros.superseded", str(self.superseded))
-            writer.set_custom_data("pendulum_ros.per_topic", json.dumps(self.per_topic))
+            self.ledger.drain()
+            for key, value in self.ledger.custom_data().items():
+                writer.set_custom_data(key, value)
             writer.close()
             self.writer = None
-            level = self.get_logger().warning if self.lost else self.get_logger().info
-            level(
-                f"closed {self.path}: {self.received} messages written, {self.lost} lost"
-                + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
-                + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
-            )
+            log = self.get_logger().warning if self.ledger.lost else self.get_logger().info
+            log(self.ledger.closing_message(self.path))
         super().destroy_node()
 
 

@@ -1,0 +1,222 @@
+"""The recorder's per-message rules (RecordLedger), without rclpy: losses, stamps, counts, flushes."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import pytest
+
+from pendulum_ros import topics
+from pendulum_ros.analysis import recording
+from pendulum_ros.analysis.recording import RECORDED, RECORDED_TYPES, RecordLedger, stamp_from_cdr
+
+S = 1_000_000_000  # ns
+
+
+def js(stamp_ns: int) -> bytes:
+    """The start of a serialized JointState: CDR little-endian encapsulation, header.stamp, then
+    an empty frame_id (what the ledger reads is the stamp only)."""
+    sec, nanosec = divmod(stamp_ns, S)
+    return b"\x00\x01\x00\x00" + struct.pack("<iII", sec, nanosec, 0)
+
+
+class Bag:
+    """A fake bag: the ledger's writes, in order."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, int, bytes]] = []
+
+    def __call__(self, topic: str, t: int, raw: bytes) -> None:
+        self.rows.append((topic, t, raw))
+
+    def times(self, topic: str) -> list[int]:
+        return [t for tp, t, _ in self.rows if tp == topic]
+
+
+def ledger(**kw) -> tuple[RecordLedger, Bag]:
+    bag = Bag()
+    return RecordLedger(RECORDED, bag, **kw), bag
+
+
+def test_recorded_topics_are_the_graph_topics_but_command_stamped_plus_the_controllers() -> None:
+    assert RECORDED == [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [
+        "lqr/command_stamped",
+        "dynamic/command_stamped",
+    ]
+    assert RECORDED_TYPES["lqr/command_stamped"] == "sensor_msgs/msg/JointState"
+    assert all(RECORDED_TYPES[t] == topics.TYPES[t] for t in topics.TYPES if t in RECORDED_TYPES)
+
+
+def test_stamp_from_cdr_reads_sec_and_nanosec_after_the_encapsulation_header() -> None:
+    assert stamp_from_cdr(js(3 * S + 250)) == 3 * S + 250
+    assert stamp_from_cdr(b"\x00\x01\x00\x00" + struct.pack("<iI", -2, 5)) == -2 * S + 5
+    with pytest.raises(struct.error):
+        stamp_from_cdr(b"\x00\x01\x00\x00\x01\x00")
+
+
+def test_a_sequence_gap_on_a_sample_topic_is_lost() -> None:
+    led, _ = ledger(stamp_source="wall")
+    for seq in (1, 2, 5, 6, 9):
+        led.take(topics.COMMAND, b"u", 10, seq, b"A")
+    assert (led.lost, led.superseded, led.lost_per_topic) == (4, 0, {topics.COMMAND: 4})
+    assert led.received == 5 and led.per_topic[topics.COMMAND] == 5
+
+
+def test_a_sequence_gap_on_a_latched_state_topic_is_superseded_not_lost() -> None:
+    led, _ = ledger(stamp_source="wall")
+    for topic in topics.LATCHED:
+        led.take(topic, b"m", 10, 1, b"A")
+        led.take(topic, b"m", 10, 4, b"A")
+    assert (led.lost, led.superseded, led.lost_per_topic) == (0, 2 * len(topics.LATCHED), {})
+
+
+def test_two_publishers_on_one_topic_have_separate_sequences() -> None:
+    led, _ = ledger(stamp_source="wall")
+    for seq, gid in ((1, b"A"), (1, b"B"), (2, b"A"), (2, b"B"), (3, b"B")):
+        led.take(topics.DIAGNOSTICS, b"d", 10, seq, gid)
+    assert led.lost == 0
+    led.take(topics.DIAGNOSTICS, b"d", 10, 4, b"A")  # A skipped 3
+    assert led.lost_per_topic == {topics.DIAGNOSTICS: 1}
+    # the same gid on another topic is another sequence too
+    led.take(topics.COMMAND, b"u", 10, 100, b"A")
+    assert led.lost == 1
+
+
+def test_no_sequence_number_no_loss_accounting() -> None:
+    led, _ = ledger(stamp_source="wall")
+    for _ in range(3):
+        led.take(topics.COMMAND, b"u", 10, 0, b"")
+    assert (led.lost, led.received) == (0, 3)
+
+
+def test_joint_states_get_their_own_stamp_and_others_the_sample_published_before_them() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, js(1 * S), source_ns=100)
+    led.take(topics.JOINT_STATES, js(2 * S), source_ns=200)
+    led.take(topics.COMMAND, b"u", source_ns=150)  # between the two: the first sample
+    assert bag.rows[-1] == (topics.COMMAND, 1 * S, b"u")
+    led.take(topics.COMMAND, b"v", source_ns=200)  # at the newest sample's source time: waits
+    assert bag.rows[-1] == (topics.COMMAND, 1 * S, b"u")
+    led.take(topics.JOINT_STATES, js(3 * S), source_ns=300)
+    assert bag.rows[-1] == (topics.COMMAND, 1 * S, b"v")  # published before, not after, sample 2
+    assert bag.times(topics.JOINT_STATES) == [1 * S, 2 * S, 3 * S] and led.t_ns == 3 * S
+
+
+def test_a_message_before_its_joint_states_waits_then_gets_that_samples_stamp() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, js(1 * S), source_ns=100)
+    led.take(topics.COMMAND, b"u", source_ns=150)  # answered sample 1, arrived before sample 2
+    led.take(topics.REFERENCE, b"r", source_ns=250)  # after sample 2 too: waits for sample 3
+    assert bag.times(topics.COMMAND) == [] and led.received == 1
+    led.take(topics.JOINT_STATES, js(2 * S), source_ns=200)
+    assert bag.rows[1:] == [(topics.JOINT_STATES, 2 * S, js(2 * S)), (topics.COMMAND, 1 * S, b"u")]
+    led.take(topics.JOINT_STATES, js(3 * S), source_ns=300)
+    assert bag.rows[-1] == (topics.REFERENCE, 2 * S, b"r")
+    assert led.per_topic[topics.JOINT_STATES] == 3 and led.received == 5
+
+
+def test_a_message_published_before_the_first_joint_states_gets_the_first_stamp() -> None:
+    led, bag = ledger()
+    led.take(topics.MODE, b"m", source_ns=50)  # nothing known yet: waits
+    assert bag.rows == []
+    led.take(topics.JOINT_STATES, js(5 * S), source_ns=100)
+    assert bag.rows[-1] == (topics.MODE, 5 * S, b"m")
+    led.take(topics.COMMAND, b"u", source_ns=60)  # late, older than any sample: the first one
+    assert bag.rows[-1] == (topics.COMMAND, 5 * S, b"u")
+
+
+def test_a_short_joint_states_is_not_a_sample() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, b"\x00\x01\x00\x00", source_ns=100)
+    assert bag.rows == [] and led.t_ns == 0  # waits like any other message
+    led.take(topics.JOINT_STATES, js(4 * S), source_ns=200)
+    assert bag.rows == [(topics.JOINT_STATES, 4 * S, js(4 * S)), (topics.JOINT_STATES, 4 * S, b"\x00\x01\x00\x00")]
+
+
+def test_the_joint_states_history_is_trimmed() -> None:
+    led, bag = ledger()
+    n = recording.JS_HISTORY_MAX + 1
+    for k in range(n):
+        led.take(topics.JOINT_STATES, js(k * S), source_ns=1000 + k)
+    kept = n - recording.JS_HISTORY_TRIM
+    assert len(led._js_src) == len(led._js_stamp) == kept
+    # older than everything remembered: the oldest stamp left, not the first ever
+    led.take(topics.COMMAND, b"u", source_ns=1000)
+    assert bag.rows[-1] == (topics.COMMAND, recording.JS_HISTORY_TRIM * S, b"u")
+    led.take(topics.COMMAND, b"v", source_ns=1000 + n - 2)
+    assert bag.rows[-1] == (topics.COMMAND, (n - 3) * S, b"v")
+
+
+def test_pending_messages_are_bounded_then_written_with_the_current_stamp() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, js(7 * S), source_ns=100)
+    for k in range(recording.PENDING_MAX):
+        led.take(topics.COMMAND, b"u", source_ns=200 + k)
+    assert led.received == 1 and len(led._pending) == recording.PENDING_MAX
+    led.take(topics.COMMAND, b"u", source_ns=200 + recording.PENDING_MAX)
+    assert led._pending == [] and led.received == recording.PENDING_MAX + 2
+    assert set(bag.times(topics.COMMAND)) == {7 * S}
+
+
+def test_a_stamp_before_the_epoch_is_written_as_0() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, js(-3 * S), source_ns=100)
+    led.take(topics.COMMAND, b"u", source_ns=50)
+    led.take(topics.REFERENCE, b"r", source_ns=150)
+    led.drain()
+    assert [t for _, t, _ in bag.rows] == [0, 0, 0]
+
+
+def test_wall_stamps_are_the_source_time_or_the_wall_clock() -> None:
+    led, bag = ledger(stamp_source="wall")
+    led.take(topics.JOINT_STATES, js(9 * S), source_ns=123, wall_ns=999)
+    led.take(topics.COMMAND, b"u", source_ns=0, wall_ns=999)
+    led.take(topics.COMMAND, b"v", source_ns=-5, wall_ns=999)
+    assert [t for _, t, _ in bag.rows] == [123, 999, 0]
+    assert led._pending == [] and led._js_src == []
+
+
+def test_end_of_run_drain_writes_the_waiting_messages_with_the_newest_stamp() -> None:
+    led, bag = ledger()
+    led.take(topics.JOINT_STATES, js(1 * S), source_ns=100)
+    led.take(topics.JOINT_STATES, js(2 * S), source_ns=200)
+    led.take(topics.COMMAND, b"u", source_ns=250, seq=1, gid=b"A")
+    led.take(topics.COMMAND, b"v", source_ns=260, seq=3, gid=b"A")
+    led.drain()
+    assert bag.rows[-2:] == [(topics.COMMAND, 2 * S, b"u"), (topics.COMMAND, 2 * S, b"v")]
+    led.drain()  # nothing left
+    assert led.received == 4
+    custom = led.custom_data()
+    assert list(custom) == [
+        "pendulum_ros.received",
+        "pendulum_ros.lost",
+        "pendulum_ros.lost_per_topic",
+        "pendulum_ros.superseded",
+        "pendulum_ros.per_topic",
+    ]
+    assert custom["pendulum_ros.received"] == "4" and custom["pendulum_ros.lost"] == "1"
+    assert json.loads(custom["pendulum_ros.lost_per_topic"]) == {"command": 1}
+    per_topic = json.loads(custom["pendulum_ros.per_topic"])
+    assert list(per_topic) == RECORDED and per_topic["joint_states"] == 2 and per_topic["command"] == 2
+
+
+def test_closing_message() -> None:
+    led, _ = ledger(stamp_source="wall")
+    assert led.closing_message("bag") == "closed bag: 0 messages written, 0 lost"
+    led.take(topics.COMMAND, b"u", 1, 1, b"A")
+    led.take(topics.COMMAND, b"u", 1, 3, b"A")
+    led.take(topics.MODE, b"m", 1, 1, b"A")
+    led.take(topics.MODE, b"m", 1, 5, b"A")
+    assert led.closing_message("bag") == (
+        "closed bag: 4 messages written, 1 lost (command 1), 3 superseded on depth-1 state topics"
+    )
+
+
+def test_flush_is_due_after_a_write_once_the_period_has_passed() -> None:
+    led, _ = ledger(flush_period=1.0, now=10.0)
+    assert not led.take(topics.JOINT_STATES, js(1 * S), source_ns=100, now=10.5)
+    assert not led.take(topics.COMMAND, b"u", source_ns=150, now=11.2)  # waits: nothing written
+    assert led.take(topics.JOINT_STATES, js(2 * S), source_ns=200, now=11.3)
+    assert not led.take(topics.JOINT_STATES, js(3 * S), source_ns=300, now=12.2)  # 0.9 s since
+    assert led.take(topics.JOINT_STATES, js(4 * S), source_ns=400, now=12.4)
