@@ -295,10 +295,30 @@ def run_process(
                 on_exit()
             except Exception:  # noqa: BLE001 - best effort on the way out
                 pass
+        wait_for_acks(nodes)
         for n in nodes:
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def wait_for_acks(nodes: Sequence[Node], budget: float = 1.0) -> None:
+    """Before the nodes go: wait (at most ``budget`` s in all) until every reliable reader has
+    acknowledged what they published, so the last messages of a run (the supervisor's u = 0,
+    the driver's "finished") reach a recorder in another process that is a little behind,
+    instead of dying with the writer."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + budget
+    for n in nodes:
+        for pub in list(n.publishers):
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # noqa: BLE001 - best effort on the way out (a destroyed context)
+                return
 
 
 def run_nodes(
