@@ -12,12 +12,22 @@ import math
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import yaml
 
 SYSTEMS = ("linear", "rotary")
+#: The positive scalars at the top level of the rig YAML.
+SCALARS = ("sample_period", "input_limit", "travel_limit")
+#: Names of the swing-up laws of chapter 3 (``loop.swingup.LAWS`` is this tuple; it lives here
+#: because the loader checks ``supervisor.reswing_law`` against it and the core imports params).
+SWINGUP_LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine")
+#: The laws that feed back the state, valid from any state (the sine is a feedforward).
+FEEDBACK_LAWS = tuple(law for law in SWINGUP_LAWS if law != "sine")
+#: ``estimator.kind``: a linear observer near the upright (4.1.2), or the EKF everywhere.
+LINEAR_OBSERVERS = ("kalman", "place")
+ESTIMATOR_KINDS = (*LINEAR_OBSERVERS, "ekf")
 
 
 class ConfigError(ValueError):
@@ -93,7 +103,8 @@ class EstimatorParams:
 
     Attributes
     ----------
-    kind : linear observer used near the upright, ``"kalman"`` or ``"place"``
+    kind : linear observer used near the upright, ``"kalman"`` or ``"place"``; or ``"ekf"``:
+        no linear observer, the EKF's velocities everywhere
     place_poles : observer poles for pole placement [1/s]
     kalman_Q : 4x4 process noise covariance (noise enters every state)
     kalman_R : 2x2 measurement noise covariance of [phi, x]
@@ -248,6 +259,10 @@ class _Reader:
             raise self.fail(key, f"must be finite, got {value}")
         return value
 
+    def number_at(self, data: Mapping[str, Any], prefix: str, key: str) -> float:
+        """The number at ``data[key]`` of the section ``prefix`` (e.g. ``"lqr."``)."""
+        return self.number(self.get(data, key, prefix), prefix + key)
+
     def numbers(self, value: Any, key: str, length: int | None = None) -> tuple[float, ...]:
         if not isinstance(value, (list, tuple)):
             raise self.fail(key, f"must be a list of numbers, got {type(value).__name__} {value!r}")
@@ -322,8 +337,178 @@ def _section(r: _Reader, root: Mapping[str, Any], name: str) -> Mapping[str, Any
     return sec
 
 
+def _system(r: _Reader, params: Mapping[str, Any]) -> str:
+    system = r.string(r.get(params, "system", ""), "system")
+    if system not in SYSTEMS:
+        raise r.fail("system", f"unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
+    return system
+
+
+def _top_level(r: _Reader, params: Mapping[str, Any]) -> dict[str, Any]:
+    """``joints`` and the positive scalars (:data:`SCALARS`)."""
+    joints = r.get(params, "joints", "")
+    if not (isinstance(joints, (list, tuple)) and len(joints) == 2 and all(isinstance(j, str) and j for j in joints)):
+        raise r.fail("joints", f"must be two joint names, got {joints!r}")
+    vals: dict[str, Any] = {"joints": (joints[0], joints[1])}
+    for key in SCALARS:
+        vals[key] = _positive(r, r.number(r.get(params, key, ""), key), key)
+    return vals
+
+
+def _encoder(r: _Reader, enc: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    encoder = EncoderParams(
+        position_per_count=r.number_at(enc, "encoder.", "position_per_count"),
+        angle_per_count=r.number_at(enc, "encoder.", "angle_per_count"),
+        noise_std=tuple(r.numbers(enc.get("noise_std", [0.0, 0.0]), "encoder.noise_std", 2)),  # type: ignore[arg-type]
+    )
+    for key in ("position_per_count", "angle_per_count"):
+        if getattr(encoder, key) == 0:
+            raise r.fail("encoder." + key, "must not be 0")
+    if min(encoder.noise_std) < 0:
+        raise r.fail("encoder.noise_std", f"must be >= 0, got {list(encoder.noise_std)}")
+    return {"encoder": encoder}
+
+
+def _model(r: _Reader, sec: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    return {"model": _coefficients(r, sec, "model.", coulomb=True)}
+
+
+def _design_model(r: _Reader, dm: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "design_model": _coefficients(r, dm, "design_model.", coulomb=False),
+        "design_model_source": r.string(r.get(dm, "source", "design_model."), "design_model.source"),
+    }
+
+
+def _lqr(r: _Reader, lq: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    def weight(key: str) -> np.ndarray:
+        return r.psd(r.matrix(r.get(lq, key, "lqr."), "lqr." + key, 5), "lqr." + key)
+
+    def positive(key: str) -> float:
+        return _positive(r, r.number_at(lq, "lqr.", key), "lqr." + key)
+
+    return {
+        "lqr": LqrParams(
+            Q=weight("Q"),
+            R=positive("R"),
+            conservative_Q=weight("conservative_Q"),
+            conservative_R=positive("conservative_R"),
+            reference_rate_limit=positive("reference_rate_limit"),
+        )
+    }
+
+
+def _estimator(r: _Reader, es: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    kind = r.string(r.get(es, "kind", "estimator."), "estimator.kind")
+    if kind not in ESTIMATOR_KINDS:
+        linear = " or ".join(f"'{k}'" for k in LINEAR_OBSERVERS)
+        raise r.fail(
+            "estimator.kind",
+            f"must be {linear} (a linear observer near the upright) or 'ekf' (the EKF everywhere), got {kind!r}",
+        )
+    poles = r.numbers(r.get(es, "place_poles", "estimator."), "estimator.place_poles", 4)
+    if max(poles) >= 0:
+        raise r.fail("estimator.place_poles", f"must all be < 0 (a stable observer), got {list(poles)}")
+    Q = r.psd(r.matrix(r.get(es, "kalman_Q", "estimator."), "estimator.kalman_Q", 4), "estimator.kalman_Q")
+    R = r.matrix(r.get(es, "kalman_R", "estimator."), "estimator.kalman_R", 2)
+    R = r.psd(R, "estimator.kalman_R", definite=True)
+    return {"estimator": EstimatorParams(kind=kind, place_poles=poles, kalman_Q=Q, kalman_R=R)}
+
+
+def _dynamic(r: _Reader, dy: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    dvals = {k: r.numbers(r.get(dy, k, "dynamic."), "dynamic." + k) for k in (f.name for f in fields(DynamicParams))}
+    for k in ("C_phi", "C_x"):
+        num, den = dvals[k + "_num"], dvals[k + "_den"]
+        if den[0] == 0:
+            raise r.fail(f"dynamic.{k}_den", "leading coefficient must not be 0")
+        if len(num) > len(den):
+            raise r.fail(f"dynamic.{k}_num", "controller must be proper (numerator degree <= denominator degree)")
+    if min(dvals["F_corners"]) <= 0:
+        raise r.fail("dynamic.F_corners", f"must all be > 0, got {list(dvals['F_corners'])}")
+    return {"dynamic": DynamicParams(**dvals)}
+
+
+#: The swing-up amplitudes, each in (0, input_limit]: one per law.
+_AMPLITUDES = (*(f"{law}_u_max" for law in FEEDBACK_LAWS), "sine_amplitude")
+
+
+def _swingup(r: _Reader, sw: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    svals: dict[str, Any] = {
+        f.name: r.number_at(sw, "swingup.", f.name) for f in fields(SwingupParams) if f.type != "bool"
+    }
+    res = r.get(sw, "sine_use_resonance", "swingup.")
+    if not isinstance(res, bool):
+        raise r.fail("swingup.sine_use_resonance", f"must be true or false, got {res!r}")
+    svals["sine_use_resonance"] = res
+    input_limit = done["input_limit"]
+    for k in _AMPLITUDES:
+        if not 0 < svals[k] <= input_limit:
+            raise r.fail("swingup." + k, f"must be in (0, input_limit={input_limit}], got {svals[k]}")
+    for k in ("energy_target_hysteresis", "sine_frequency"):
+        _positive(r, svals[k], "swingup." + k)
+    return {"swingup": SwingupParams(**svals)}
+
+
+def _interception(r: _Reader, ic: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    ivals = {f.name: r.number_at(ic, "interception.", f.name) for f in fields(InterceptionParams)}
+    for k, v in ivals.items():
+        if not 0 < v < math.pi / 2:
+            raise r.fail("interception." + k, f"must be in (0, pi/2), got {v}")
+    if ivals["soft_inner"] >= ivals["soft_outer"]:
+        raise r.fail(
+            "interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}"
+        )
+    return {"interception": InterceptionParams(**ivals)}
+
+
+def _supervisor(r: _Reader, sp: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
+    catch = max(getattr(done["interception"], f.name) for f in fields(InterceptionParams))
+    fall = r.number_at(sp, "supervisor.", "fall_angle")
+    if not catch < fall <= math.pi:
+        raise r.fail("supervisor.fall_angle", f"must be in (catch region, pi], got {fall}")
+    auto = r.get(sp, "auto_reswing", "supervisor.")
+    if not isinstance(auto, bool):
+        raise r.fail("supervisor.auto_reswing", f"must be true or false, got {auto!r}")
+    reswing = r.string(r.get(sp, "reswing_law", "supervisor."), "supervisor.reswing_law")
+    if reswing not in FEEDBACK_LAWS:
+        raise r.fail("supervisor.reswing_law", f"must be a feedback law ({', '.join(FEEDBACK_LAWS)}), got {reswing!r}")
+    supervisor = SupervisorParams(
+        fall_angle=fall,
+        catch_hold=r.number_at(sp, "supervisor.", "catch_hold"),
+        fallen_hold=r.number_at(sp, "supervisor.", "fallen_hold"),
+        auto_reswing=auto,
+        reswing_law=reswing,
+    )
+    for k in ("catch_hold", "fallen_hold"):
+        if getattr(supervisor, k) < 0:
+            raise r.fail("supervisor." + k, f"must be >= 0, got {getattr(supervisor, k)}")
+    return {"supervisor": supervisor}
+
+
+#: The sections of the rig YAML in the order they are read, each with its step. A step gets
+#: the section's mapping and what is already built (``swingup`` needs ``input_limit``,
+#: ``supervisor`` the ``interception``) and returns its :class:`RigParams` fields.
+_SECTION_STEPS: tuple[tuple[str, Callable[[_Reader, Mapping[str, Any], Mapping[str, Any]], dict[str, Any]]], ...] = (
+    ("encoder", _encoder),
+    ("model", _model),
+    ("design_model", _design_model),
+    ("lqr", _lqr),
+    ("estimator", _estimator),
+    ("dynamic", _dynamic),
+    ("swingup", _swingup),
+    ("interception", _interception),
+    ("supervisor", _supervisor),
+)
+#: The sections (mappings) of the rig YAML, in the order the loader reads them.
+SECTIONS = tuple(name for name, _step in _SECTION_STEPS)
+#: Every top-level key of the rig YAML besides ``system``: what a node takes as rig parameters.
+RIG_KEYS = ("joints", *SCALARS, *SECTIONS)
+
+
 def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParams:
     """Build validated :class:`RigParams` from the ``ros__parameters`` mapping.
+
+    ``system``, then ``joints`` and :data:`SCALARS`, then each of :data:`SECTIONS` in turn.
 
     Raises
     ------
@@ -333,152 +518,11 @@ def rig_from_dict(params: Mapping[str, Any], source: str = "<dict>") -> RigParam
     r = _Reader(source)
     if not isinstance(params, Mapping):
         raise ConfigError(f"{source}: parameters must be a mapping, got {type(params).__name__}")
-    g = lambda key, data=params, prefix="": r.get(data, key, prefix)  # noqa: E731
-
-    system = r.string(g("system"), "system")
-    if system not in SYSTEMS:
-        raise r.fail("system", f"unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
-    joints = g("joints")
-    if not (isinstance(joints, (list, tuple)) and len(joints) == 2 and all(isinstance(j, str) and j for j in joints)):
-        raise r.fail("joints", f"must be two joint names, got {joints!r}")
-    sample_period = _positive(r, r.number(g("sample_period"), "sample_period"), "sample_period")
-    input_limit = _positive(r, r.number(g("input_limit"), "input_limit"), "input_limit")
-    travel_limit = _positive(r, r.number(g("travel_limit"), "travel_limit"), "travel_limit")
-
-    enc = _section(r, params, "encoder")
-    ep = lambda key: r.number(g(key, enc, "encoder."), "encoder." + key)  # noqa: E731
-    encoder = EncoderParams(
-        position_per_count=ep("position_per_count"),
-        angle_per_count=ep("angle_per_count"),
-        noise_std=tuple(r.numbers(enc.get("noise_std", [0.0, 0.0]), "encoder.noise_std", 2)),  # type: ignore[arg-type]
-    )
-    for key in ("position_per_count", "angle_per_count"):
-        if getattr(encoder, key) == 0:
-            raise r.fail("encoder." + key, "must not be 0")
-    if min(encoder.noise_std) < 0:
-        raise r.fail("encoder.noise_std", f"must be >= 0, got {list(encoder.noise_std)}")
-
-    model = _coefficients(r, _section(r, params, "model"), "model.", coulomb=True)
-    dm = _section(r, params, "design_model")
-    design_model = _coefficients(r, dm, "design_model.", coulomb=False)
-    design_source = r.string(g("source", dm, "design_model."), "design_model.source")
-
-    lq = _section(r, params, "lqr")
-    lqr = LqrParams(
-        Q=r.psd(r.matrix(g("Q", lq, "lqr."), "lqr.Q", 5), "lqr.Q"),
-        R=_positive(r, r.number(g("R", lq, "lqr."), "lqr.R"), "lqr.R"),
-        conservative_Q=r.psd(r.matrix(g("conservative_Q", lq, "lqr."), "lqr.conservative_Q", 5), "lqr.conservative_Q"),
-        conservative_R=_positive(
-            r, r.number(g("conservative_R", lq, "lqr."), "lqr.conservative_R"), "lqr.conservative_R"
-        ),
-        reference_rate_limit=_positive(
-            r, r.number(g("reference_rate_limit", lq, "lqr."), "lqr.reference_rate_limit"), "lqr.reference_rate_limit"
-        ),
-    )
-
-    es = _section(r, params, "estimator")
-    kind = r.string(g("kind", es, "estimator."), "estimator.kind")
-    if kind not in ("kalman", "place"):
-        raise r.fail("estimator.kind", f"must be 'kalman' or 'place', got {kind!r}")
-    poles = r.numbers(g("place_poles", es, "estimator."), "estimator.place_poles", 4)
-    if max(poles) >= 0:
-        raise r.fail("estimator.place_poles", f"must all be < 0 (a stable observer), got {list(poles)}")
-    estimator = EstimatorParams(
-        kind=kind,
-        place_poles=poles,
-        kalman_Q=r.psd(r.matrix(g("kalman_Q", es, "estimator."), "estimator.kalman_Q", 4), "estimator.kalman_Q"),
-        kalman_R=r.psd(
-            r.matrix(g("kalman_R", es, "estimator."), "estimator.kalman_R", 2), "estimator.kalman_R", definite=True
-        ),
-    )
-
-    dy = _section(r, params, "dynamic")
-    dvals = {
-        k: r.numbers(g(k, dy, "dynamic."), "dynamic." + k)
-        for k in ("C_phi_num", "C_phi_den", "C_x_num", "C_x_den", "F_corners")
-    }
-    for k in ("C_phi", "C_x"):
-        num, den = dvals[k + "_num"], dvals[k + "_den"]
-        if den[0] == 0:
-            raise r.fail(f"dynamic.{k}_den", "leading coefficient must not be 0")
-        if len(num) > len(den):
-            raise r.fail(f"dynamic.{k}_num", "controller must be proper (numerator degree <= denominator degree)")
-    if min(dvals["F_corners"]) <= 0:
-        raise r.fail("dynamic.F_corners", f"must all be > 0, got {list(dvals['F_corners'])}")
-    dynamic = DynamicParams(**dvals)
-
-    sw = _section(r, params, "swingup")
-    svals: dict[str, Any] = {
-        f.name: r.number(g(f.name, sw, "swingup."), "swingup." + f.name)
-        for f in fields(SwingupParams)
-        if f.type != "bool"
-    }
-    res = g("sine_use_resonance", sw, "swingup.")
-    if not isinstance(res, bool):
-        raise r.fail("swingup.sine_use_resonance", f"must be true or false, got {res!r}")
-    svals["sine_use_resonance"] = res
-    for k in ("energy_u_max", "energy_target_u_max", "zero_speed_u_max", "zero_angle_u_max", "sine_amplitude"):
-        if not 0 < svals[k] <= input_limit:
-            raise r.fail("swingup." + k, f"must be in (0, input_limit={input_limit}], got {svals[k]}")
-    for k in ("energy_target_hysteresis", "sine_frequency"):
-        _positive(r, svals[k], "swingup." + k)
-    swingup = SwingupParams(**svals)
-
-    ic = _section(r, params, "interception")
-    ivals = {
-        f.name: r.number(g(f.name, ic, "interception."), "interception." + f.name) for f in fields(InterceptionParams)
-    }
-    for k, v in ivals.items():
-        if not 0 < v < math.pi / 2:
-            raise r.fail("interception." + k, f"must be in (0, pi/2), got {v}")
-    if ivals["soft_inner"] >= ivals["soft_outer"]:
-        raise r.fail(
-            "interception.soft_inner", f"must be < soft_outer={ivals['soft_outer']}, got {ivals['soft_inner']}"
-        )
-    interception = InterceptionParams(**ivals)
-
-    sp = _section(r, params, "supervisor")
-    fall = r.number(g("fall_angle", sp, "supervisor."), "supervisor.fall_angle")
-    if not max(ivals.values()) < fall <= math.pi:
-        raise r.fail("supervisor.fall_angle", f"must be in (catch region, pi], got {fall}")
-    auto = g("auto_reswing", sp, "supervisor.")
-    if not isinstance(auto, bool):
-        raise r.fail("supervisor.auto_reswing", f"must be true or false, got {auto!r}")
-    reswing = r.string(g("reswing_law", sp, "supervisor."), "supervisor.reswing_law")
-    if reswing not in ("energy", "energy_target", "zero_speed", "zero_angle"):
-        raise r.fail(
-            "supervisor.reswing_law",
-            f"must be a feedback law (energy, energy_target, zero_speed, zero_angle), got {reswing!r}",
-        )
-    supervisor = SupervisorParams(
-        fall_angle=fall,
-        catch_hold=r.number(g("catch_hold", sp, "supervisor."), "supervisor.catch_hold"),
-        fallen_hold=r.number(g("fallen_hold", sp, "supervisor."), "supervisor.fallen_hold"),
-        auto_reswing=auto,
-        reswing_law=reswing,
-    )
-    for k in ("catch_hold", "fallen_hold"):
-        if getattr(supervisor, k) < 0:
-            raise r.fail("supervisor." + k, f"must be >= 0, got {getattr(supervisor, k)}")
-
-    return RigParams(
-        system=system,
-        joints=(joints[0], joints[1]),
-        sample_period=sample_period,
-        input_limit=input_limit,
-        travel_limit=travel_limit,
-        encoder=encoder,
-        model=model,
-        design_model=design_model,
-        design_model_source=design_source,
-        lqr=lqr,
-        estimator=estimator,
-        dynamic=dynamic,
-        swingup=swingup,
-        interception=interception,
-        supervisor=supervisor,
-        source=source,
-    )
+    system = _system(r, params)
+    built = _top_level(r, params)
+    for name, step in _SECTION_STEPS:
+        built.update(step(r, _section(r, params, name), built))
+    return RigParams(system=system, **built, source=source)
 
 
 def ros_parameters(document: Any, source: str) -> Mapping[str, Any]:
@@ -492,13 +536,16 @@ def ros_parameters(document: Any, source: str) -> Mapping[str, Any]:
     raise ConfigError(f"{source}: no node entry")  # pragma: no cover
 
 
-def load_rig(path: str | os.PathLike[str]) -> RigParams:
-    """Load and validate a rig parameter file.
+def read_parameter_file(path: str | os.PathLike[str]) -> Mapping[str, Any]:
+    """The ``ros__parameters`` mapping of the ROS 2 parameter file at ``path``, not yet validated.
+
+    The one reader of a rig file (:func:`load_rig` and the nodes' ``declare_rig`` use it).
 
     Raises
     ------
     ConfigError
-        If the file is missing, is not valid YAML, or breaks any rule of :func:`rig_from_dict`.
+        If the file cannot be read, is not valid YAML (the message names line and column)
+        or is not a ROS 2 parameter file.
     """
     source = str(path)
     try:
@@ -511,7 +558,18 @@ def load_rig(path: str | os.PathLike[str]) -> RigParams:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ConfigError(f"{source}: malformed YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    return rig_from_dict(ros_parameters(document, source), source)
+    return ros_parameters(document, source)
+
+
+def load_rig(path: str | os.PathLike[str]) -> RigParams:
+    """Load and validate a rig parameter file.
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing, is not valid YAML, or breaks any rule of :func:`rig_from_dict`.
+    """
+    return rig_from_dict(read_parameter_file(path), str(path))
 
 
 def config_dir() -> Path:

@@ -3,8 +3,9 @@
 Every node declares ``system`` (linear | rotary) and ``config`` (a rig YAML; empty:
 the packaged ``config/<system>.yaml``), both read-only. Rig keys given as ROS
 parameters (``--params-file config/rotary.yaml`` or ``-p model.K:=100.0``)
-override the file's values. The result is validated by the core loader
-(:func:`pendulum_ros.params.rig_from_dict`), so a bad value is one clear error
+override the file's values. The file is read and the result validated by the
+core loader (:func:`pendulum_ros.params.read_parameter_file`, :func:`~pendulum_ros.params.rig_from_dict`;
+the rig keys are its :data:`~pendulum_ros.params.RIG_KEYS`), so a bad value is one clear error
 naming the file and key, and then re-declared read-only so ``ros2 param get``
 shows what the node runs with.
 """
@@ -13,27 +14,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from ..params import SYSTEMS, ConfigError, RigParams, default_config, rig_from_dict, ros_parameters
-
-RIG_KEYS = (
-    "joints",
-    "sample_period",
-    "input_limit",
-    "travel_limit",
-    "encoder",
-    "model",
-    "design_model",
-    "lqr",
-    "estimator",
-    "dynamic",
-    "swingup",
-    "interception",
-    "supervisor",
-)
+from ..params import RIG_KEYS, SYSTEMS, ConfigError, RigParams, default_config, read_parameter_file, rig_from_dict
 
 
 def read_only(description: str, constraints: str = "") -> ParameterDescriptor:
@@ -74,14 +58,7 @@ def declare_rig(node: Node) -> RigParams:
     if system not in SYSTEMS:
         raise ConfigError(f"parameter 'system': unknown system {system!r}; expected one of {', '.join(SYSTEMS)}")
     path = config or str(default_config(system))
-    try:
-        with open(path, encoding="utf-8") as fh:
-            document = yaml.safe_load(fh)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML: {exc}") from None
-    params = dict(ros_parameters(document, path))
+    params = dict(read_parameter_file(path))  # the core's reader: its errors name line and column
     overridden = {k: v for k, v in _overrides(node).items() if k.split(".")[0] in RIG_KEYS}
     for name, value in overridden.items():
         _set_nested(params, name, value)
