@@ -10,7 +10,17 @@ import numpy as np
 import pytest
 import yaml
 
-from pendulum_ros.params import ConfigError, default_config, load_rig, load_system
+from pendulum_ros.params import (
+    FEEDBACK_LAWS,
+    RIG_KEYS,
+    SECTIONS,
+    SWINGUP_LAWS,
+    ConfigError,
+    default_config,
+    load_rig,
+    load_system,
+    read_parameter_file,
+)
 
 THESIS_TABLE_2_3 = {
     "linear": dict(K=5.98, K1=0.00537, K2=15.57, b=3.42, mu=0.245, omega_n=10.84, delta=0.098, mu_p=0.184),
@@ -140,3 +150,50 @@ def test_parameters_are_frozen(linear_rig) -> None:
         linear_rig.model.K = 1.0  # type: ignore[misc]
     with pytest.raises(ValueError):
         linear_rig.lqr.Q[0, 0] = 5.0
+
+
+def test_rig_keys_are_the_top_level_keys_the_loader_reads(rig) -> None:
+    """RIG_KEYS (what a node takes as rig parameters) is every top-level key of the file but
+    ``system``, and the loader needs each of them."""
+    params = _document(rig.system)["/**"]["ros__parameters"]
+    assert set(RIG_KEYS) == set(params) - {"system"}
+    assert len(RIG_KEYS) == len(set(RIG_KEYS)) and set(SECTIONS) <= set(RIG_KEYS)
+    for key in SECTIONS:
+        assert isinstance(params[key], dict), key
+
+
+@pytest.mark.parametrize("key", RIG_KEYS)
+def test_each_rig_key_is_required(tmp_path, key) -> None:
+    path = _write(tmp_path, _set(_document("rotary"), key, _DELETE))
+    with pytest.raises(ConfigError, match=f"^{path}: key '{key}': missing$"):
+        load_rig(path)
+
+
+def test_the_reswing_law_is_a_feedback_law_of_the_swingup_module(tmp_path) -> None:
+    from pendulum_ros.loop.swingup import LAWS, make_law
+
+    assert LAWS is SWINGUP_LAWS and set(FEEDBACK_LAWS) == set(LAWS) - {"sine"}
+    rig = load_system("linear")
+    for law in LAWS:
+        assert make_law(rig, law).name == law  # the names are the laws'
+    for law in FEEDBACK_LAWS:
+        assert (
+            load_rig(_write(tmp_path, _set(_document(), "supervisor.reswing_law", law))).supervisor.reswing_law == law
+        )
+    with pytest.raises(ConfigError, match=r"must be a feedback law \(energy, energy_target, zero_speed, zero_angle\)"):
+        load_rig(_write(tmp_path, _set(_document(), "supervisor.reswing_law", "sine")))
+
+
+def test_estimator_kind_ekf_is_accepted(tmp_path) -> None:
+    rig = load_rig(_write(tmp_path, _set(_document("rotary"), "estimator.kind", "ekf")))
+    assert rig.estimator.kind == "ekf"
+    with pytest.raises(ConfigError, match="'kalman' or 'place' .* or 'ekf'"):
+        load_rig(_write(tmp_path, _set(_document("rotary"), "estimator.kind", "EKF")))
+
+
+def test_the_one_file_reader_names_line_and_column(tmp_path) -> None:
+    path = _write(tmp_path, "/**:\n  ros__parameters:\n    lqr: [1, 2\n")
+    with pytest.raises(ConfigError, match=r"^.*rig.yaml: malformed YAML at line 4, column 1: "):
+        read_parameter_file(path)
+    good = read_parameter_file(default_config("linear"))
+    assert good == _document("linear")["/**"]["ros__parameters"]

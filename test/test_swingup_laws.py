@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_ros.loop.swingup import EnergyTargetSwingUp, make_law
+from pendulum_ros.loop.swingup import EnergyTargetSwingUp, Interception, make_law
 from pendulum_ros.plant.model import accelerations, pendulum_energy
 
 
@@ -83,3 +83,21 @@ def test_sine_law_frequency_from_the_model_resonance(rig) -> None:
         rig.swingup.sine_amplitude * math.sin(rig.swingup.sine_phase), abs=1e-12
     )
     assert printed.frequency == rig.swingup.sine_frequency
+
+
+def test_soft_interception_blend_is_3_10(rig) -> None:
+    """``Interception.blend`` against the closed form of (3.10) with the thesis's regions
+    (outer pi/6, inner pi/12): u = (1 - alpha) u_swing + alpha u_c, alpha = 2 - 12 d / pi."""
+    ic = Interception.from_rig(rig, "soft")
+    assert (ic.soft_outer, ic.soft_inner) == pytest.approx((math.pi / 6, math.pi / 12))
+    u_s, u_c = 0.7, -0.4
+    for d in np.linspace(math.pi / 12, math.pi / 6, 7):
+        for phi in (math.pi + d, math.pi - d, 3 * math.pi + d):  # either side, a turn later
+            expected = (12 * d / math.pi - 1) * u_s + (2 - 12 * d / math.pi) * u_c
+            assert ic.blend(phi, u_s, u_c) == pytest.approx(expected, abs=1e-12), (d, phi)
+    assert ic.blend(math.pi + 0.1, u_s, u_c) == u_c  # inside pi/12: the controller alone
+    assert ic.blend(math.pi + 0.6, u_s, u_c) == u_s and ic.blend(0.0, u_s, u_c) == u_s  # outside pi/6: swing-up
+    hard = Interception.from_rig(rig, "hard")
+    assert hard.blend(math.pi + 0.5, u_s, u_c) == u_c and hard.blend(math.pi + 0.53, u_s, u_c) == u_s
+    with pytest.raises(ValueError, match="unknown interception 'medium'; expected 'hard' or 'soft'"):
+        Interception.from_rig(rig, "medium")

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy.typing as npt
 
+from .saturation import saturate
 from .supervisor import Mode
 
 
@@ -51,9 +52,6 @@ class BalanceRunner:
         self._snapshot: Any = None
         self._prev: tuple[npt.ArrayLike, float] | None = None
 
-    def _clip(self, u: float) -> float:
-        return self.limit if u > self.limit else -self.limit if u < -self.limit else u
-
     def step(self, x_hat: npt.ArrayLike, u_applied_prev: float, mode_prev: Mode, r: float) -> float:
         c = self.controller
         if mode_prev not in (Mode.CATCH, Mode.BALANCE):
@@ -64,7 +62,7 @@ class BalanceRunner:
             c.integrating = False
             self._snapshot = None
         else:
-            applied_mine = self._last_out is not None and self._clip(self._last_out) == u_applied_prev
+            applied_mine = self._last_out is not None and saturate(self._last_out, self.limit) == u_applied_prev
             if not applied_mine and self._snapshot is not None and self._prev is not None:
                 c.set_state(self._snapshot)
                 c.track(u_applied_prev, *self._prev)

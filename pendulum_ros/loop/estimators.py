@@ -14,7 +14,8 @@ phi' everywhere, so :class:`ExtendedKalmanFilter` runs on the nonlinear model
 over the whole phase space. :class:`StateEstimator` combines them: the EKF
 always runs; inside the catch region (|phi - pi| < ``linear_region``) the
 linear observer, re-initialized from the EKF on entry, provides the
-velocities (``estimator.kind: ekf`` uses the EKF everywhere).
+velocities. ``estimator.kind: ekf`` (or ``kind="ekf"``) has no linear observer:
+the EKF provides the velocities everywhere, near the upright too.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
-from ..params import ModelCoefficients, RigParams
+from ..params import ESTIMATOR_KINDS, LINEAR_OBSERVERS, ModelCoefficients, RigParams
 from ..plant.model import C_OUT, acceleration_function, design_linearization, wrap_upright
 from ..plant.sim import rk4_stepper
 
@@ -68,17 +69,22 @@ class ObserverDesign:
 
 
 def observer_design(rig: RigParams, kind: str | None = None) -> ObserverDesign:
-    """The linear observer of 4.1.2 (``kind`` "place" or "kalman"; default from the YAML)."""
+    """The linear observer of 4.1.2 (``kind`` "place" or "kalman"; default from the YAML).
+
+    Raises
+    ------
+    ValueError
+        For any other kind ("ekf" has no linear observer).
+    """
     kind = kind or rig.estimator.kind
+    if kind not in LINEAR_OBSERVERS:
+        raise ValueError(f"unknown observer kind {kind!r}; expected one of {', '.join(LINEAR_OBSERVERS)}")
     lin = design_linearization(rig)
     A, B, C = lin.A, lin.B, C_OUT
     if kind == "place":
         L = place_gain(A, C, rig.estimator.place_poles)
-    elif kind in ("kalman", "ekf"):
-        L, _P, _E = kalman_gain(A, C, rig.estimator.kalman_Q, rig.estimator.kalman_R)
-        kind = "kalman"
     else:
-        raise ValueError(f"unknown observer kind {kind!r}")
+        L, _P, _E = kalman_gain(A, C, rig.estimator.kalman_Q, rig.estimator.kalman_R)
     Ao = A - L @ C
     n, dt = 4, rig.sample_period
     # exact ZOH of [Ao, [B L]] over one sample
@@ -171,16 +177,19 @@ class ExtendedKalmanFilter:
 class StateEstimator:
     """What the estimator node runs: EKF everywhere, the linear observer near the upright.
 
-    ``update(y, u_prev)`` takes the measurement y = (phi, p) of this sample and
-    the input applied over the previous sample and returns
-    x_hat = [p'_hat, p, phi'_hat, phi] (measured positions, estimated velocities).
-    ``using_linear`` tells which estimator produced the velocities.
+    ``kind`` (default ``rig.estimator.kind``) is the linear observer, "kalman" or "place";
+    "ekf" runs none (the EKF's velocities everywhere). ``update(y, u_prev)`` takes the
+    measurement y = (phi, p) of this sample and the input applied over the previous sample
+    and returns x_hat = [p'_hat, p, phi'_hat, phi] (measured positions, estimated
+    velocities). ``using_linear`` tells which estimator produced the velocities.
     """
 
     def __init__(self, rig: RigParams, kind: str | None = None, linear_region: float | None = None) -> None:
         self.kind = kind or rig.estimator.kind
+        if self.kind not in ESTIMATOR_KINDS:
+            raise ValueError(f"unknown estimator kind {self.kind!r}; expected one of {', '.join(ESTIMATOR_KINDS)}")
         self.ekf = ExtendedKalmanFilter(rig)
-        self.linear = LinearObserver(observer_design(rig, self.kind)) if self.kind != "ekf" else None
+        self.linear = LinearObserver(observer_design(rig, self.kind)) if self.kind in LINEAR_OBSERVERS else None
         self.linear_region = linear_region if linear_region is not None else rig.interception.soft_outer
         self.using_linear = False
         self._primed = False

@@ -20,15 +20,13 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from ..params import RigParams
+from ..params import SWINGUP_LAWS, RigParams
 from ..plant.model import pendulum_energy, wrap_down, wrap_upright
 
-LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine")
-
-
-def sgn(v: float) -> float:
-    """sgn with sgn(0) = 0 (footnote of 3.1.1)."""
-    return 1.0 if v > 0 else -1.0 if v < 0 else 0.0
+#: The laws by name (what :func:`make_law` takes). The tuple is the loader's
+#: (``params.SWINGUP_LAWS``), which checks ``supervisor.reswing_law`` against it: params
+#: cannot import the loop (the loop imports params).
+LAWS = SWINGUP_LAWS
 
 
 def sgn_start(v: float) -> float:
@@ -189,7 +187,7 @@ class Interception:
     @classmethod
     def from_rig(cls, rig: RigParams, kind: str) -> Interception:
         if kind not in INTERCEPTIONS:
-            raise ValueError(f"unknown interception {kind!r}; expected 'hard' or 'soft'")
+            raise ValueError(f"unknown interception {kind!r}; expected {' or '.join(map(repr, INTERCEPTIONS))}")
         i = rig.interception
         return cls(kind, i.hard_angle, i.soft_outer, i.soft_inner)
 
@@ -211,5 +209,6 @@ class Interception:
         return 0.0 if a < 0 else 1.0 if a > 1 else a
 
     def blend(self, phi: float, u_swing: float, u_control: float) -> float:
+        """The applied input of the interception, (1 - alpha) u_swing + alpha u_control (3.10)."""
         a = self.alpha(phi)
         return (1.0 - a) * u_swing + a * u_control

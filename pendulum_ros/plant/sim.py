@@ -16,9 +16,10 @@ import random
 import numpy as np
 import numpy.typing as npt
 
+from ..loop.saturation import saturate
 from ..params import ModelCoefficients, RigParams
 from ..rig_io.base import Measurement
-from .model import acceleration_function, accelerations
+from .model import acceleration_function
 
 Array = npt.NDArray[np.float64]
 
@@ -32,30 +33,11 @@ def quantize(value: float, step: float) -> float:
     return round(value / step) * step
 
 
-def rk4_step(x: list[float], u: float, c: ModelCoefficients, h: float) -> list[float]:
-    """One classic Runge-Kutta step of (2.11)-(2.14) with the input held at u."""
-    pd, p, phid, phi = x
-
-    a1, b1 = accelerations(pd, phid, phi, u, c)
-    pd2, phid2 = pd + 0.5 * h * a1, phid + 0.5 * h * b1
-    a2, b2 = accelerations(pd2, phid2, phi + 0.5 * h * phid, u, c)
-    pd3, phid3 = pd + 0.5 * h * a2, phid + 0.5 * h * b2
-    a3, b3 = accelerations(pd3, phid3, phi + 0.5 * h * phid2, u, c)
-    pd4, phid4 = pd + h * a3, phid + h * b3
-    a4, b4 = accelerations(pd4, phid4, phi + h * phid3, u, c)
-    return [
-        pd + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4),
-        p + h / 6.0 * (pd + 2 * pd2 + 2 * pd3 + pd4),
-        phid + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4),
-        phi + h / 6.0 * (phid + 2 * phid2 + 2 * phid3 + phid4),
-    ]
-
-
 def rk4_stepper(c: ModelCoefficients):
-    """``step(x, u, h, n) -> x``: ``n`` :func:`rk4_step` calls with the coefficients bound.
+    """``step(x, u, h, n) -> x``: ``n`` classic Runge-Kutta steps of (2.11)-(2.14), input held at u.
 
-    The same arithmetic in the same order (results identical bit for bit), without
-    the per-call attribute lookups: the simulator's and the EKF's fast path.
+    The coefficients are bound once (no per-call attribute lookups): the simulator's and
+    the EKF's fast path.
     """
     acc = acceleration_function(c)
     K = c.K
@@ -132,10 +114,7 @@ class RigSimulator:
 
     def saturate(self, u: float) -> float:
         """Clip u to the input limit; a non-finite u is treated as 0 (never moves the rig)."""
-        lim = self.rig.input_limit
-        if not math.isfinite(u):
-            return 0.0
-        return lim if u > lim else -lim if u < -lim else u
+        return saturate(u, self.rig.input_limit) if math.isfinite(u) else 0.0
 
     def measure(self) -> Measurement:
         """Positions as the encoders report them now."""
