@@ -5,12 +5,14 @@ Per ``state_estimate`` the node runs its controller with the supervisor's last
 (std_msgs/Float64, for people and plots) and ``<name>/command_stamped``
 (sensor_msgs/JointState, ``effort = [u]``, stamped with the estimate it answers,
 which the supervisor pairs with that sample). Gains come from the rig YAML at
-start-up.
+start-up; the lqr_controller's one parameter of its own (``weights``) is declared from
+:data:`LQR_PARAMS` into :class:`LqrConfig`.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 from rclpy.node import Node
@@ -22,11 +24,28 @@ from ..loop.balance import BalanceRunner
 from ..loop.dynamic import DynamicController
 from ..loop.lqr import LqController
 from ..loop.supervisor import Mode
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, JointStateOut, estimate_from, float_from
+from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
 MODES = {m.value: m for m in Mode}
+
+#: The LQ weight sets of the rig YAML (``lqr.Q/R`` and ``lqr.conservative_Q/R``, 4.1.1).
+WEIGHT_SETS = ("standard", "conservative")
+LQR_PARAMS = (Param("weights", "standard", "LQ weight set of the rig YAML", choices=WEIGHT_SETS),)
+
+
+@dataclass(frozen=True)
+class LqrConfig:
+    """The lqr_controller's own parameters (besides ``system``, ``config`` and the rig keys).
+
+    Attributes
+    ----------
+    weights : which LQ weight set of the rig YAML the gain is designed from
+    """
+
+    weights: str
 
 
 class ControllerNode(Node):
@@ -37,7 +56,7 @@ class ControllerNode(Node):
         self.runner = BalanceRunner(make(self), self.rig.input_limit)
         self.mode = Mode.IDLE
         self.reference = 0.0
-        self.bad = 0
+        self.bad = BadMessages(self)
         self.joint = [self.rig.joints[0]]
         # mode and reference first: when they and an estimate are ready together, they are taken first
         self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS)
@@ -51,12 +70,12 @@ class ControllerNode(Node):
             self,
             self.rig.sample_period,
             lambda: {
-                "bad_messages": self.bad,
+                "bad_messages": self.bad.count,
                 "mode": self.mode.value,
                 # publishers matched to its input: 0 means it cannot answer yet (a late DDS match)
                 "matched_state_estimate": self.sub_est.get_publisher_count(),
             },
-            lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"),
+            lambda: (1, f"{self.bad.count} bad messages") if self.bad.count else (0, "ok"),
             hardware_id=self.rig.system,
         )
 
@@ -69,11 +88,11 @@ class ControllerNode(Node):
     def _on_reference(self, msg: Float64) -> None:
         try:
             r = float_from(msg)
-        except BadMessage:
-            self.bad += 1
+        except BadMessage as exc:
+            self.bad(topics.REFERENCE, exc)
             return
         if abs(r) > 100.0 * self.rig.travel_limit:
-            self.bad += 1  # no rig goes there: a broken publisher
+            self.bad(topics.REFERENCE, f"{r:g} is beyond any rig's travel")  # a broken publisher
             return
         self.reference = r
 
@@ -82,9 +101,7 @@ class ControllerNode(Node):
         try:
             _t, x, u_prev = estimate_from(msg)
         except BadMessage as exc:
-            self.bad += 1
-            if self.bad == 1 or self.bad % 1000 == 0:
-                self.get_logger().warning(f"ignored state_estimate ({self.bad} so far): {exc}")
+            self.bad(topics.STATE_ESTIMATE, exc)
             return
         u = float(self.runner.step(x, u_prev, self.mode, self.reference))
         out = self.out
@@ -99,14 +116,8 @@ class ControllerNode(Node):
 class LqrControllerNode(ControllerNode):
     def __init__(self, **kwargs) -> None:
         def make(node: Node) -> LqController:
-            weights = node.declare_parameter(
-                "weights",
-                "standard",
-                descriptor("LQ weight set of the rig YAML", read_only=True, constraints="standard, conservative"),
-            ).value
-            if weights not in ("standard", "conservative"):
-                raise ValueError(f"parameter 'weights': must be standard or conservative, got {weights!r}")
-            return LqController(node.rig, weights)
+            node.config = LqrConfig(**declare(node, LQR_PARAMS))
+            return LqController(node.rig, node.config.weights)
 
         super().__init__("lqr", make, **kwargs)
 

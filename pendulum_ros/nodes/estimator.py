@@ -1,15 +1,18 @@
 """estimator: turns each ``joint_states`` sample into a ``state_estimate`` (core: StateEstimator).
 
 The EKF runs everywhere; near the upright the linear observer (``estimator.kind``
-of the rig YAML, or the ``kind`` parameter) provides the velocities. The
-estimate carries the measured positions, the estimated velocities and, in
-``effort[0]``, the u held over the sample (forwarded from the driver).
+of the rig YAML, or the ``kind`` parameter, declared from :data:`PARAMS` into
+:class:`EstimatorConfig`) provides the velocities, unless the kind is ``ekf``
+(the EKF's velocities everywhere). The estimate carries the measured positions,
+the estimated velocities and, in ``effort[0]``, the u held over the sample
+(forwarded from the driver).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -18,32 +21,50 @@ from sensor_msgs.msg import JointState
 
 from .. import topics
 from ..loop.estimators import StateEstimator
-from .common import PUBLISH_QOS, SAMPLE_QOS, Health, descriptor, run_nodes
+from ..params import ESTIMATOR_KINDS
+from .common import PUBLISH_QOS, SAMPLE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, JointStateOut, measurement_from
+from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
-KINDS = ("yaml", "kalman", "place", "ekf")
+#: ``yaml``: the rig file's ``estimator.kind``; else one of the loader's estimator kinds.
+KINDS = ("yaml", *ESTIMATOR_KINDS)
+PARAMS = (
+    Param(
+        "kind",
+        "yaml",
+        "linear observer near upright: yaml (the rig file's), kalman, place, or ekf everywhere",
+        choices=KINDS,
+    ),
+)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The estimator's own parameters (besides ``system``, ``config`` and the rig keys).
+
+    Attributes
+    ----------
+    kind : one of :data:`KINDS`
+    """
+
+    kind: str
+
+    @property
+    def estimator_kind(self) -> str | None:
+        """What :class:`StateEstimator` takes: None for the rig file's kind."""
+        return None if self.kind == "yaml" else self.kind
 
 
 class EstimatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("estimator", **kwargs)
         self.rig = declare_rig(self)
-        kind = self.declare_parameter(
-            "kind",
-            "yaml",
-            descriptor(
-                "linear observer near upright: yaml (the rig file's), kalman, place, or ekf everywhere",
-                read_only=True,
-                constraints=", ".join(KINDS),
-            ),
-        ).value
-        if kind not in KINDS:
-            raise ValueError(f"parameter 'kind': must be one of {', '.join(KINDS)}, got {kind!r}")
-        self.kind = None if kind == "yaml" else kind
+        self.config = EstimatorConfig(**declare(self, PARAMS))
+        self.kind = self.config.estimator_kind
         self.core = StateEstimator(self.rig, kind=self.kind)
         self.names = list(self.rig.joints)
-        self.bad = 0
+        self.bad = BadMessages(self)
         self.restarts = 0
         #: measurements beyond this are not a rig's (fuzz, a broken bridge): dropped like non-finite ones
         self.plausible = (10.0 * self.rig.travel_limit, 1e4)
@@ -53,8 +74,8 @@ class EstimatorNode(Node):
         self.health = Health(
             self,
             self.rig.sample_period,
-            lambda: {"bad_messages": self.bad, "restarts": self.restarts},
-            lambda: (1, f"{self.bad} bad messages") if self.bad else (0, "ok"),
+            lambda: {"bad_messages": self.bad.count, "restarts": self.restarts},
+            lambda: (1, f"{self.bad.count} bad messages") if self.bad.count else (0, "ok"),
             hardware_id=self.rig.system,
         )
 
@@ -65,9 +86,7 @@ class EstimatorNode(Node):
             if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > self.rig.input_limit + 1e-9:
                 raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
         except BadMessage as exc:
-            self.bad += 1
-            if self.bad == 1 or self.bad % 1000 == 0:
-                self.get_logger().warning(f"ignored joint_states ({self.bad} so far): {exc}")
+            self.bad(topics.JOINT_STATES, exc)
             return
         try:
             x = self.core.update(phi, p, u)
