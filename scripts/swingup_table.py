@@ -15,7 +15,7 @@ import math
 from multiprocessing import Pool
 
 from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
-from pendulum_ros.loop.swingup import LAWS
+from pendulum_ros.loop.swingup import INTERCEPTIONS, LAWS
 from pendulum_ros.params import load_system
 
 
@@ -38,7 +38,7 @@ def main() -> int:
         for sy in ("linear", "rotary")
         for law in LAWS
         for c in ("lqr", "dynamic")
-        for i in ("hard", "soft")
+        for i in INTERCEPTIONS
     ]
     with Pool(2) as pool:
         results = pool.map(one, jobs)

@@ -8,8 +8,10 @@ from typing import Sequence
 
 from ..analysis.bag import BagError, write_run
 from ..loop.closed_loop import Experiment, run_experiment, summarize
+from ..loop.lqr import WEIGHT_SETS
 from ..loop.supervisor import CONTROLLERS
 from ..loop.swingup import INTERCEPTIONS, LAWS
+from ..params import ESTIMATOR_KINDS
 from .common import add_rig_arguments, load_from_args, parse, run_tool
 
 
@@ -73,10 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--swingup", choices=LAWS, default="energy", help="swing-up law (chapter 3)")
     p.add_argument("--interception", choices=INTERCEPTIONS, default="hard", help="hard or soft switch (3.3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="balance controller (chapter 4)")
-    p.add_argument("--weights", choices=("standard", "conservative"), default="standard", help="LQ weight set (4.1.1)")
+    p.add_argument("--weights", choices=WEIGHT_SETS, default="standard", help="LQ weight set (4.1.1)")
     p.add_argument(
         "--estimator",
-        choices=("kalman", "place", "ekf"),
+        choices=ESTIMATOR_KINDS,
         default=None,
         help="linear observer near upright (default: YAML)",
     )

@@ -45,6 +45,10 @@ class LqrDesign:
     weights: str
 
 
+#: The LQ weight sets of the rig YAML (``lqr.Q, R`` and ``lqr.conservative_Q, conservative_R``).
+WEIGHT_SETS = ("standard", "conservative")
+
+
 def lqr_design(rig: RigParams, weights: str = "standard") -> LqrDesign:
     """LQ gain of 4.1.1 from the YAML's weights (``"standard"`` or ``"conservative"``).
 
@@ -57,7 +61,7 @@ def lqr_design(rig: RigParams, weights: str = "standard") -> LqrDesign:
     elif weights == "conservative":
         Q, R = rig.lqr.conservative_Q, rig.lqr.conservative_R
     else:
-        raise ValueError(f"unknown weight set {weights!r}; expected 'standard' or 'conservative'")
+        raise ValueError(f"unknown weight set {weights!r}; expected one of {', '.join(WEIGHT_SETS)}")
     lin = design_linearization(rig)
     Ae, Be = extended_system(lin.A, lin.B)
     K, S, E = control.lqr(Ae, Be, np.asarray(Q, dtype=float), np.array([[R]]))

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64, String
 from .. import topics
 from ..loop.balance import BalanceRunner
 from ..loop.dynamic import DynamicController
-from ..loop.lqr import LqController
+from ..loop.lqr import WEIGHT_SETS, LqController
 from ..loop.supervisor import Mode
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, JointStateOut, estimate_from, float_from
@@ -32,7 +32,6 @@ from .rig_parameters import declare_rig
 MODES = {m.value: m for m in Mode}
 
 #: The LQ weight sets of the rig YAML (``lqr.Q/R`` and ``lqr.conservative_Q/R``, 4.1.1).
-WEIGHT_SETS = ("standard", "conservative")
 LQR_PARAMS = (Param("weights", "standard", "LQ weight set of the rig YAML", choices=WEIGHT_SETS),)
 
 
