@@ -22,7 +22,7 @@ EXECUTABLES: dict[str, str] = {
     "recorder": "pendulum_ros.nodes.recorder",
     "bridge_emulator": "pendulum_ros.cli.bridge_emulator",
     "trigger": "pendulum_ros.nodes.trigger",
-    "bench": "pendulum_ros.nodes.bench",
+    "bench": "pendulum_ros.cli.bench",
 }
 
 

@@ -5,12 +5,11 @@ from __future__ import annotations
 import fcntl
 import os
 import random
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from pendulum_ros.perf.processes import ChildProcess, pendulum_ros_command
 
 REPO = Path(__file__).resolve().parent.parent
 _LOCKS = Path(tempfile.gettempdir()) / "pendulum_ros_test_domains"
@@ -51,48 +50,12 @@ def release_domain(domain: int) -> None:
         os.close(fd)  # closing releases the lock
 
 
-class Proc:
-    """A process of the graph, in its own process group; always killed by ``stop()``."""
+class Proc(ChildProcess):
+    """A process of the graph (``python -m pendulum_ros ARGS`` from the repository), in its own
+    session, its output in ``log``; always killed by ``stop()`` (SIGINT, SIGKILL after a grace)."""
 
     def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
-        self.log_path = log
-        self._log = open(log, "w")
-        self.p = subprocess.Popen(
-            [sys.executable, "-m", "pendulum_ros", *args],
-            cwd=REPO,
-            env=env,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-
-    def wait(self, timeout: float) -> int | None:
-        try:
-            return self.p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def signal(self, sig: int) -> None:
-        if self.p.poll() is None:
-            try:
-                os.killpg(self.p.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def stop(self, grace: float = 5.0) -> int:
-        """SIGINT, then SIGKILL after ``grace`` seconds (a spinning rclpy process may ignore signals)."""
-        if self.p.poll() is None:
-            self.signal(signal.SIGINT)
-            if self.wait(grace) is None:
-                self.signal(signal.SIGKILL)
-                self.p.wait(timeout=10)
-        self._log.close()
-        return self.p.returncode
-
-    def output(self) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text()
+        super().__init__(pendulum_ros_command(args), env, log, cwd=REPO)
 
 
 class Graph:

@@ -4,9 +4,11 @@
 moment sample k is published to the moment the answer to it comes back
 (sensor-to-command latency), whether that answer arrived before the next
 period started (on time), and the period-to-period jitter of the loop's own
-timer. It knows nothing about ROS: the node calls ``tick()``, ``published()``
-and ``replied()`` with ``time.perf_counter()`` readings. Storage is
-preallocated, so the hot path only writes floats into lists.
+timer (an interval over :data:`~.loopstats.OVERRUN_FACTOR` periods is an
+overrun, the rule of the nodes' :class:`~.loopstats.LoopStats`). It knows
+nothing about ROS: the node calls ``tick()``, ``published()`` and ``replied()``
+with ``time.perf_counter()`` readings. Storage is preallocated, so the hot path
+only writes floats into lists.
 
 Answers carry no sample number (``command`` is a bare Float64), so the n-th
 answer is paired with the n-th sample. To make that exact, the timer runs in
@@ -16,8 +18,8 @@ phases: ``warmup`` (until the loop answers, then ``warmup`` seconds more),
 ``done``. Reliable in-order delivery keeps the pairing from then on; a lost
 answer would shift it by one sample and show up as ``missed`` > 0.
 
-The rest of the module is the report: CPU of processes from
-``/proc/<pid>/stat``, the machine, medians over runs, targets, the table.
+The rest of the module is the report: the machine, medians over runs,
+targets, the table (the processes and their CPU: :mod:`.processes`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,11 @@ import platform
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
+from .loopstats import OVERRUN_FACTOR
+
 WARMUP, DRAIN, MEASURE, DONE = "warmup", "drain", "measure", "done"
+#: lines a measuring process prints for the harness: window start / end, and its result as JSON
+START, END, RESULT = "BENCH_WINDOW_START", "BENCH_WINDOW_END", "BENCH_RESULT "
 
 
 class LoopTimer:
@@ -157,7 +163,7 @@ class LoopTimer:
         lat = sorted(self.latency[: self.n_reply])
         n = self.n_pub
         intervals = [b - a for a, b in zip(self.t_tick[: self.n_tick - 1], self.t_tick[1 : self.n_tick])]
-        overruns = sum(1 for d in intervals if d > 1.5 * self.period)
+        overruns = sum(1 for d in intervals if d > OVERRUN_FACTOR * self.period)
         jitter = sorted(abs(d - self.period) for d in intervals)
         on_time = self.n_reply - self.late
         return {
@@ -191,17 +197,7 @@ def median(values: Iterable[float]) -> float:
     return v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m])
 
 
-# ---------------------------------------------------------------------------- processes and machine
-
-CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-
-
-def process_cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a running process (all its threads) from /proc/<pid>/stat [s]."""
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        text = fh.read()
-    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "; fields[0] is the state
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+# ---------------------------------------------------------------------------- machine
 
 
 def machine() -> dict[str, object]:
@@ -260,80 +256,101 @@ def _latency_figures(prefix: str, label: str, targets: Mapping[str, tuple[str, f
         ("on_time_pct", "periods on time", "%"),
         ("late", "late answers", "samples"),
         ("missed", "missed answers", "samples"),
-        ("timer_overruns", "timer overruns (>1.5 T)", "ticks"),
+        ("timer_overruns", f"timer overruns (>{OVERRUN_FACTOR:g} T)", "ticks"),
         ("cpu_pct", "CPU", "% core"),
     ]
     return [Figure(f"{prefix}.{k}", f"{label}: {name}", unit, targets.get(k)) for k, name, unit in rows]
+
+
+@dataclass(frozen=True)
+class _RigTargets:
+    """The targets of issue 7 for one rig."""
+
+    realtime: Mapping[str, tuple[str, float]]  # composed graph, real time: figure -> target
+    p50_over_floor: tuple[str, float] | None
+    lockstep_rtf: tuple[str, float] | None
+    core_rtf: tuple[str, float] | None
+
+
+def _targets(rig: str) -> _RigTargets:
+    if rig == "linear":
+        rt = {
+            "latency_p50_ms": ("<=", 0.3),
+            "latency_p99_ms": ("<=", 1.0),
+            "on_time_pct": (">=", 99.5),
+            "cpu_pct": ("<=", 50.0),
+        }
+        return _RigTargets(rt, ("<=", 3.0), (">=", 2.0), None)
+    rt = {"latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 15.0)}
+    return _RigTargets(rt, None, (">=", 10.0), (">=", 200.0))
+
+
+def _realtime_figures(p: str, tg: _RigTargets) -> list[Figure]:
+    """Floors, the composed graph and the five-process graph of rig ``p``, in real time."""
+    out = _latency_figures(f"{p}.pingpong", f"{p} ping-pong floor (1 process)", {})
+    out += _latency_figures(f"{p}.pingpong2", f"{p} ping-pong floor (2 processes)", {})
+    out += _latency_figures(f"{p}.composed", f"{p} composed graph, real time", tg.realtime)
+    out.append(
+        Figure(
+            f"{p}.composed.p50_over_floor",
+            f"{p} composed graph, real time: latency p50 / floor p50",
+            "x",
+            tg.p50_over_floor,
+        )
+    )
+    out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", {})
+    out.append(
+        Figure(
+            f"{p}.multiproc.p50_over_floor",
+            f"{p} graph in 5 processes, real time: latency p50 / 2-process floor p50",
+            "x",
+        )
+    )
+    return out
+
+
+def _lockstep_figures(p: str, tg: _RigTargets) -> list[Figure]:
+    """The lockstep composed graph and the pure core of rig ``p``."""
+    return [
+        Figure(f"{p}.lockstep.wall_s", f"{p} lockstep composed graph: wall time of the experiment", "s"),
+        Figure(f"{p}.lockstep.rtf", f"{p} lockstep composed graph: real-time factor", "x", tg.lockstep_rtf),
+        Figure(f"{p}.lockstep.us_per_sample", f"{p} lockstep composed graph: wall per sample", "us"),
+        Figure(f"{p}.lockstep.timeouts", f"{p} lockstep composed graph: lockstep timeouts", "", ("==", 0.0)),
+        Figure(f"{p}.lockstep.cpu_pct", f"{p} lockstep composed graph: CPU", "% core"),
+        Figure(f"{p}.lockstep.process_wall_s", f"{p} lockstep composed graph: process wall incl. start-up", "s"),
+        Figure(f"{p}.core.wall_s", f"{p} pure-core simulate: wall time of the experiment", "s"),
+        Figure(f"{p}.core.rtf", f"{p} pure-core simulate: real-time factor", "x", tg.core_rtf),
+        Figure(f"{p}.core.us_per_sample", f"{p} pure-core simulate: wall per sample", "us"),
+        Figure(f"{p}.lockstep.core_over_graph", f"{p} lockstep: graph wall / core wall", "x"),
+    ]
+
+
+def _recorder_figures() -> list[Figure]:
+    """The recorder process beside the composed linear graph at 1 kHz."""
+    head = "recorder (own process) at 1 kHz"
+    return [
+        Figure("recorder.lost", f"{head}, all topics: messages lost (sequence gaps)", "msgs", ("==", 0.0)),
+        Figure(
+            "recorder.missing_joint_states",
+            f"{head}: window's joint_states published - recorded",
+            "msgs",
+            ("==", 0.0),
+        ),
+        Figure("recorder.messages_per_s", f"{head}: messages written per second", "msg/s"),
+        Figure("recorder.drain_after_graph_s", f"{head}: still writing after the graph ended", "s"),
+        Figure("recorder.cpu_pct", f"{head}: recorder CPU", "% core", ("<=", 10.0)),
+        Figure("recorder.graph_cpu_pct", f"{head}: graph process CPU", "% core"),
+    ]
 
 
 def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
     """Every figure the harness produces, in table order, with the targets of issue 7."""
     out: list[Figure] = []
     for rig in rigs:
-        if rig == "linear":
-            rt = {
-                "latency_p50_ms": ("<=", 0.3),
-                "latency_p99_ms": ("<=", 1.0),
-                "on_time_pct": (">=", 99.5),
-                "cpu_pct": ("<=", 50.0),
-            }
-            ratio, lockstep_rtf = ("<=", 3.0), (">=", 2.0)
-            core_rtf = None
-        else:
-            rt = {"latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 15.0)}
-            ratio, lockstep_rtf, core_rtf = None, (">=", 10.0), (">=", 200.0)
-        p = rig
-        out += _latency_figures(f"{p}.pingpong", f"{p} ping-pong floor (1 process)", {})
-        out += _latency_figures(f"{p}.pingpong2", f"{p} ping-pong floor (2 processes)", {})
-        out += _latency_figures(f"{p}.composed", f"{p} composed graph, real time", rt)
-        out.append(
-            Figure(
-                f"{p}.composed.p50_over_floor", f"{p} composed graph, real time: latency p50 / floor p50", "x", ratio
-            )
-        )
-        out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", {})
-        out.append(
-            Figure(
-                f"{p}.multiproc.p50_over_floor",
-                f"{p} graph in 5 processes, real time: latency p50 / 2-process floor p50",
-                "x",
-            )
-        )
-        out += [
-            Figure(f"{p}.lockstep.wall_s", f"{p} lockstep composed graph: wall time of the experiment", "s"),
-            Figure(f"{p}.lockstep.rtf", f"{p} lockstep composed graph: real-time factor", "x", lockstep_rtf),
-            Figure(f"{p}.lockstep.us_per_sample", f"{p} lockstep composed graph: wall per sample", "us"),
-            Figure(f"{p}.lockstep.timeouts", f"{p} lockstep composed graph: lockstep timeouts", "", ("==", 0.0)),
-            Figure(f"{p}.lockstep.cpu_pct", f"{p} lockstep composed graph: CPU", "% core"),
-            Figure(f"{p}.lockstep.process_wall_s", f"{p} lockstep composed graph: process wall incl. start-up", "s"),
-            Figure(f"{p}.core.wall_s", f"{p} pure-core simulate: wall time of the experiment", "s"),
-            Figure(f"{p}.core.rtf", f"{p} pure-core simulate: real-time factor", "x", core_rtf),
-            Figure(f"{p}.core.us_per_sample", f"{p} pure-core simulate: wall per sample", "us"),
-            Figure(f"{p}.lockstep.core_over_graph", f"{p} lockstep: graph wall / core wall", "x"),
-        ]
+        tg = _targets(rig)
+        out += _realtime_figures(rig, tg) + _lockstep_figures(rig, tg)
     if recorder:
-        out += [
-            Figure(
-                "recorder.lost",
-                "recorder (own process) at 1 kHz, all topics: messages lost (sequence gaps)",
-                "msgs",
-                ("==", 0.0),
-            ),
-            Figure(
-                "recorder.missing_joint_states",
-                "recorder (own process) at 1 kHz: window's joint_states published - recorded",
-                "msgs",
-                ("==", 0.0),
-            ),
-            Figure("recorder.messages_per_s", "recorder (own process) at 1 kHz: messages written per second", "msg/s"),
-            Figure(
-                "recorder.drain_after_graph_s",
-                "recorder (own process) at 1 kHz: still writing after the graph ended",
-                "s",
-            ),
-            Figure("recorder.cpu_pct", "recorder (own process) at 1 kHz: recorder CPU", "% core", ("<=", 10.0)),
-            Figure("recorder.graph_cpu_pct", "recorder (own process) at 1 kHz: graph process CPU", "% core"),
-        ]
+        out += _recorder_figures()
     return out
 
 

@@ -5,15 +5,27 @@
 published -> command for it received). ``window()`` returns the figures since the
 last call and starts a new window; the totals (``ticks``, ``overruns``, ``late``)
 keep counting. An overrun is a period that started more than half a period
-late, or a callback that took longer than the period.
+late (:data:`OVERRUN_FACTOR`, the bench's rule too), or a callback that took
+longer than the period. Every figure is a running sum or maximum: nothing is
+allocated per sample.
 """
 
 from __future__ import annotations
 
 import math
 
+#: a period that starts more than this many periods after the previous one is an overrun (also in ``bench``)
+OVERRUN_FACTOR = 1.5
+
 
 class LoopStats:
+    """Windowed interval, busy-time and latency figures of one callback (see the module docstring).
+
+    Parameters
+    ----------
+    period : the callback's nominal period [s], or None for an aperiodic one (no overruns, no late answers)
+    """
+
     def __init__(self, period: float | None) -> None:
         self.period = period
         self.ticks = 0
@@ -37,7 +49,7 @@ class LoopStats:
             gap = now - self._last
             if gap > self._gap_max:
                 self._gap_max = gap
-            if self.period is not None and gap > 1.5 * self.period:
+            if self.period is not None and gap > OVERRUN_FACTOR * self.period:
                 self.overruns += 1
         self._last = now
         self._start = now

@@ -1,0 +1,77 @@
+"""``bench``: loop performance of the graph (issue 7), printed as a table and written as JSON.
+
+    python -m pendulum_ros bench [--duration 30] [--lockstep-duration 20] [--runs 3]
+                                 [--rigs linear,rotary] [--json PATH] [--quick] [--domain N]
+
+What is measured and how: :mod:`pendulum_ros.perf.harness` and ``docs/benchmarks.md``.
+``bench --worker KIND [--ros-args ...]`` is a measuring process the harness starts
+(:mod:`pendulum_ros.nodes.bench`); it is the only form that loads rclpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Sequence
+
+from ..perf.harness import GROUPS, PERIODS, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pendulum_ros bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--duration", type=float, default=30.0, help="real-time measurement window per figure [s]")
+    p.add_argument(
+        "--lockstep-duration", type=float, default=20.0, help="rig time of the lockstep / core experiment [s]"
+    )
+    p.add_argument("--warmup", type=float, default=2.0, help="answered real-time samples before each window [s]")
+    p.add_argument("--runs", type=int, default=1, help="repeat everything this many times; the table shows medians")
+    p.add_argument("--rigs", default="linear,rotary", help="comma-separated rigs")
+    p.add_argument(
+        "--only",
+        default=",".join(GROUPS),
+        help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})",
+    )
+    p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
+    p.add_argument("--quick", action="store_true", help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run")
+    p.add_argument(
+        "--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)"
+    )
+    p.add_argument("--startup-timeout", type=float, default=90.0, help="wall seconds a process may take to come up")
+    p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
+    return p
+
+
+def options(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str], set[str]] | str:
+    """The parsed options with ``--quick`` and the domain default applied, the rigs and the
+    measurements; or the error message."""
+    args = build_parser().parse_args(argv)
+    if args.quick:
+        args.duration, args.lockstep_duration, args.warmup, args.runs = 2.0, 2.0, 0.5, 1
+    if args.domain is None:
+        args.domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    rigs = [r for r in args.rigs.split(",") if r]
+    bad = [r for r in rigs if r not in PERIODS]
+    if bad or not rigs or args.runs < 1 or args.duration <= 0 or args.lockstep_duration <= 0:
+        return f"--rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})"
+    only = {g for g in args.only.split(",") if g}
+    if not only <= set(GROUPS):
+        return f"--only: unknown measurement(s) {', '.join(sorted(only - set(GROUPS)))}"
+    return args, rigs, only
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--worker"] and len(argv) >= 2:
+        from ..nodes.bench import _worker  # the measuring processes: the only part that needs rclpy
+
+        return _worker(argv[1], argv[2:])
+    parsed = options(argv)
+    if isinstance(parsed, str):
+        print(f"error: {parsed}", file=sys.stderr)
+        return 2
+    return run(*parsed)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,386 @@
+"""The ``bench`` harness: starts the measuring processes, collects their figures, prints the table (no ROS).
+
+Per rig, each measured in its own processes, one after the other:
+
+- ping-pong floor: a bare two-node rclpy loop (Float64 out, Float64 back) at the
+  rig's period, in one process and in two, on the package's executor and QoS;
+- composed graph, real time: ``supervisor`` composing every node, with the driver
+  wrapped (:class:`~pendulum_ros.nodes.bench.BenchDriverNode`) to time each sample
+  from ``joint_states`` out to ``command`` back; CPU of the process;
+- the same graph as five processes (driver, estimator, two controllers,
+  standalone supervisor); CPU summed over them;
+- lockstep: the composed graph runs a ``--lockstep-duration`` experiment (the
+  default one of ``simulate``: energy swing-up, hard interception, LQR); wall
+  time from the first sample to the last, real-time factor, timeouts; in the
+  same run the pure-core ``run_experiment`` of the same experiment;
+
+and once, at 1 kHz (linear rig): a recorder process on every topic beside the
+composed real-time graph: messages lost, recorder CPU.
+
+Every process is a :class:`~.processes.ChildProcess` with a hard deadline (SIGINT,
+then SIGKILL after a grace period) that dies with the harness, and runs under the
+namespace ``/bench_<pid>`` (isolated even if another graph shares the ROS domain).
+CPU comes from ``/proc/<pid>/stat`` between the window markers the measuring
+process prints (:data:`~.benchmarks.START`, :data:`~.benchmarks.END`); its figures
+come as one :data:`~.benchmarks.RESULT` line of JSON. The measuring processes are
+``python -m pendulum_ros bench --worker KIND`` (:mod:`pendulum_ros.nodes.bench`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import queue
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable, Iterator, Mapping, Sequence
+
+from .benchmarks import END, RESULT, START, Figure, figures, machine, median, table
+from .processes import ChildProcess, pendulum_ros_command
+
+PERIODS = {"linear": 0.001, "rotary": 0.005}
+GROUPS = ("pingpong", "pingpong2", "composed", "multiproc", "lockstep", "core", "recorder")
+
+Figures = dict[str, float]
+
+
+class BenchError(RuntimeError):
+    """A measurement did not produce its result (the message carries the process's last lines)."""
+
+
+class FigureGroup:
+    """Processes of one figure; the primary prints the window markers and the result."""
+
+    def __init__(self, bench: Bench) -> None:
+        self.bench = bench
+        self.procs: list[ChildProcess] = []
+
+    def start(self, name: str, *args: str) -> ChildProcess:
+        # a namespace of our own: another graph that happens to share the ROS domain cannot talk to ours
+        command = pendulum_ros_command([*args, "-r", f"__ns:={self.bench.namespace}"])
+        log = self.bench.log_dir / f"{name}.log"
+        p = ChildProcess(command, self.bench.env, log, name=name, lines=True, die_with_parent=True)
+        self.procs.append(p)
+        return p
+
+    def wait_line(self, proc: ChildProcess, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                _t, line = proc.lines.get(timeout=0.1)
+            except queue.Empty:
+                if not proc.running():
+                    break
+                continue
+            if text in line:
+                return
+        raise BenchError(f"{proc.name}: no {text!r} within {timeout:.0f} s\n{proc.tail()}")
+
+    def run(self, primary: ChildProcess, timeout: float) -> tuple[dict, Figures, float]:
+        """Until the primary's result (or the deadline): result, CPU % per process over the window, window [s]."""
+        end = time.monotonic() + timeout
+        cpu0: Figures = {}
+        t0 = t1 = math.nan
+        cpu: Figures = {}
+        result = None
+        while time.monotonic() < end and result is None:
+            try:
+                _t, line = primary.lines.get(timeout=0.1)
+            except queue.Empty:
+                if not primary.running() and primary.lines.empty():
+                    break
+                continue
+            if line.startswith(START):
+                t0 = time.monotonic()
+                cpu0 = {p.name: p.cpu() for p in self.procs}
+            elif line.startswith(END):
+                t1 = time.monotonic()
+                cpu = {p.name: 100.0 * (p.cpu() - cpu0.get(p.name, math.nan)) / (t1 - t0) for p in self.procs}
+            elif line.startswith(RESULT):
+                result = json.loads(line[len(RESULT) :])
+        if result is None:
+            raise BenchError(f"{primary.name}: no result within {timeout:.0f} s (killed)\n{primary.tail()}")
+        primary.wait(max(1.0, end - time.monotonic()))
+        if primary.p.returncode not in (0, None) or result.get("failed") or result.get("samples", 1) == 0:
+            raise BenchError(f"{primary.name}: failed (exit {primary.p.returncode})\n{primary.tail()}")
+        return result, cpu, t1 - t0
+
+    def __enter__(self) -> FigureGroup:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in reversed(self.procs):
+            p.stop()
+
+
+class Bench:
+    """The measurements of one rig, each in processes of its own (``args``: the ``bench`` options)."""
+
+    def __init__(self, args: argparse.Namespace, log_dir: Path) -> None:
+        self.args = args
+        self.log_dir = log_dir
+        env = dict(os.environ)
+        env["ROS_DOMAIN_ID"] = str(args.domain)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env["PYTHONUNBUFFERED"] = "1"
+        env.pop("ROS_LOCALHOST_ONLY", None)
+        pkg_root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self.env = env
+        self.namespace = f"/bench_{os.getpid()}"
+        self.deadline = args.startup_timeout + args.duration + args.warmup + 30.0
+
+    def _window(self) -> list[str]:
+        return ["-p", f"bench_window:={self.args.duration}", "-p", f"bench_warmup:={self.args.warmup}"]
+
+    def _rt(self, rig: str) -> list[str]:
+        return ["-p", f"system:={rig}", *self._window()]
+
+    def pingpong(self, rig: str, two: bool) -> Figures:
+        period = ["-p", f"period:={PERIODS[rig]}", *self._window()]
+        with FigureGroup(self) as g:
+            if two:
+                g.start(f"{rig}_pong", "bench", "--worker", "pong", "--ros-args")
+                ping = g.start(f"{rig}_ping", "bench", "--worker", "ping", "--ros-args", *period)
+            else:
+                ping = g.start(f"{rig}_pingpong", "bench", "--worker", "pingpong", "--ros-args", *period)
+            res, cpu, _w = g.run(ping, self.deadline)
+        res["cpu_pct"] = sum(cpu.values()) if cpu else math.nan
+        return res
+
+    def composed(self, rig: str) -> Figures:
+        with FigureGroup(self) as g:
+            p = g.start(f"{rig}_composed", "bench", "--worker", "composed", "--ros-args", *self._rt(rig))
+            res, cpu, _w = g.run(p, self.deadline)
+        res["cpu_pct"] = cpu.get(p.name, math.nan)
+        return res
+
+    def multiproc(self, rig: str) -> Figures:
+        common = ["--ros-args", "-p", f"system:={rig}"]
+        with FigureGroup(self) as g:
+            for name in ("estimator", "lqr_controller", "dynamic_controller"):
+                g.start(f"{rig}_{name}", name, *common)
+            g.start(f"{rig}_supervisor", "supervisor", *common, "-p", "standalone:=true")
+            drv = g.start(f"{rig}_driver", "bench", "--worker", "driver", "--ros-args", *self._rt(rig))
+            res, cpu, _w = g.run(drv, self.deadline + 30.0)
+        res["cpu_pct"] = sum(cpu.values()) if cpu else math.nan
+        for name, v in cpu.items():
+            res[f"cpu_pct_{name.split('_', 1)[1]}"] = v
+        return res
+
+    def lockstep(self, rig: str) -> Figures:
+        d = self.args.lockstep_duration
+        params = ["-p", f"system:={rig}", "-p", "lockstep:=true", "-p", f"duration:={d}"]
+        with FigureGroup(self) as g:
+            p = g.start(f"{rig}_lockstep", "bench", "--worker", "composed", "--ros-args", *params)
+            res, cpu, _w = g.run(p, self.args.startup_timeout + 60.0 * d + 30.0)
+            res["process_wall_s"] = time.monotonic() - p.t_start
+        res["cpu_pct"] = cpu.get(p.name, math.nan)
+        res["rtf"] = d / res["wall_s"]
+        res["us_per_sample"] = res["wall_s"] / max(1.0, res["samples"]) * 1e6
+        return res
+
+    def core(self, rig: str) -> Figures:
+        from ..loop.closed_loop import Experiment, run_experiment
+        from ..params import load_system
+
+        system = load_system(rig)
+        run_experiment(system, Experiment(duration=0.1))  # imports and caches out of the figure
+        d = self.args.lockstep_duration
+        t = time.perf_counter()
+        run = run_experiment(system, Experiment(duration=d))
+        wall = time.perf_counter() - t
+        return {"wall_s": wall, "rtf": d / wall, "us_per_sample": wall / len(run.t) * 1e6}
+
+    def recorder(self) -> Figures:
+        bag = self.log_dir / f"recorder_bag_{time.monotonic_ns()}"
+        with FigureGroup(self) as g:
+            rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag}")
+            g.wait_line(rec, "recording", self.args.startup_timeout)
+            params = [*self._rt("linear"), "-p", "bench_recorder:=true"]
+            graph = g.start("recorder_graph", "bench", "--worker", "composed", "--ros-args", *params)
+            res, cpu, _window = g.run(graph, self.deadline)
+            graph.p.wait(timeout=30)
+            res["recorder_drain_s"] = _drain(rec)
+            rec.stop(grace=30.0)
+        custom, in_window = self._recorded(bag, res["window_first_ns"], res["window_last_ns"])
+        per_topic = json.loads(custom.get("pendulum_ros.per_topic", "{}"))
+        return {
+            "lost": float(custom.get("pendulum_ros.lost", "nan")),
+            "missing_joint_states": res["samples"] - in_window,
+            "messages_per_s": per_topic_rate(per_topic, res),
+            "cpu_pct": cpu.get("recorder", math.nan),
+            "graph_cpu_pct": cpu.get("recorder_graph", math.nan),
+            "received": float(custom.get("pendulum_ros.received", "nan")),
+            "drain_after_graph_s": res["recorder_drain_s"],
+        }
+
+    def _recorded(self, bag: Path, lo: float, hi: float) -> tuple[dict, int]:
+        """The recorder's custom metadata, and how many of the window's ``joint_states`` it wrote."""
+        import yaml
+        from rosbags.rosbag2 import Reader
+
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        # joint_states of the window (the recorder stamps them with the sample's rig time): samples
+        # published before the recorder had matched a new publisher (DDS discovery) do not count
+        with Reader(bag) as reader:
+            conns = [c for c in reader.connections if c.topic == f"{self.namespace}/joint_states"]
+            in_window = sum(1 for _c, t_ns, _raw in reader.messages(connections=conns) if lo <= t_ns <= hi)
+        return meta.get("custom_data") or {}, in_window
+
+
+def _drain(rec: ChildProcess, limit: float = 60.0) -> float:
+    """A recorder that fell behind still works through its reader queues: wait until it idles
+    (< 2 % CPU over 0.5 s; at most ``limit`` s). Returns the time it took [s]."""
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        c0 = rec.cpu()
+        time.sleep(0.5)
+        if not rec.cpu() - c0 > 0.01:
+            break
+    return limit - (end - time.monotonic())
+
+
+def per_topic_rate(per_topic: dict, res: dict) -> float:
+    """Messages per rig second: all recorded messages over the samples the driver published."""
+    samples = res.get("published_total", math.nan)
+    return sum(per_topic.values()) / samples * 1000.0 if samples else math.nan
+
+
+def run_once(b: Bench, rigs: list[str], only: set[str], log: Callable[[str], None]) -> tuple[Figures, Figures]:
+    """Every selected measurement once: the figures (``group.name`` keys) and the 1-min load at each group's start."""
+    figs: Figures = {}
+    load: Figures = {}
+    nan = {"latency_p50_ms": math.nan, "wall_s": math.nan}
+
+    def measure(group: str, fn, *a) -> Figures:
+        if group.rsplit(".", 1)[-1] not in only:
+            return nan
+        load[group] = os.getloadavg()[0]
+        log(f"  {group} ...")
+        res = fn(*a)
+        for k, v in res.items():
+            figs[f"{group}.{k}"] = float(v)
+        return res
+
+    for rig in rigs:
+        floor = measure(f"{rig}.pingpong", b.pingpong, rig, False)
+        floor2 = measure(f"{rig}.pingpong2", b.pingpong, rig, True)
+        comp = measure(f"{rig}.composed", b.composed, rig)
+        if "composed" in only:
+            figs[f"{rig}.composed.p50_over_floor"] = comp["latency_p50_ms"] / floor["latency_p50_ms"]
+        multi = measure(f"{rig}.multiproc", b.multiproc, rig)
+        if "multiproc" in only:
+            figs[f"{rig}.multiproc.p50_over_floor"] = multi["latency_p50_ms"] / floor2["latency_p50_ms"]
+        lock = measure(f"{rig}.lockstep", b.lockstep, rig)
+        core = measure(f"{rig}.core", b.core, rig)
+        if "lockstep" in only:
+            figs[f"{rig}.lockstep.core_over_graph"] = lock["wall_s"] / core["wall_s"]
+    measure("recorder", b.recorder)
+    return figs, load
+
+
+def group_of(key: str) -> str:
+    """The ``--only`` measurement a figure key belongs to."""
+    parts = key.split(".")
+    if parts[0] == "recorder":
+        return "recorder"
+    return "core" if parts[1] == "core" else parts[1]
+
+
+def _log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _log_dir(keep: str | None) -> Iterator[Path]:
+    """The processes' log folder: ``keep`` if given, else a temporary one removed on exit."""
+    if keep:
+        path = Path(keep)
+        path.mkdir(parents=True, exist_ok=True)
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="pendulum_ros_bench_") as tmp:
+        yield Path(tmp)
+
+
+def report(
+    args: argparse.Namespace,
+    info: Mapping[str, object],
+    fig_list: Sequence[Figure],
+    runs: Sequence[Figures],
+    loads: Sequence[Figures],
+) -> str:
+    """The header line, the table (medians over runs) and the note on latency pairing."""
+    load_med = {g: median(ld.get(g, math.nan) for ld in loads) for g in {k for ld in loads for k in ld}}
+    head = (
+        f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
+        f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
+        f"lockstep {args.lockstep_duration:g} s; medians over runs; load1 = 1-min load average at the figure's start"
+    )
+    note = (
+        "latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "
+        "its depth-10 reader queues) the n-th-command pairing shifts and the latency figures are not meaningful"
+    )
+    return "\n".join([head, table(fig_list, runs, load_med), note])
+
+
+def write_json(
+    path: str,
+    args: argparse.Namespace,
+    info: Mapping[str, object],
+    fig_list: Sequence[Figure],
+    runs: Sequence[Figures],
+    loads: Sequence[Figures],
+) -> None:
+    """Every figure of every run, the medians, the machine and the load at each figure."""
+    keys = sorted({k for r in runs for k in r})
+    doc = {
+        "machine": dict(info),
+        "args": {k: v for k, v in vars(args).items()},
+        "figures": [{"key": f.key, "label": f.label, "unit": f.unit, "target": f.target} for f in fig_list],
+        "median": {k: median(r.get(k, math.nan) for r in runs) for k in keys},
+        "runs": list(runs),
+        "load1": list(loads),
+        "loadavg_end": list(os.getloadavg()),
+    }
+    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=True))
+
+
+def _raise_interrupt(_sig, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace, rigs: list[str], only: set[str]) -> int:
+    """Measure ``args.runs`` times, print the table, write the JSON; the exit code (1: a figure failed)."""
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # stop the groups (SIGINT, then SIGKILL) on the way out
+    runs: list[Figures] = []
+    loads: list[Figures] = []
+    with _log_dir(args.logs) as log_dir:
+        b = Bench(args, log_dir)
+        info = machine()
+        t_all = time.monotonic()
+        try:
+            for i in range(args.runs):
+                _log(f"run {i + 1}/{args.runs}")
+                figs, load = run_once(b, rigs, only, _log)
+                runs.append(figs)
+                loads.append(load)
+        except BenchError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+    fig_list = [f for f in figures(rigs) if group_of(f.key) in only]
+    print(report(args, info, fig_list, runs, loads))
+    print(f"total wall {time.monotonic() - t_all:.0f} s; load average at the end {os.getloadavg()}")
+    if args.json:
+        write_json(args.json, args, info, fig_list, runs, loads)
+    return 0
