@@ -152,43 +152,44 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
             types[c.topic] = c.msgtype
             out.setdefault(c.topic, {"t": []})
         for conn, t_ns, raw in reader.messages(connections=conns):
-            msg = ts.deserialize_cdr(raw, conn.msgtype)
             rec = out[conn.topic]
             rec["t"].append(t_ns * 1e-9)
-            if conn.msgtype == "sensor_msgs/msg/JointState":
-                rec.setdefault("position", []).append(_pad(msg.position))
-                rec.setdefault("velocity", []).append(_pad(msg.velocity))
-                rec.setdefault("effort", []).append(_pad(msg.effort))
-                rec.setdefault("frame_id", []).append(msg.header.frame_id)
-                rec.setdefault("stamp", []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-                rec.setdefault("name", msg.name)
-            elif conn.msgtype == "diagnostic_msgs/msg/DiagnosticArray":
-                rec.setdefault("status", []).append(
-                    [
-                        {
-                            "name": st.name,
-                            "level": int(st.level[0]) if isinstance(st.level, (bytes, bytearray)) else int(st.level),
-                            "message": st.message,
-                            "values": {kv.key: kv.value for kv in st.values},
-                        }
-                        for st in msg.status
-                    ]
-                )
-            else:
-                rec.setdefault("data", []).append(msg.data)
-    result = {}
-    for topic, rec in out.items():
-        fields = {
-            k: (
-                np.array(v)
-                if k in ("position", "velocity", "effort", "stamp") or types[topic] == "std_msgs/msg/Float64"
-                else v
-            )
-            for k, v in rec.items()
-            if k != "t"
-        }
-        result[topic] = TopicData(types[topic], np.array(rec["t"]), fields)
-    return result
+            _append_fields(rec, conn.msgtype, ts.deserialize_cdr(raw, conn.msgtype))
+    return {topic: _topic_data(types[topic], rec) for topic, rec in out.items()}
+
+
+def _append_fields(rec: dict[str, list], msgtype: str, msg: Any) -> None:
+    """Add one decoded message's fields to the lists of its topic (see :func:`read_bag`)."""
+    if msgtype == "sensor_msgs/msg/JointState":
+        rec.setdefault("position", []).append(_pad(msg.position))
+        rec.setdefault("velocity", []).append(_pad(msg.velocity))
+        rec.setdefault("effort", []).append(_pad(msg.effort))
+        rec.setdefault("frame_id", []).append(msg.header.frame_id)
+        rec.setdefault("stamp", []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        rec.setdefault("name", msg.name)
+    elif msgtype == "diagnostic_msgs/msg/DiagnosticArray":
+        rec.setdefault("status", []).append([_status(st) for st in msg.status])
+    else:
+        rec.setdefault("data", []).append(msg.data)
+
+
+def _status(st: Any) -> dict[str, Any]:
+    return {
+        "name": st.name,
+        "level": int(st.level[0]) if isinstance(st.level, (bytes, bytearray)) else int(st.level),
+        "message": st.message,
+        "values": {kv.key: kv.value for kv in st.values},
+    }
+
+
+def _topic_data(msgtype: str, rec: dict[str, list]) -> TopicData:
+    """The lists of one topic as a TopicData: numeric fields as arrays, the rest as lists."""
+    fields = {
+        k: (np.array(v) if k in ("position", "velocity", "effort", "stamp") or msgtype == "std_msgs/msg/Float64" else v)
+        for k, v in rec.items()
+        if k != "t"
+    }
+    return TopicData(msgtype, np.array(rec["t"]), fields)
 
 
 def _pad(values: Any) -> list[float]:

@@ -76,15 +76,15 @@ def _shade(ax, run: RunData) -> None:
             seen.add(m)
 
 
-def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Path]:
-    """Write the figures of one run into ``out``; returns the files written."""
-    plt = _mpl()
-    run = RunData(path, namespace)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    pos_name = run.joints[0]
+def _save(plt, fig, path: Path, files: list[Path]) -> None:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    files.append(path)
 
+
+def _overview(plt, run: RunData, out: Path, files: list[Path]) -> None:
+    """Angle, position with its reference, and the control action, stacked."""
+    pos_name = run.joints[0]
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     ax = axes[0]
     _shade(ax, run)
@@ -108,10 +108,12 @@ def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Pat
     ax.set_ylim(-1.05, 1.05)
     fig.suptitle(f"{run.name}: swing-up and balance")
     fig.tight_layout()
-    files.append(out / f"{run.name}_overview.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    _save(plt, fig, out / f"{run.name}_overview.png", files)
 
+
+def _angle_and_position(plt, run: RunData, out: Path, files: list[Path]) -> None:
+    """One figure each for the angle and the position (with its reference)."""
+    pos_name = run.joints[0]
     for key, ylabel, series in (
         ("angle", "pendulum angle φ [rad]", [(run.t, run.phi, "φ")]),
         ("position", f"{pos_name} position [{run.unit}]", [(run.t, run.p, pos_name)]),
@@ -126,35 +128,49 @@ def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Pat
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        files.append(out / f"{run.name}_{key}.png")
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
+        _save(plt, fig, out / f"{run.name}_{key}.png", files)
 
-    if run.command is not None:
-        fig, ax = plt.subplots(figsize=(8, 3.2))
+
+def _control(plt, run: RunData, out: Path, files: list[Path]) -> None:
+    """The control action as held (zero-order hold), if the bag has it."""
+    if run.command is None:
+        return
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    _shade(ax, run)
+    ax.step(run.command.t - run.t0, run.command.fields["data"], where="post", lw=0.8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("control action u [-]")
+    fig.tight_layout()
+    _save(plt, fig, out / f"{run.name}_control.png", files)
+
+
+def _estimate(plt, run: RunData, out: Path, files: list[Path]) -> None:
+    """Estimated velocities against the ground truth, if the bag has both."""
+    if run.truth is None or run.estimate is None:
+        return
+    pos_name = run.joints[0]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    te, tt = run.estimate.t - run.t0, run.truth.t - run.t0
+    for i, (ax, label) in enumerate(zip(axes, (f"{pos_name} velocity [{run.unit}/s]", "pendulum speed φ̇ [rad/s]"))):
         _shade(ax, run)
-        ax.step(run.command.t - run.t0, run.command.fields["data"], where="post", lw=0.8)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("control action u [-]")
-        fig.tight_layout()
-        files.append(out / f"{run.name}_control.png")
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
+        ax.plot(tt, run.truth.fields["velocity"][:, i], "k", lw=1.2, label="ground truth")
+        ax.plot(te, run.estimate.fields["velocity"][:, i], "C3", lw=0.8, ls="--", label="estimate")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    _save(plt, fig, out / f"{run.name}_estimate.png", files)
 
-    if run.truth is not None and run.estimate is not None:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        te, tt = run.estimate.t - run.t0, run.truth.t - run.t0
-        for i, (ax, label) in enumerate(zip(axes, (f"{pos_name} velocity [{run.unit}/s]", "pendulum speed φ̇ [rad/s]"))):
-            _shade(ax, run)
-            ax.plot(tt, run.truth.fields["velocity"][:, i], "k", lw=1.2, label="ground truth")
-            ax.plot(te, run.estimate.fields["velocity"][:, i], "C3", lw=0.8, ls="--", label="estimate")
-            ax.set_ylabel(label)
-            ax.legend(fontsize=8)
-        axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
-        files.append(out / f"{run.name}_estimate.png")
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
+
+def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Path]:
+    """Write the figures of one run into ``out``; returns the files written."""
+    plt = _mpl()
+    run = RunData(path, namespace)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    for step in (_overview, _angle_and_position, _control, _estimate):
+        step(plt, run, out, files)
     return files
 
 

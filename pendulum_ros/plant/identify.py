@@ -177,18 +177,10 @@ def _simulate_windows(x0: Array, U: Array, th: Array, dt: float, substeps: int, 
     return P, PH
 
 
-def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5, max_nfev: int = 60) -> Identification:
-    """Identify K, K1, K2, b, mu, omega_n, delta, mu_p from ``records`` (``rig`` gives the sample
-    period, encoders and the sgn smoothing). Raises IdentificationError on unusable records."""
-    from scipy.optimize import least_squares
-
-    if not records:
-        raise IdentificationError("no records")
-    for rec in records:
-        check_record(rec, rig)
-    first = equation_error(records, rig)
+def _shooting_windows(records: list[Record], rig: RigParams, N: int) -> tuple[Array, Array, Array, Array]:
+    """Windows of ``N`` samples: initial states (W, 4) from the smoothed records, inputs and
+    measured p, phi (W, N)."""
     dt = rig.sample_period
-    N = max(20, int(round(window_seconds / dt)))
     win = _window(rig)
     X0, U, YP, YPH = [], [], [], []
     for rec in records:
@@ -199,66 +191,110 @@ def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5,
             U.append(rec.u[start : start + N])
             YP.append(rec.p[start : start + N])
             YPH.append(rec.phi[start : start + N])
-    if len(U) < 4:
-        raise IdentificationError(f"records too short for {window_seconds} s windows")
-    X0, U, YP, YPH = (np.array(a) for a in (X0, U, YP, YPH))
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
-    eps = rig.model.coulomb_velocity_epsilon
-    sp, sphi = max(np.std(YP), 1e-9), max(np.std(YPH), 1e-9)
-    W = len(U)
-    theta0 = np.array([getattr(first, n) for n in NAMES])
-    scale = np.maximum(np.abs(theta0), 1e-3)
-    vscale = np.array([max(np.std(X0[:, 0]), 1e-3), max(np.std(X0[:, 2]), 1e-3)])
-    # unknowns: the 8 coefficients, then each window's initial velocities (multiple shooting)
-    z0 = np.concatenate([theta0 / scale, (X0[:, 0] / vscale[0]), (X0[:, 2] / vscale[1])])
+    return tuple(np.array(a) for a in (X0, U, YP, YPH))  # type: ignore[return-value]
 
-    def unpack(z: Array) -> tuple[Array, Array]:
-        th = z[:8] * scale
-        x0 = X0.copy()
-        x0[:, 0] = z[8 : 8 + W] * vscale[0]
-        x0[:, 2] = z[8 + W :] * vscale[1]
+
+class _MultipleShooting:
+    """Stage 2's least-squares problem: unknowns are the 8 coefficients (scaled), then each
+    window's initial velocities; residuals are the simulated minus measured positions."""
+
+    def __init__(self, X0: Array, U: Array, YP: Array, YPH: Array, first: ModelCoefficients, rig: RigParams) -> None:
+        self.X0, self.U, self.YP, self.YPH = X0, U, YP, YPH
+        self.dt = rig.sample_period
+        self.substeps = max(1, math.ceil(self.dt / 1e-3 - 1e-9))
+        self.eps = rig.model.coulomb_velocity_epsilon
+        self.sp, self.sphi = max(np.std(YP), 1e-9), max(np.std(YPH), 1e-9)
+        self.W = len(U)
+        theta0 = np.array([getattr(first, n) for n in NAMES])
+        self.scale = np.maximum(np.abs(theta0), 1e-3)
+        self.vscale = np.array([max(np.std(X0[:, 0]), 1e-3), max(np.std(X0[:, 2]), 1e-3)])
+        self.z0 = np.concatenate([theta0 / self.scale, (X0[:, 0] / self.vscale[0]), (X0[:, 2] / self.vscale[1])])
+
+    def unpack(self, z: Array) -> tuple[Array, Array]:
+        th = z[:8] * self.scale
+        x0 = self.X0.copy()
+        x0[:, 0] = z[8 : 8 + self.W] * self.vscale[0]
+        x0[:, 2] = z[8 + self.W :] * self.vscale[1]
         return th, x0
 
-    def residuals(z: Array) -> Array:
-        th, x0 = unpack(z)
-        P, PH = _simulate_windows(x0, U, th, dt, substeps, eps)
-        return np.concatenate([((P - YP) / sp).ravel(), ((PH - YPH) / sphi).ravel()])
+    def simulate(self, z: Array) -> tuple[Array, Array]:
+        th, x0 = self.unpack(z)
+        return _simulate_windows(x0, self.U, th, self.dt, self.substeps, self.eps)
 
-    from scipy.sparse import lil_matrix
+    def residuals(self, z: Array) -> Array:
+        P, PH = self.simulate(z)
+        return np.concatenate([((P - self.YP) / self.sp).ravel(), ((PH - self.YPH) / self.sphi).ravel()])
 
-    sparsity = lil_matrix((2 * W * N, 8 + 2 * W), dtype=int)
-    sparsity[:, :8] = 1
-    for w in range(W):
-        for half in (0, 1):
-            rows = slice(half * W * N + w * N, half * W * N + (w + 1) * N)
-            sparsity[rows, 8 + w] = 1
-            sparsity[rows, 8 + W + w] = 1
-    lower = np.concatenate([np.array([-np.inf, -np.inf, -np.inf, 0, 0, 0, 0, 0]), np.full(2 * W, -np.inf)])
+    def sparsity(self):
+        """Each window's residuals depend on the coefficients and its own two initial velocities."""
+        from scipy.sparse import lil_matrix
+
+        W, N = self.U.shape
+        sparsity = lil_matrix((2 * W * N, 8 + 2 * W), dtype=int)
+        sparsity[:, :8] = 1
+        for w in range(W):
+            for half in (0, 1):
+                rows = slice(half * W * N + w * N, half * W * N + (w + 1) * N)
+                sparsity[rows, 8 + w] = 1
+                sparsity[rows, 8 + W + w] = 1
+        return sparsity
+
+    def lower(self) -> Array:
+        """b, mu, omega_n, delta, mu_p >= 0; the rest free."""
+        return np.concatenate([np.array([-np.inf, -np.inf, -np.inf, 0, 0, 0, 0, 0]), np.full(2 * self.W, -np.inf)])
+
+    def stderr(self, sol) -> dict[str, float]:
+        """Standard error per coefficient from the final Jacobian (covariance (J'J)^+ r'r / dof)."""
+        r = sol.fun
+        dof = max(1, len(r) - len(sol.x))
+        try:
+            J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
+            cov = np.linalg.pinv(J.T @ J) * (r @ r / dof)
+            return {n: float(math.sqrt(max(cov[i, i], 0.0)) * self.scale[i]) for i, n in enumerate(NAMES)}
+        except np.linalg.LinAlgError:
+            return {n: math.nan for n in NAMES}
+
+    def nrmse(self, z: Array) -> dict[str, float]:
+        """RMS error of each simulated output over its measured range."""
+        P, PH = self.simulate(z)
+        return {
+            "p": float(np.sqrt(np.mean((P - self.YP) ** 2)) / max(np.ptp(self.YP), 1e-12)),
+            "phi": float(np.sqrt(np.mean((PH - self.YPH) ** 2)) / max(np.ptp(self.YPH), 1e-12)),
+        }
+
+
+def identify(records: list[Record], rig: RigParams, window_seconds: float = 0.5, max_nfev: int = 60) -> Identification:
+    """Identify K, K1, K2, b, mu, omega_n, delta, mu_p from ``records`` (``rig`` gives the sample
+    period, encoders and the sgn smoothing). Raises IdentificationError on unusable records."""
+    from scipy.optimize import least_squares
+
+    if not records:
+        raise IdentificationError("no records")
+    for rec in records:
+        check_record(rec, rig)
+    first = equation_error(records, rig)
+    N = max(20, int(round(window_seconds / rig.sample_period)))
+    X0, U, YP, YPH = _shooting_windows(records, rig, N)
+    if len(U) < 4:
+        raise IdentificationError(f"records too short for {window_seconds} s windows")
+    problem = _MultipleShooting(X0, U, YP, YPH, first, rig)
     sol = least_squares(
-        residuals,
-        z0,
-        bounds=(lower, np.inf),
+        problem.residuals,
+        problem.z0,
+        bounds=(problem.lower(), np.inf),
         max_nfev=max_nfev,
         method="trf",
         diff_step=1e-4,
-        jac_sparsity=sparsity,
+        jac_sparsity=problem.sparsity(),
         x_scale="jac",
     )
-    th, x0 = unpack(sol.x)
-    r = sol.fun
-    dof = max(1, len(r) - len(sol.x))
-    try:
-        J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
-        cov = np.linalg.pinv(J.T @ J) * (r @ r / dof)
-        stderr = {n: float(math.sqrt(max(cov[i, i], 0.0)) * scale[i]) for i, n in enumerate(NAMES)}
-    except np.linalg.LinAlgError:
-        stderr = {n: math.nan for n in NAMES}
-    P, PH = _simulate_windows(x0, U, th, dt, substeps, eps)
-    nrmse = {
-        "p": float(np.sqrt(np.mean((P - YP) ** 2)) / max(np.ptp(YP), 1e-12)),
-        "phi": float(np.sqrt(np.mean((PH - YPH) ** 2)) / max(np.ptp(YPH), 1e-12)),
-    }
+    th, _x0 = problem.unpack(sol.x)
     model = replace(rig.model, **{n: float(v) for n, v in zip(NAMES, th)})
     return Identification(
-        model=model, stderr=stderr, nrmse=nrmse, first_stage=first, windows=len(U), cost=float(sol.cost)
+        model=model,
+        stderr=problem.stderr(sol),
+        nrmse=problem.nrmse(sol.x),
+        first_stage=first,
+        windows=len(U),
+        cost=float(sol.cost),
     )
