@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pendulum_ros.loop.supervisor import Mode, Supervisor
+from pendulum_ros.loop.supervisor import Flags, Mode, Supervisor
 from pendulum_ros.loop.swingup import Interception, make_law
 
 UP = (0.0, 0.0, 0.0, math.pi)
@@ -29,18 +29,21 @@ def test_idle_until_started_and_safe_output(rig) -> None:
 def test_catch_then_balance_after_the_hold_time(rig) -> None:
     sup = Supervisor(rig, "energy", "hard")
     sup.start(0.0)
+    # the balance controllers restart outside CATCH/BALANCE and integrate only in BALANCE from
+    # the published mode (BalanceRunner): the mode and its one change event are what they see
     f = sup.update(0.0, at(math.pi - 0.4))
-    assert f.mode == Mode.CATCH and f.reset and not f.integrate
+    assert f.mode == Mode.CATCH and f.events == ["mode: swingup -> catch"]
     dt = rig.sample_period
     t = 0.0
     while sup.mode == Mode.CATCH:
         t += dt
         f = sup.update(t, at(math.pi - 0.1))
-        assert not f.reset
+        assert f.events == ([] if f.mode == Mode.CATCH else ["mode: catch -> balance"])
         assert t < 1.0
-    assert f.mode == Mode.BALANCE and f.integrate
+    assert f.mode == Mode.BALANCE
     assert t == pytest.approx(rig.supervisor.catch_hold, abs=2 * dt)
     assert sup.command(t, at(math.pi - 0.1), {"lqr": 0.3}) == 0.3
+    assert sup.update(t + dt, at(math.pi - 0.1)) == Flags(Mode.BALANCE, [])
 
 
 def test_missed_catch_goes_back_to_swing_up_with_the_reswing_law(rig) -> None:
@@ -139,3 +142,24 @@ def test_soft_switch_blend_follows_3_10(rig) -> None:
     assert ic.blend(math.pi + 0.4, 1.0, -1.0) == pytest.approx((1 - ic.alpha(math.pi + 0.4)) - ic.alpha(math.pi + 0.4))
     hard = Interception.from_rig(rig, "hard")
     assert hard.alpha(math.pi + 0.5) == 1.0 and hard.alpha(math.pi + 0.53) == 0.0
+
+
+def test_soft_catch_blends_law_and_controller_until_full_authority(rig) -> None:
+    sup = Supervisor(rig, "energy", "soft")
+    sup.start(0.0)
+    x = at(math.pi - 0.4, phid=1.0)  # between the soft switch's inner and outer edge
+    assert sup.update(0.0, x).mode == Mode.CATCH
+    a = sup.interception.alpha(x[3])
+    assert 0.0 < a < 1.0
+    law = make_law(rig, "energy")(0.0, x)
+    expected = (1.0 - a) * law + a * 0.3  # (3.10), bit for bit
+    expected = max(-rig.input_limit, min(rig.input_limit, expected))
+    assert sup.command(0.0, x, {"lqr": 0.3}) == expected
+    sup.update(0.01, at(math.pi - 0.1))  # full-control region reached: the controller keeps it
+    assert sup.command(0.02, x, {"lqr": 0.3}) == 0.3
+
+
+def test_a_nan_command_is_applied_as_zero(rig) -> None:
+    sup = _balancing(rig)
+    assert sup._limit(float("nan")) == 0.0
+    assert sup._limit(float("inf")) == rig.input_limit

@@ -9,9 +9,9 @@ Modes::
     any --travel limit / no balance controller alive / fault()--> FAULT --rearm--> IDLE
 
 Per sample the caller runs :meth:`Supervisor.update` (mode transitions from
-the estimate; the returned flags say whether this is a catch and whether
-integrators may run), then :meth:`Supervisor.command` (the applied u from the
-swing-up law, the interception blend and the active controller's output).
+the estimate; the returned flags hold the mode and what happened), then
+:meth:`Supervisor.command` (the applied u from the swing-up law, the
+interception blend and the active controller's output).
 The balance controllers themselves follow the published mode through
 :class:`~pendulum_ros.loop.balance.BalanceRunner` (restarted outside CATCH/BALANCE,
 integrating only in BALANCE, 4.1.1).
@@ -35,6 +35,7 @@ from typing import Mapping
 
 from ..params import RigParams
 from ..plant.model import wrap_upright
+from .saturation import saturate
 from .swingup import Interception, SwingUpLaw, make_law
 
 CONTROLLERS = ("lqr", "dynamic")
@@ -55,11 +56,10 @@ CONTROLLED = (Mode.CATCH, Mode.BALANCE)
 
 @dataclass
 class Flags:
-    """What :meth:`Supervisor.update` tells the balance controllers this sample."""
+    """What :meth:`Supervisor.update` reports this sample: the mode after it and the events
+    (mode changes, swaps, fallbacks, faults) for the log."""
 
     mode: Mode
-    integrate: bool
-    reset: bool
     events: list[str] = field(default_factory=list)
 
 
@@ -181,12 +181,7 @@ class Supervisor:
                 self._enter(Mode.SWINGUP if self.cfg.auto_reswing and not self.needs_rearm else Mode.IDLE, t)
         if self.mode != before:
             events.append(f"mode: {before.value} -> {self.mode.value}")
-        return Flags(
-            mode=self.mode,
-            integrate=self.mode == Mode.BALANCE,
-            reset=self.mode == Mode.CATCH and before != Mode.CATCH,
-            events=events,
-        )
+        return Flags(mode=self.mode, events=events)
 
     def command(self, t: float, x_hat: tuple[float, float, float, float], outputs: Mapping[str, float | None]) -> float:
         """The u to apply now. ``outputs`` holds each balance controller's u, or None if not alive."""
@@ -212,10 +207,10 @@ class Supervisor:
             self.needs_rearm = f"fallback: {self.active} -> {other}"
             self.active = other
             u_ctrl = outputs[other]
-        a = self.alpha(x_hat[3])
-        if a >= 1.0:
+        if self.alpha(x_hat[3]) >= 1.0:
             return self._limit(u_ctrl)  # type: ignore[arg-type]
-        return self._limit((1.0 - a) * self.law(t, x_hat) + a * u_ctrl)  # type: ignore[operator]
+        # alpha < 1 only in CATCH before full authority, where alpha is the interception's own
+        return self._limit(self.interception.blend(x_hat[3], self.law(t, x_hat), u_ctrl))  # type: ignore[arg-type]
 
     def alpha(self, phi: float) -> float:
         """Weight of the balance controller in the applied u.
@@ -233,7 +228,6 @@ class Supervisor:
         return 0.0
 
     def _limit(self, u: float) -> float:
-        lim = self.rig.input_limit
         if u != u:  # NaN (from an absurd estimate): nothing sensible to apply
             return 0.0
-        return lim if u > lim else -lim if u < -lim else u
+        return saturate(u, self.rig.input_limit)
