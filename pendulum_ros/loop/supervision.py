@@ -5,7 +5,9 @@
   samples, then report the controller as gone (the mode machine falls back or faults);
 - :class:`LivenessMonitor`: a silent driver (counted in the supervisor's own watchdog ticks) and
   a stalled estimator (suspected on a sample, confirmed at the next on-time tick);
-- :func:`parse_steps` and :class:`ReferenceSteps`: the scripted reference steps.
+- :func:`parse_steps` and :class:`ReferenceSteps`: the scripted reference steps;
+- :class:`ModeRepeat`: when the mode text is published (on change and once per period);
+- :class:`SupervisorLoop`: all of these and the mode machine, sample by sample as the node runs them.
 
 Times are arguments: ``now`` is the caller's steady (wall) clock in s, stamps are the samples'
 stamps in ns, ``t`` is rig time from the first sample in s.
@@ -14,9 +16,11 @@ stamps in ns, ``t`` is rig time from the first sample in s.
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
-from .supervisor import CONTROLLED, CONTROLLERS, Mode
+from ..params import RigParams
+from .supervisor import CONTROLLED, CONTROLLERS, Mode, Supervisor
 
 #: Period of the supervisor's watchdog timer [s]. Driver silence is counted in watchdog ticks,
 #: each worth at most 2 periods, so a stall of the supervisor's own process (descheduled on a
@@ -230,3 +234,166 @@ class ReferenceSteps:
             if t >= ts - 1e-9:
                 r = value
         return r
+
+
+class ModeRepeat:
+    """When to publish the mode text: when forced, when it changed, and once per ``period`` [s]
+    of rig time while it does not change (late joiners and bags see it)."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.text = ""
+        self.t = -math.inf
+
+    def due(self, text: str, t: float, force: bool = False) -> bool:
+        """Publish ``text`` at rig time ``t`` [s]? (If so it counts as published.)"""
+        if force or text != self.text or t - self.t >= self.period - 1e-9:
+            self.text, self.t = text, t
+            return True
+        return False
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """The supervisor node's parameters as declared (the writable ones: their start values).
+
+    swingup_law : the first swing-up law (chapter 3); interception : ``"hard"`` or ``"soft"`` (3.3)
+    active_controller : ``"lqr"`` or ``"dynamic"``; reference : base reference [m or rad]
+    reference_steps : ``(T [s], VALUE)`` sorted; autostart : swing up at the first sample
+    duration : end of the run [s of rig time], 0: none; lockstep : the driver runs in lockstep
+    controller_timeout : wait for an answer [s, wall]; stale_samples : samples until gone
+    driver_timeout : driver silence that is a fault [s of the supervisor's run time]
+    standalone, record : how the process is composed (read by ``main``)
+    """
+
+    swingup_law: str = "energy"
+    interception: str = "hard"
+    active_controller: str = "lqr"
+    reference: float = 0.0
+    reference_steps: tuple[tuple[float, float], ...] = ()
+    autostart: bool = True
+    duration: float = 0.0
+    standalone: bool = False
+    record: str = ""
+    lockstep: bool = False
+    controller_timeout: float = 5.0
+    stale_samples: int = 3
+    driver_timeout: float = 30.0
+
+
+class SupervisorLoop:
+    """The supervisor node's flow per sample: the mode machine, the controllers' answers, the
+    liveness monitor and the reference steps, wired as the node runs them (no ROS, no clock).
+
+    Per ``state_estimate``: :meth:`finish` the previous sample if it still waits (``force``),
+    :meth:`estimate` (rig time from the first sample, autostart, mode update, reference),
+    :meth:`wait` for the answers, :meth:`finish` when they came or at the deadline.
+    ``reference``, ``controller_timeout`` and ``liveness.driver_timeout`` may change at any time
+    (:meth:`apply`).
+    """
+
+    def __init__(self, rig: RigParams, cfg: SupervisorConfig, watch_period: float = WATCH_PERIOD) -> None:
+        period = rig.sample_period
+        self.core = Supervisor(rig, cfg.swingup_law, cfg.interception, active=cfg.active_controller)
+        self.answers = ControllerAnswers(period, cfg.stale_samples, cfg.lockstep)
+        self.liveness = LivenessMonitor(period, cfg.stale_samples, cfg.driver_timeout, watch_period)
+        self.steps = ReferenceSteps(cfg.reference_steps)
+        self.reference, self.controller_timeout = cfg.reference, cfg.controller_timeout
+        self.autostart, self.duration = cfg.autostart, cfg.duration
+        self.t0: float | None = None  # rig clock of the first sample [s]
+        self.t_rel = 0.0  # rig time of the latest sample from the first [s]
+        self.finished = False  # the run is over (duration, or the driver finished)
+        self.driver_status = ""  # the driver's latest status ("" before the first)
+        self.sample: tuple[int, float, Any, float] = (0, 0.0, None, 0.0)  # (stamp [ns], t [s], x_hat, r)
+        self.note = ""  # log line of the latest finished sample: a fallback or a fault ("" if none)
+        self.fallback = False  # the latest finished sample fell back to the other controller
+
+    def apply(self, changes: Mapping[str, Any]) -> None:
+        """Runtime changes of ``reference``, ``controller_timeout``, ``driver_timeout``."""
+        self.reference = changes.get("reference", self.reference)
+        self.controller_timeout = changes.get("controller_timeout", self.controller_timeout)
+        self.liveness.driver_timeout = changes.get("driver_timeout", self.liveness.driver_timeout)
+
+    def estimate(self, t: float, stamp: int, x_hat: Any, now: float) -> list[str]:
+        """The estimate of the sample ``stamp`` [ns] at rig clock ``t`` [s], received at ``now``
+        [s]: the mode machine's events (mode changes, swaps, faults) for the log."""
+        self.liveness.estimate(stamp, now)  # an estimate is a sample the driver published, too
+        if self.t0 is None:
+            self.t0 = t
+            if self.autostart:
+                self.core.start(0.0)
+        self.t_rel = t - self.t0
+        events = self.core.update(self.t_rel, x_hat).events
+        self.sample = (stamp, self.t_rel, x_hat, self.steps.at(self.t_rel, self.reference))
+        return events
+
+    def wait(self, now: float) -> None:
+        """Wait for the answers to the latest sample until ``now + controller_timeout`` [s]."""
+        self.answers.expect(self.sample[0], now + self.controller_timeout)
+
+    def finish(self, now: float, force: bool = False) -> float | None:
+        """The u for the waiting sample once its answers are in (see :meth:`ControllerAnswers.outputs`),
+        else None. Sets :attr:`note` and :attr:`fallback`."""
+        outputs = self.answers.outputs(now, self.core.mode, self.core.active, force)
+        if outputs is None:
+            return None
+        core = self.core
+        _stamp, t, x_hat, _r = self.sample
+        mode, active = core.mode, core.active
+        u = core.command(t, x_hat, outputs)  # may fall back or fault
+        self.fallback = core.active != active
+        if self.fallback:
+            self.note = self.answers.fallback_note(active, core.active)
+        else:
+            self.note = core.fault_reason if core.mode != mode else ""
+        if self.duration and t >= self.duration - 1e-9:
+            self.finished = True
+        return u
+
+    def health_fault(self, reason: str) -> bool:
+        """Fault from a health check (unless already faulted or finished); True if it faulted now
+        (the caller sends u = 0 at once, not at the next estimate)."""
+        if self.core.mode == Mode.FAULT or self.finished:
+            return False
+        self.core.fault(self.t_rel, reason)
+        self.answers.drop()
+        return True
+
+    def request_rearm(self, t: float) -> str:
+        """An operator's re-arm (refused while the driver is not ``ok``): "" or why it was refused."""
+        return self.core.request_rearm(t, self.driver_status)
+
+    def end_run(self) -> bool:
+        """The run is over (the driver's ``duration``): no more samples or health checks; True the
+        first time (the caller sends u = 0)."""
+        if self.finished:
+            return False
+        self.finished = True
+        self.answers.drop()
+        return True
+
+    def diagnostics(self) -> dict[str, Any]:
+        """The supervisor's figures for its diagnostics status."""
+        c = self.core
+        return {
+            "mode": c.mode.value,
+            "active_controller": c.active,
+            "fault_reason": c.fault_reason,
+            "needs_rearm": c.needs_rearm,
+            "driver_status": self.driver_status,
+            "swingups": c.swingups,
+            "late_controller_answers": self.answers.late,
+        }
+
+    def level(self) -> tuple[int, str]:
+        """Diagnostics level and message: ERROR with the reason in FAULT, else OK and the mode."""
+        c = self.core
+        return (2, f"fault: {c.fault_reason}") if c.mode == Mode.FAULT else (0, c.mode.value)
+
+    def report(self) -> str:
+        """What happened, for the person who started the run."""
+        c = self.core
+        return (
+            f"supervisor: {self.answers.samples} samples ({self.t_rel:.2f} s rig time), swing-ups {c.swingups}, "
+            f"mode {c.mode.value}, active {c.active}, late controller answers {self.answers.late}"
+        )

@@ -101,6 +101,30 @@ class Supervisor:
             return True
         return False
 
+    def request_start(self, t: float) -> str:
+        """:meth:`start` for an operator: "" when started, else why it was refused."""
+        if self.start(t):
+            return ""
+        if self.needs_rearm:
+            return f"refused: re-arm first ({self.needs_rearm})"
+        return f"refused: start needs mode idle, not {self.mode.value}"
+
+    def request_rearm(self, t: float, driver_status: str) -> str:
+        """:meth:`rearm` for an operator: refused while the driver reports anything but ``ok``
+        (``""``: no status yet); "" when re-armed, else why it was refused."""
+        if driver_status and driver_status != "ok":
+            return f"refused: the driver reports '{driver_status}' (driver/reset or driver/home first)"
+        self.rearm(t)
+        return ""
+
+    @property
+    def mode_text(self) -> str:
+        """The mode as published on ``supervisor/mode``: "MODE ACTIVE" (and "(REASON)" in FAULT)."""
+        text = f"{self.mode.value} {self.active}"
+        if self.mode == Mode.FAULT and self.fault_reason:
+            text += f" ({self.fault_reason})"
+        return text
+
     def stop(self, t: float) -> None:
         """Back to IDLE (u = 0) from anywhere but FAULT."""
         if self.mode != Mode.FAULT:
