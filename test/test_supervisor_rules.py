@@ -11,7 +11,10 @@ from pendulum_ros.loop.supervision import (
     WATCH_PERIOD,
     ControllerAnswers,
     LivenessMonitor,
+    ModeRepeat,
     ReferenceSteps,
+    SupervisorConfig,
+    SupervisorLoop,
     parse_steps,
 )
 from pendulum_ros.loop.supervisor import Mode, Supervisor
@@ -264,3 +267,71 @@ def test_the_latest_step_at_or_before_t_applies() -> None:
     assert ref.at(2.9, 0.05) == -0.1
     assert ref.at(3.0, 0.05) == 0.2
     assert ReferenceSteps([]).at(9.0, -0.3) == -0.3
+
+
+# ------------------------------------------------------------------ mode text, the whole flow
+
+
+def test_the_mode_text_is_repeated_once_per_period_and_on_change() -> None:
+    m = ModeRepeat(1.0)
+    assert m.due("idle lqr", 0.0)
+    assert not m.due("idle lqr", 0.5)
+    assert m.due("swingup lqr", 0.6)  # a change
+    assert not m.due("swingup lqr", 1.6 - 2e-9)
+    assert m.due("swingup lqr", 1.6 - 1e-10)  # a period of rig time (t = k * dt rounds)
+    assert m.due("swingup lqr", 1.7, force=True)
+
+
+def test_the_loop_starts_at_the_first_sample_and_finishes_each_on_its_answer(rotary_rig) -> None:
+    dt = rotary_rig.sample_period
+    cfg = SupervisorConfig(reference_steps=((2 * dt, 0.3),), reference=0.1, controller_timeout=0.5, duration=3 * dt)
+    loop = SupervisorLoop(rotary_rig, cfg)
+    t0 = 40.0  # the rig's clock at the first sample
+    applied, refs = [], []
+    for k in range(4):
+        stamp_k = round((t0 + k * dt) * 1e9)
+        assert loop.finish(100.0 + k, force=True) is None  # nothing still waits
+        loop.estimate(t0 + k * dt, stamp_k, (0.0, 0.0, 0.0, 0.0), 100.0 + k)
+        loop.wait(100.0 + k)
+        assert loop.answers.deadline == 100.5 + k
+        u = loop.finish(100.0 + k)  # swing-up: no answer needed
+        applied.append(u)
+        refs.append(loop.sample[3])
+        assert loop.finished == (k == 3)
+    assert loop.core.mode == Mode.SWINGUP and loop.t_rel == pytest.approx(3 * dt)
+    assert applied[0] != 0.0 and loop.note == "" and not loop.fallback
+    assert refs == [0.1, 0.1, 0.3, 0.3]
+    assert loop.answers.samples == 4 and loop.answers.late == 0
+    loop.apply({"reference": -0.2, "controller_timeout": 0.01, "driver_timeout": 1.0})
+    assert (loop.reference, loop.controller_timeout, loop.liveness.driver_timeout) == (-0.2, 0.01, 1.0)
+    assert loop.report().startswith("supervisor: 4 samples (")
+
+
+def test_the_loop_notes_a_fallback_and_a_fault(rotary_rig) -> None:
+    loop = SupervisorLoop(rotary_rig, SupervisorConfig())
+    loop.core = _balancing(rotary_rig)
+    loop.answers.answer("lqr", stamp(0), 0.1)
+    loop.answers.answer("dynamic", stamp(3), 0.2)
+    loop.sample = (stamp(3), 1.0, UP, 0.0)
+    loop.answers.expect(stamp(3), 10.0)
+    assert loop.finish(10.0) == 0.2
+    assert loop.fallback and loop.note == "fallback: lqr -> dynamic (last answer from lqr: sample t=0.0000 s)"
+    loop.sample = (stamp(6), 1.0, UP, 0.0)
+    loop.answers.expect(stamp(6), 10.0)
+    assert loop.finish(10.0) == 0.0
+    assert not loop.fallback and loop.note == "no balance controller alive (active dynamic)"
+    assert loop.level() == (2, "fault: no balance controller alive (active dynamic)")
+
+
+def test_health_faults_latch_once_and_not_after_the_end_of_the_run(rotary_rig) -> None:
+    loop = SupervisorLoop(rotary_rig, SupervisorConfig())
+    loop.answers.expect(stamp(0), 10.0)
+    assert loop.health_fault("driver estop") and loop.answers.pending is None
+    assert not loop.health_fault("driver silent: ...")
+    assert loop.core.fault_reason == "driver estop" and loop.diagnostics()["mode"] == "fault"
+    loop.driver_status = "estop"
+    assert loop.request_rearm(1.0).startswith("refused: the driver reports 'estop'")
+    loop.driver_status = "ok"
+    assert loop.request_rearm(1.0) == "" and loop.core.mode == Mode.IDLE
+    assert loop.end_run() and not loop.end_run()
+    assert not loop.health_fault("driver silent: ...") and loop.core.mode == Mode.IDLE
