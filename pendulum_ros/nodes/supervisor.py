@@ -70,15 +70,20 @@ def _integer_at_least_1(value: Any) -> str:
     return "" if isinstance(value, int) and value >= 1 else f"must be an integer >= 1, got {value!r}"
 
 
+def _one_of(names: Sequence[str]) -> Callable[[Any], str]:
+    """The check of a choice between two names, worded "must be A or B" (operators and tests know it)."""
+    return lambda value: "" if value in names else f"must be {' or '.join(names)}, got {value!r}"
+
+
 PARAMS = (
     Param("swingup_law", "energy", "swing-up law (chapter 3)", choices=LAWS),
-    Param("interception", "hard", "hard or soft switch (3.3)", choices=INTERCEPTIONS),
+    Param("interception", "hard", "hard or soft switch (3.3)", check=_one_of(INTERCEPTIONS)),
     Param(
         "active_controller",
         "lqr",
-        "balance controller in charge; may change at any time",
-        choices=CONTROLLERS,
+        "balance controller in charge, lqr or dynamic; may change at any time",
         writable=True,
+        check=_one_of(CONTROLLERS),
     ),
     Param("reference", 0.0, "cart / arm position reference", unit="m or rad", low=-1e3, high=1e3, writable=True),
     Param("reference_steps", [""], "scripted reference steps VALUE@T (T in rig seconds from the start)"),
