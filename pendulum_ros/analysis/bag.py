@@ -16,6 +16,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from .. import topics
+from ..loop.supervision import ModeRepeat
 
 
 class BagError(ValueError):
@@ -96,7 +97,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
                 topics.GROUND_TRUTH,
             )
         }
-        last_mode, last_mode_t = None, -math.inf
+        repeat = ModeRepeat(topics.MODE_REPEAT_PERIOD)
         for k in range(len(run.t)):
             t_ns = int(round(run.t[k] * 1e9))
             y, xh, x = run.y[k], run.x_hat[k], run.x[k]
@@ -104,9 +105,8 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
             w.write(conns[topics.JOINT_STATES], t_ns, m.joint_state(t_ns, names, (y[1], y[0])))
             w.write(conns[topics.STATE_ESTIMATE], t_ns, m.joint_state(t_ns, names, (xh[1], xh[3]), (xh[0], xh[2])))
             mode = f"{run.mode[k].value} {run.active[k]}"
-            if mode != last_mode or run.t[k] - last_mode_t >= topics.MODE_REPEAT_PERIOD - 1e-9:
+            if repeat.due(mode, run.t[k]):
                 w.write(conns[topics.MODE], t_ns, m.string(mode))
-                last_mode, last_mode_t = mode, run.t[k]
             w.write(conns[topics.REFERENCE], t_ns, m.float64(run.r[k]))
             w.write(conns[topics.COMMAND], t_ns, m.float64(run.u[k]))
     return path

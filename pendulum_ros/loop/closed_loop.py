@@ -31,6 +31,7 @@ from .balance import BalanceRunner
 from .dynamic import DynamicController
 from .estimators import StateEstimator
 from .lqr import LqController
+from .supervision import ReferenceSteps
 from .supervisor import CONTROLLERS, Mode, Supervisor
 from .swingup import make_law
 
@@ -88,11 +89,10 @@ class Run:
     events: list[tuple[float, str]] = field(default_factory=list)
 
 
-def reference_at(exp: Experiment, t: float) -> float:
-    r = 0.0
-    for ts, value in exp.steps:
-        if t >= ts:
-            r = value
+def reference_at(exp: Experiment, t: float, steps: ReferenceSteps | None = None) -> float:
+    """The reference at t: the supervisor's rule for the steps (:class:`ReferenceSteps`, built
+    from ``exp.steps`` unless given), plus the sine."""
+    r = (steps or ReferenceSteps(exp.steps)).at(t, 0.0)
     if exp.sine is not None:
         amp, freq, t0 = exp.sine
         if t >= t0:
@@ -129,6 +129,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     u_prev = 0.0
     mode_prev, r_prev = sup.mode, 0.0
     meas = sim.measure()
+    ref_steps = ReferenceSteps(exp.steps)
     for k in range(n):
         t = k * dt
         while swaps and swaps[0][0] <= t + 1e-12:
@@ -137,7 +138,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
         Y[k] = (meas.angle, meas.position)
         xh = est.update(meas.angle, meas.position, u_prev)
         outputs = {name: runner.step(xh, u_prev, mode_prev, r_prev) for name, runner in runners.items()}
-        r = reference_at(exp, t)
+        r = reference_at(exp, t, ref_steps)
         flags = sup.update(t, xh)
         for ev in flags.events:
             events.append((t, ev))
@@ -194,7 +195,7 @@ def summarize(run: Run) -> Summary:
     settle = math.nan
     if run.experiment.steps and bal_idx is not None:
         ts, value = sorted(run.experiment.steps)[-1]
-        before = reference_at(run.experiment, ts - 1e-9)
+        before = reference_at(run.experiment, ts - 1e-6)
         size = abs(value - before)
         after = t >= ts
         if size > 0 and after.any():
