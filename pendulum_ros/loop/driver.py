@@ -1,5 +1,17 @@
-"""The driver's safety layer: the last line before the motor (pure logic, no ROS, no clocks).
+"""The driver's per-sample rules: the last line before the motor (pure logic, no ROS; clocks are arguments).
 
+- :class:`DriverSafety`: what u reaches the motor (below);
+- :class:`GuardedRig`: the backend behind the safety layer (any failure: e-stop, u = 0;
+  reconnection; the homing offset; the u held over each sample);
+- :class:`CommandLedger`: which sample a command answers and whether it is fresh enough to act
+  on; when the held command expires; in lockstep, whether the pending sample timed out;
+- :class:`ReconnectThrottle`, :func:`run_over`, :func:`status_text`, :func:`status_level`,
+  :func:`diagnostic_values`, :func:`report_text`: the driver node's other rules and texts.
+
+The node (``pendulum_ros.nodes.driver``) only converts messages, calls these and publishes.
+
+Safety
+------
 One :class:`DriverSafety` per driver. Per sample the driver calls
 :meth:`DriverSafety.output` for the u to apply, and :meth:`DriverSafety.observe`
 with the measured position afterwards. Commands go through
@@ -26,14 +38,28 @@ distance under u = 0 of ``p'' = -b p' - mu sgn(p')`` from speed v is
 the speed the cart/arm may reach before u = 0 acts (two samples of full input
 on top of the estimate); the pendulum's push on the cart/arm (K1 terms) is
 what ``margin`` is for.
+
+Stale commands
+--------------
+A command's stamp names the ``joint_states`` sample it answers; the driver remembers when (its
+own wall clock) it published each of its last :data:`RECENT` samples (:class:`CommandLedger`).
+Real time: a command is applied only if that sample went out at most ``max_answer_age`` ago
+(twice the watchdog) and is not older than the one held, and the held command expires by the
+same rule, so a driver that was itself frozen never resumes with an answer to a sample from
+before the freeze, in whatever order the backlog arrives. Lockstep: only the first answer to the
+sample now pending counts; a late answer to a sample that timed out is dropped, not paired with
+the next one.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
 
 from ..params import RigParams
+from ..rig_io.base import Backend, BackendError, Measurement
+from .saturation import saturate
 
 
 def coast_distance(v: float, b: float, mu: float) -> float:
@@ -60,9 +86,6 @@ class SafetyCounters:
     resets: int = 0
     resets_refused: int = 0
     max_abs_u: float = 0.0
-
-    def as_dict(self) -> dict[str, float]:
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -187,8 +210,7 @@ class DriverSafety:
         self._age += 1
         if self.estop_reason or not self.homed:
             u = 0.0
-        lim = self.rig.input_limit
-        u = lim if u > lim else -lim if u < -lim else u
+        u = saturate(u, self.rig.input_limit)
         if abs(u) > self.counters.max_abs_u:
             self.counters.max_abs_u = abs(u)
         return u
@@ -226,3 +248,332 @@ class DriverSafety:
     def _inside(self) -> bool:
         lim = self.soft_limit
         return abs(self.position) <= lim and abs(self.position + self._coast()) <= lim
+
+
+#: How many of its latest samples the driver remembers (sample index and wall time published),
+#: to tell what a command answers.
+RECENT = 256
+#: Wall seconds between reconnection attempts of a failed backend.
+RECONNECT_PERIOD = 0.2
+
+
+class CommandLedger:
+    """The driver's recent samples, and what a command stamped with one of them may do.
+
+    Parameters
+    ----------
+    dt : sample period [s]
+    lag : the backend's ``measurement_lag`` [samples]: sample k is stamped ``(k - lag) dt``
+        (0 while k < lag)
+    max_answer_age : real time: a command answering a sample published longer ago than this
+        (wall clock) is stale, and so is a held one [s]
+    lockstep : only the first answer to the pending sample is fresh
+    recent : length of the ring of published samples
+
+    Wall times are arguments (``now``, any monotonic clock in seconds), never read here.
+    """
+
+    def __init__(self, dt: float, lag: int, max_answer_age: float, lockstep: bool, recent: int = RECENT) -> None:
+        self.dt = dt
+        self.dt_ns = int(round(dt * 1e9))
+        self.lag = lag
+        self.max_answer_age = max_answer_age
+        self.lockstep = lockstep
+        self.recent = recent
+        self._sent_k = [-1] * recent  # ring: sample index published in this slot ...
+        self._sent_wall = [-math.inf] * recent  # ... and when
+        self.newest = -1  # the last sample published
+        self.published_at = -math.inf  # ... and when
+        self.answered = True  # the newest sample needs no answer (none published yet)
+        self.held_k = -1  # the sample the held command answers
+        self.held_wall = -math.inf  # ... and when that sample went out
+
+    def stamp(self, k: int) -> float:
+        """The ``joint_states`` stamp of sample k [s]: the time of its measurement."""
+        return (k - self.lag) * self.dt if k >= self.lag else 0.0
+
+    def published(self, k: int, now: float) -> None:
+        """Sample k went out at ``now``; it is pending until answered (or settled)."""
+        i = k % self.recent
+        self._sent_k[i] = k
+        self._sent_wall[i] = now
+        self.newest = k
+        self.published_at = now
+        self.answered = False
+
+    @property
+    def pending(self) -> int | None:
+        """The sample waiting for its first answer, if any."""
+        return None if self.answered else self.newest
+
+    def answered_sample(self, stamp: int) -> int | None:
+        """The sample a command stamped ``stamp`` [ns] answers, if it is one of the last ``recent``
+        published; None otherwise (a stale or made-up stamp).
+
+        The stamp may be off the sample grid by dt/4. With ``lag`` the first samples all carry
+        stamp 0: it names the newest of them.
+        """
+        k = round(stamp / self.dt_ns) + self.lag
+        if abs(stamp - (k - self.lag) * self.dt_ns) > self.dt_ns // 4:
+            return None
+        if stamp == 0 and k > self.newest:
+            k = self.newest
+        if k < 0 or k > self.newest or self._sent_k[k % self.recent] != k:
+            return None
+        return k
+
+    def fresh(self, k: int | None, now: float) -> bool:
+        """Whether a command answering sample k (None: no known sample) may be acted on at ``now``.
+
+        Lockstep: only an answer to the pending sample. Real time: an answer to a recent sample,
+        not older than the one held, published at most ``max_answer_age`` ago.
+        """
+        if k is None:
+            return False
+        if self.lockstep:
+            return k == self.pending
+        return k >= self.held_k and now - self._sent_wall[k % self.recent] <= self.max_answer_age
+
+    def take(self, stamp: int, u: float, now: float, safety: DriverSafety) -> bool:
+        """A command (``stamp`` [ns], u) at ``now``: judged fresh or stale, then offered to ``safety``
+        (:meth:`DriverSafety.accept`); True when it was accepted as the first answer to the pending
+        sample (the caller then counts the latency and, in lockstep, steps the rig)."""
+        k = self.answered_sample(stamp)
+        return safety.accept(u, self.fresh(k, now)) and self.accepted(k)  # type: ignore[arg-type]
+
+    def accepted(self, k: int) -> bool:
+        """A command answering (fresh) sample k is now the held one; True when it is the first
+        answer to the pending sample (which is then answered)."""
+        self.held_k, self.held_wall = k, self._sent_wall[k % self.recent]
+        if k != self.pending:
+            return False
+        self.answered = True
+        return True
+
+    def settle(self) -> None:
+        """The pending sample needs no answer any more (lockstep timeout, end of the run)."""
+        self.answered = True
+
+    def expired(self, now: float) -> bool:
+        """Real time: the held command answers a sample published more than ``max_answer_age``
+        ago (or there is none): the watchdog's u = 0 applies however few ticks ran since."""
+        return now - self.held_wall > self.max_answer_age
+
+    def timed_out(self, now: float, timeout: float) -> bool:
+        """Lockstep: the pending sample went out more than ``timeout`` ago without an answer."""
+        return not self.answered and now - self.published_at > timeout
+
+
+class ReconnectThrottle:
+    """At most one reconnection attempt per ``period`` [s] (wall clock passed in)."""
+
+    def __init__(self, period: float = RECONNECT_PERIOD) -> None:
+        self.period = period
+        self._last = -math.inf
+
+    def due(self, now: float) -> bool:
+        """Whether to try now (and if so, the next try is ``period`` later)."""
+        if now - self._last < self.period:
+            return False
+        self._last = now
+        return True
+
+
+class Log(Protocol):
+    """Where :class:`GuardedRig` reports failures (the node's logger; ``logging.Logger`` in tests)."""
+
+    def error(self, message: str) -> Any: ...
+
+    def warning(self, message: str) -> Any: ...
+
+    def info(self, message: str) -> Any: ...
+
+
+class GuardedRig:
+    """The backend behind :class:`DriverSafety`: the driver's side of the rig, no ROS.
+
+    Every failure of the backend latches the e-stop with u = 0 and never raises: a
+    :class:`~pendulum_ros.rig_io.base.BackendError` also marks the rig disconnected until
+    :meth:`try_reconnect` succeeds (then the e-stop stays latched until a reset); any other
+    exception is followed by a best-effort ``sample(0)``. ``on_failure`` runs after each
+    failure (the node publishes its status). Logs only on failures, never per sample.
+
+    Attributes
+    ----------
+    k : samples stepped so far
+    u_held : the u held over the sample that ended at the latest measurement: u itself, or the
+        one before when the backend measures as u starts (``measurement_lag`` 1: serial bridge)
+    offset : homing: the raw position that reads 0 [m or rad]
+    """
+
+    def __init__(
+        self, backend: Backend, safety: DriverSafety, dt: float, log: Log, on_failure: Callable[[], None]
+    ) -> None:
+        self.backend, self.safety, self.dt, self.log, self.on_failure = backend, safety, dt, log, on_failure
+        self.lag = int(getattr(backend, "measurement_lag", 0))
+        self.k = 0
+        self.u_held = 0.0
+        self._u_last = 0.0
+        self.offset = 0.0
+        self.meas: Measurement | None = None
+        self.connected = True
+        self.backend_errors = 0
+        self.throttle = ReconnectThrottle()
+
+    def guard(self, fn: Callable[..., Any], *args: Any) -> bool:
+        """Run a backend call; True if it worked, else the e-stop is latched with u = 0."""
+        try:
+            fn(*args)
+            return True
+        except BackendError as exc:
+            self.backend_errors += 1
+            self.connected = False
+            self.safety.estop(f"backend: {exc}")
+            self.log.error(f"backend error: {exc}; u = 0, e-stop latched, reconnecting")
+        except Exception as exc:  # noqa: BLE001 - the motor must stop whatever went wrong
+            self.safety.estop(f"exception: {type(exc).__name__}: {exc}")
+            self.log.error(f"exception in the driver: {exc!r}; u = 0, e-stop latched")
+            try:
+                self.backend.sample(0.0)
+            except Exception:  # noqa: BLE001
+                self.connected = False
+        self.on_failure()
+        return False
+
+    def read_initial(self) -> bool:
+        """The measurement before the first sample (again after a reconnection)."""
+        return self.guard(self._read_initial)
+
+    def _read_initial(self) -> None:
+        self.meas = self.backend.initial()
+        self.safety.observe(self.meas.position - self.offset, self.dt)
+
+    def step(self, u: float) -> bool:
+        """Hold u for one sample; the measurement at its end goes to the safety layer."""
+        return self.guard(self._step, u)
+
+    def _step(self, u: float) -> None:
+        self.meas = self.backend.sample(u)
+        self.u_held = self._u_last if self.lag else u
+        self._u_last = u
+        self.k += 1
+        self.safety.observe(self.meas.position - self.offset, self.dt)
+
+    def measured(self) -> tuple[float, float]:
+        """The latest positions, the homing offset taken off (m or rad, rad)."""
+        m = self.meas
+        return m.position - self.offset, m.angle  # type: ignore[union-attr]
+
+    def available(self, now: float) -> bool:
+        """Whether the rig is connected; if not, a (throttled) reconnection is tried, and the
+        sample is skipped either way."""
+        if self.connected:
+            return True
+        self.try_reconnect(now)
+        return False
+
+    def try_reconnect(self, now: float) -> None:
+        """Disconnected: try the backend again, at most once per :data:`RECONNECT_PERIOD`."""
+        if not self.throttle.due(now):
+            return
+        try:
+            ok = self.backend.reconnect()
+        except Exception as exc:  # noqa: BLE001
+            ok = False
+            self.log.warning(f"reconnect failed: {exc}")
+        if ok:
+            self.connected = True
+            if self.read_initial():
+                self.log.info("backend reconnected; e-stop stays latched until driver/reset")
+
+    # the operator's requests (``driver/estop``, ``driver/reset``, ``driver/home``): success, answer
+    def estop(self) -> tuple[bool, str]:
+        """Latch the e-stop (anyone may)."""
+        self.safety.estop("driver/estop service")
+        return True, f"e-stop latched ({self.safety.estop_reason}); u = 0 until driver/reset"
+
+    def reset(self) -> tuple[bool, str]:
+        """Clear the e-stop: refused while disconnected or outside the travel range."""
+        if not self.connected:
+            return False, "the backend is disconnected; reconnect first"
+        return self.safety.reset()
+
+    def home(self) -> tuple[bool, str]:
+        """This position reads 0 from now on (refused while the motor is driven). A bridge
+        zeroes its own counter: the zero survives a driver restart."""
+        ok, text = self.safety.home()
+        if ok and hasattr(self.backend, "home"):
+            self.guard(self.backend.home)
+            self.offset = 0.0
+        elif ok and self.meas is not None:
+            self.offset = self.meas.position
+        return ok, text
+
+    def stop(self) -> None:
+        """u = 0 at the rig for good (exit, end of run); best effort when the backend is gone."""
+        self.safety.estop("driver stopped", counted=False)
+        try:
+            self.backend.close()
+        except Exception as exc:  # noqa: BLE001
+            self.log.error(f"backend close failed: {exc}")
+
+
+def run_over(t: float, duration: float) -> bool:
+    """A run of ``duration`` [s] rig time (0: unlimited) is over once the rig time t passed it."""
+    return bool(duration) and t > duration + 1e-9
+
+
+def status_text(rig: GuardedRig) -> str:
+    """``driver/status``: ``disconnected: <why>``, ``estop: <why>``, ``not homed`` or ``ok``."""
+    safety = rig.safety
+    if not rig.connected:
+        return f"disconnected: {safety.estop_reason}"
+    if safety.latched:
+        return f"estop: {safety.estop_reason}"
+    if not safety.homed:
+        return "not homed"
+    return "ok"
+
+
+def status_level(rig: GuardedRig) -> int:
+    """Diagnostics level: 2 (ERROR) disconnected or e-stop, 1 (WARN) not homed, 0 (OK)."""
+    if not rig.connected or rig.safety.latched:
+        return 2
+    return 0 if rig.safety.homed else 1
+
+
+def diagnostic_values(rig: GuardedRig, status: str, lockstep_timeouts: int, readers: int) -> dict[str, object]:
+    """The driver's diagnostics values; ``readers``: of ``joint_states`` (is the recorder listening?)."""
+    safety, c = rig.safety, rig.safety.counters
+    return {
+        "status": status,
+        "estop": safety.latched,
+        "estop_reason": safety.estop_reason,
+        "homed": safety.homed,
+        "connected": rig.connected,
+        "commands": c.commands,
+        "rejected_nonfinite": c.rejected_nonfinite,
+        "rejected_range": c.rejected_range,
+        "rejected_stale": c.rejected_stale,
+        "rejected_malformed": c.rejected_malformed,
+        "watchdog_trips": c.watchdog_trips,
+        "lockstep_timeouts": lockstep_timeouts,
+        "backend_errors": rig.backend_errors,
+        "position": safety.position,
+        "joint_states_subscribers": readers,
+        **{f"backend_{k}": v for k, v in rig.backend.counters().items()},
+    }
+
+
+def report_text(rig: GuardedRig, lockstep_timeouts: int, status: str) -> str:
+    """The line the driver prints on exit."""
+    c = rig.safety.counters
+    backend = ", ".join(f"{k} {v}" for k, v in rig.backend.counters().items())
+    return (
+        f"driver: {rig.k} samples, {lockstep_timeouts} lockstep timeouts, "
+        f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
+        f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
+        f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {rig.backend_errors} backend errors"
+        + (f", backend: {backend}" if backend else "")
+        + (f"; status {status}" if status != "ok" else "")
+    )

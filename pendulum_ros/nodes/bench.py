@@ -8,7 +8,7 @@ Per rig, each measured in its own processes, one after the other:
 - ping-pong floor: a bare two-node rclpy loop (Float64 out, Float64 back) at the
   rig's period, in one process and in two, on the package's executor and QoS;
 - composed graph, real time: ``supervisor`` composing every node, with the driver
-  wrapped (:class:`BenchDriverNode`) to time each sample from ``joint_states``
+  probed (:class:`BenchProbe`) to time each sample from ``joint_states``
   out to ``command`` back; CPU of the process;
 - the same graph as five processes (driver, estimator, two controllers,
   standalone supervisor); CPU summed over them;
@@ -64,94 +64,94 @@ def _marker(phase: str) -> None:
 # ---------------------------------------------------------------------------- measuring nodes
 
 
-class BenchDriverNode(DriverNode):
-    """The driver, timing each sample from ``joint_states`` out to ``command`` back.
+class BenchProbe:
+    """The bench's :class:`~pendulum_ros.nodes.driver.DriverProbe`: times each sample of the
+    driver from ``joint_states`` out to ``command`` back.
 
     Real time: the window of ``bench_window`` s starts after ``bench_warmup`` s of
     answered samples and a drain (see :class:`~pendulum_ros.perf.benchmarks.LoopTimer`);
-    the node finishes at its end. Lockstep: wall time from the first sample to the
-    last (the ``duration`` parameter ends the run as usual).
+    the driver finishes at its end. Lockstep: wall time from the first sample to the
+    last (the ``duration`` parameter ends the run as usual). The driver's exit report
+    prints the result (``BENCH_RESULT {json}``) first.
     """
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        window = self.declare_parameter(
+    def attach(self, node: DriverNode) -> None:
+        self.node = node
+        window = node.declare_parameter(
             "bench_window", 30.0, descriptor("measurement window [s]", read_only=True)
         ).value
-        warmup = self.declare_parameter(
+        warmup = node.declare_parameter(
             "bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)
         ).value
-        self.with_recorder = self.declare_parameter(
+        self.with_recorder = node.declare_parameter(
             "bench_recorder",
             False,
             descriptor("a recorder must have matched the driver's publishers before the window", read_only=True),
         ).value
-        self.timer = LoopTimer(self.dt, window, warmup=warmup, on_phase=self._phase)
+        self.lockstep = node.config.lockstep
+        self.timer = LoopTimer(node.dt, window, warmup=warmup, on_phase=self._phase)
         self._perf = time.perf_counter
         self._k_first = self._k_last = -1
         self._lockstep_t0 = math.nan
         self._lockstep_t1 = math.nan
-        self._cpu0 = time.process_time()
 
     def _phase(self, phase: str) -> None:
         if phase == MEASURE:
-            self._k_first = self.k + 1  # the window's first sample (real time: published after the next step)
+            self._k_first = self.node.k + 1  # the window's first sample (real time: published after the next step)
         elif phase == DONE:
-            self._k_last = self.k
+            self._k_last = self.node.k
         _marker(phase)
 
-    def _publish(self) -> None:
+    def on_publish(self) -> None:
         self.timer.published(self._perf())
-        super()._publish()
 
-    def _on_command(self, msg) -> None:
+    def on_command(self) -> None:
         self.timer.replied(self._perf())
-        super()._on_command(msg)
 
-    def _realtime_tick(self) -> None:
-        if self.finished:
-            return
+    def allow_tick(self) -> bool:
+        node = self.node
         if (
             self.with_recorder
             and self.timer.phase == "warmup"
-            and (self.pub_js.get_subscription_count() < 2 or self.pub_truth.get_subscription_count() < 1)
+            and (node.pub_js.get_subscription_count() < 2 or node.pub_truth.get_subscription_count() < 1)
         ):
             self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):
             if self.timer.done:
-                self.finished = True
-            return
-        super()._realtime_tick()
+                node.finished = True
+            return False
+        return True
 
-    def _start_when_connected(self) -> None:
-        was = self._ready
-        super()._start_when_connected()
-        if self._ready and not was:
-            self._lockstep_t0 = time.perf_counter()
-            print(START, flush=True)
+    def on_start(self) -> None:
+        self._lockstep_t0 = time.perf_counter()
+        print(START, flush=True)
 
-    def _advance(self, u: float) -> None:
-        super()._advance(u)
-        if self.lockstep and self.finished and math.isnan(self._lockstep_t1):
+    def on_advance(self) -> None:
+        if self.lockstep and self.node.finished and math.isnan(self._lockstep_t1):
             self._lockstep_t1 = time.perf_counter()
             print(END, flush=True)
 
-    def report(self) -> str:
+    def on_report(self) -> None:
+        node = self.node
         if self.lockstep and math.isnan(self._lockstep_t1):
             self._lockstep_t1 = time.perf_counter()
         if self.lockstep:
             res = {
                 "wall_s": self._lockstep_t1 - self._lockstep_t0,
-                "samples": float(self.k),
-                "timeouts": float(self.lockstep_timeouts),
+                "samples": float(node.k),
+                "timeouts": float(node.lockstep_timeouts),
             }
         else:
             res = self.timer.summary()
-            res["published_total"] = float(self.k)
-            res["window_first_ns"] = float(round(self._k_first * self.dt * 1e9))
-            res["window_last_ns"] = float(round(self._k_last * self.dt * 1e9))
+            res["published_total"] = float(node.k)
+            res["window_first_ns"] = float(round(self._k_first * node.dt * 1e9))
+            res["window_last_ns"] = float(round(self._k_last * node.dt * 1e9))
         print(RESULT + json.dumps(res), flush=True)
-        return super().report()
+
+
+def bench_driver(**kwargs) -> DriverNode:
+    """A driver with the bench's probe (what the bench's driver and composed workers run)."""
+    return DriverNode(probe=BenchProbe(), **kwargs)
 
 
 class PingNode(Node):
@@ -209,14 +209,14 @@ def _worker(kind: str, args: list[str]) -> int:
         return build
 
     def finished() -> bool:
-        n = holder.get("PingNode") or holder.get("BenchDriverNode")
+        n = holder.get("PingNode") or holder.get("bench_driver")
         return bool(n is not None and n.finished)
 
     def on_exit() -> None:
         ping = holder.get("PingNode")
         if ping is not None:
             print(RESULT + json.dumps(ping.timer.summary()), flush=True)
-        drv = holder.get("BenchDriverNode")
+        drv = holder.get("bench_driver")
         if drv is not None:
             drv.stop_motor()
             print(drv.report())
@@ -225,10 +225,10 @@ def _worker(kind: str, args: list[str]) -> int:
         # the supervisor's own composition, with the measuring driver in place of the driver
         from . import driver, supervisor
 
-        driver.DriverNode = BenchDriverNode  # type: ignore[misc]
+        driver.DriverNode = bench_driver  # type: ignore[misc,assignment]
         return supervisor.main(args)
     if kind == "driver":
-        return run_nodes([make(BenchDriverNode)], args, until=finished, on_exit=on_exit)
+        return run_nodes([make(bench_driver)], args, until=finished, on_exit=on_exit)
     if kind == "pingpong":
         return run_nodes([make(PongNode), make(PingNode)], args, until=finished, on_exit=on_exit)
     if kind == "ping":

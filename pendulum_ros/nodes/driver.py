@@ -15,25 +15,32 @@ Two ways to run (parameter ``lockstep``):
 - real time: a wall-clock timer at the sample period;
 - lockstep: publishes sample k, waits until the graph's command for it arrives
   (or ``lockstep_timeout`` wall seconds pass: counted, u = 0), then steps the
-  backend: deterministic and faster than real time.
+  backend: deterministic and faster than real time. Sample 0 goes out once the
+  graph can answer: ``start_readers`` readers of ``joint_states``, an estimator up
+  and a command publisher matched to our subscription (not merely seen in the
+  graph: a first command sent before the match completes is lost, and lockstep
+  would then wait ``lockstep_timeout`` for it).
 
-Stale commands: the stamp names the sample a command answers, and the driver
-remembers when (wall clock) it published each recent sample. In real time a
-command is applied only if that sample went out at most twice the watchdog
-ago, and a held command expires by the same rule: a driver that was itself
-frozen (or a graph that answers from a backlog) never resumes with an answer
-to a sample from before the freeze, in whatever order the backlog arrives. In
-lockstep only the answer to the sample now pending advances the rig: a late
-answer to a sample that already timed out is dropped, not paired with the next.
+Stale commands (core: ``CommandLedger``): the stamp names the sample a command
+answers, and the driver remembers when (wall clock) it published each recent
+sample. In real time a command is applied only if that sample went out at most
+twice the watchdog ago, and a held command expires by the same rule: a driver
+that was itself frozen (or a graph that answers from a backlog) never resumes
+with an answer to a sample from before the freeze, in whatever order the backlog
+arrives. In lockstep only the answer to the sample now pending advances the rig:
+a late answer to a sample that already timed out is dropped, not paired with the next.
+
+Every rule lives in ``pendulum_ros.loop.driver``; this node converts, calls and
+publishes. A :class:`DriverProbe` (the bench's) may watch it from inside.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -41,426 +48,351 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..loop.driver import DriverSafety
+from ..loop.driver import (
+    CommandLedger,
+    DriverSafety,
+    GuardedRig,
+    diagnostic_values,
+    report_text,
+    run_over,
+    status_level,
+    status_text,
+)
+from ..params import RigParams
 from ..rig_io.backends import BACKENDS, make_backend
-from ..rig_io.base import BackendError
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, descriptor, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, run_nodes
 from .conversions import BadMessage, command_stamped_from_cdr, joint_state, to_time
+from .parameters import Param, declare, watch
 from .rig_parameters import declare_rig
 
-#: Wall seconds between reconnection attempts of a failed backend.
-RECONNECT_PERIOD = 0.2
-#: How many of its latest samples the driver remembers (sample index and wall time published),
-#: to tell what a command answers.
-RECENT = 256
+#: Declared first: the default of ``require_homing`` depends on it.
+BACKEND = Param("backend", "sim", "rig I/O backend", choices=BACKENDS)
+
+
+def _at_least_one(value: Any) -> str:
+    return "" if value >= 1 else f"must be an integer >= 1, got {value!r}"
+
+
+def driver_params(rig: RigParams, backend: str) -> tuple[Param, ...]:
+    """The driver's parameters after :data:`BACKEND` (defaults from the rig and the backend)."""
+    dt = rig.sample_period
+    return (
+        Param("device", "/dev/ttyACM0", "serial: the bridge's device file"),
+        Param("baud", 1_000_000, "serial: baud rate"),
+        Param(
+            "serial_timeout",
+            0.0,
+            "serial: wall time to wait for the bridge's reply; 0: one period + 2 ms",
+            "s",
+            0.0,
+            1.0,
+        ),
+        Param("lockstep", False, "step the backend only when the graph answered"),
+        Param(
+            "lockstep_timeout",
+            10.0,
+            "wall time to wait for an answer in lockstep (more than the supervisor's controller_timeout)",
+            "s",
+            0.001,
+            60.0,
+            writable=True,
+        ),
+        Param(
+            "watchdog_periods",
+            max(3, math.ceil(0.01 / dt - 1e-9)),
+            "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)",
+            check=_at_least_one,
+        ),
+        Param(
+            "travel_margin",
+            0.1 * rig.travel_limit,
+            "the e-stop latches this far inside travel_limit",
+            "m or rad",
+            0.0,
+            1e3,
+        ),
+        Param(
+            "require_homing",
+            rig.system == "linear" and backend != "sim",
+            "hold u = 0 until driver/home (default: linear rig on hardware)",
+        ),
+        Param("initial_angle", 0.0, "sim: initial pendulum angle", "rad", -10.0, 10.0),
+        Param("seed", 0, "sim: noise seed"),
+        Param(
+            "start_readers",
+            1,
+            "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator is one; "
+            "the supervisor, a recorder and a test observer are others)",
+            low=1,
+            high=100,
+        ),
+        Param("duration", 0.0, "stop after this much rig time; 0: run until stopped", "s", 0.0, 1e6),
+    )
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """The driver's parameters (table: :func:`driver_params`; msg_docs/driver.md).
+
+    Only ``lockstep_timeout`` changes at run time (the node replaces its config).
+    """
+
+    backend: str  #: sim or serial
+    device: str  #: serial: device file
+    baud: int  #: serial: baud rate
+    serial_timeout: float  #: serial: reply timeout [s]; 0: one period + 2 ms
+    lockstep: bool  #: step only when the graph answered (sim only)
+    lockstep_timeout: float  #: wall time to wait for an answer in lockstep [s]
+    watchdog_periods: int  #: u = 0 after this many samples without a valid command
+    travel_margin: float  #: e-stop this far inside travel_limit [m or rad]
+    require_homing: bool  #: u = 0 until driver/home
+    initial_angle: float  #: sim: initial pendulum angle [rad]
+    seed: int  #: sim: noise seed
+    start_readers: int  #: lockstep: joint_states readers to wait for before sample 0
+    duration: float  #: run length in rig time [s]; 0: until stopped
+
+    def __post_init__(self) -> None:
+        if self.lockstep and self.backend != "sim":
+            raise ValueError(
+                f"parameter 'lockstep': needs backend sim (a real rig runs in real time), got backend {self.backend!r}"
+            )
+
+    def safety_options(self) -> dict[str, Any]:
+        """What :class:`~pendulum_ros.loop.driver.DriverSafety` takes besides the rig."""
+        return dict(
+            watchdog_periods=self.watchdog_periods, margin=float(self.travel_margin), require_homing=self.require_homing
+        )
+
+    def describe(self, rig: RigParams, soft_limit: float) -> str:
+        """The driver's start-up line."""
+        return (
+            f"{rig.system} rig, backend {self.backend}, {'lockstep' if self.lockstep else 'real time'}, "
+            f"sample period {rig.sample_period * 1e3:g} ms, watchdog {self.watchdog_periods} samples, "
+            f"soft travel limit +-{soft_limit:g}" + (", waiting for driver/home" if self.require_homing else "")
+        )
+
+    def backend_options(self) -> dict[str, Any]:
+        """What :func:`~pendulum_ros.rig_io.backends.make_backend` takes besides the name."""
+        return dict(
+            initial_angle=self.initial_angle,
+            seed=self.seed,
+            device=self.device,
+            baud=self.baud,
+            timeout=self.serial_timeout,
+        )
+
+
+class DriverProbe(Protocol):
+    """Hooks that watch a :class:`DriverNode` from inside (the bench's ``BenchProbe``).
+
+    Each runs inside the driver's callback, so it must be cheap; without a probe each hook
+    costs the driver one ``is None`` test.
+    """
+
+    def attach(self, node: DriverNode) -> None:
+        """Once, at the end of the driver's construction (it may declare parameters on ``node``)."""
+
+    def on_publish(self) -> None:
+        """Sample ``node.k`` is about to go out."""
+
+    def on_command(self) -> None:
+        """A ``command_stamped`` message arrived (before it is parsed or judged)."""
+
+    def allow_tick(self) -> bool:
+        """Real time, each tick of a running driver: False skips it (the probe may set ``node.finished``)."""
+        ...
+
+    def on_start(self) -> None:
+        """Lockstep: sample 0 went out (the graph is matched)."""
+
+    def on_advance(self) -> None:
+        """A step is over: its sample published, or the run finished (or the backend failed)."""
+
+    def on_report(self) -> None:
+        """The driver's exit report is being made."""
+
+
+def _trigger(request: Callable[[], tuple[bool, str]], then: Callable[[], None]) -> Callable:
+    """A std_srvs/Trigger service callback: ``request()`` gives (success, message); then ``then()``."""
+
+    def serve(_req, resp):
+        resp.success, resp.message = request()
+        then()
+        return resp
+
+    return serve
 
 
 class DriverNode(Node):
-    def __init__(self, **kwargs) -> None:
+    """The ``driver`` node: backend I/O and messages around the core rules of ``loop.driver``."""
+
+    def __init__(self, probe: DriverProbe | None = None, **kwargs) -> None:
         super().__init__("driver", **kwargs)
+        self.probe = probe
+        self._declare()
+        self._make_core()
+        self._make_interface()
+        self.io.read_initial()
+        self._update_status()
+        self._start_timers()
+        if probe is not None:
+            probe.attach(self)
+
+    def _declare(self) -> None:
         self.rig = declare_rig(self)
-        dt = self.rig.sample_period
-        dp = self.declare_parameter
-        self.backend_name = dp(
-            "backend", "sim", descriptor("rig I/O backend", read_only=True, constraints=", ".join(BACKENDS))
-        ).value
-        device = dp("device", "/dev/ttyACM0", descriptor("serial: the bridge's device file", read_only=True)).value
-        baud = dp("baud", 1_000_000, descriptor("serial: baud rate", read_only=True)).value
-        serial_timeout = dp(
-            "serial_timeout",
-            0.0,
-            descriptor(
-                "serial: wall seconds to wait for the bridge's reply; 0: one sample period + 2 ms",
-                read_only=True,
-                low=0.0,
-                high=1.0,
-            ),
-        ).value
-        self.lockstep = dp(
-            "lockstep", False, descriptor("step the backend only when the graph answered", read_only=True)
-        ).value
-        self.lockstep_timeout = dp(
-            "lockstep_timeout",
-            10.0,
-            descriptor(
-                "wall seconds to wait for an answer in lockstep (more than the supervisor's controller_timeout)",
-                low=0.001,
-                high=60.0,
-            ),
-        ).value
-        watchdog = dp(
-            "watchdog_periods",
-            max(3, math.ceil(0.01 / dt - 1e-9)),
-            descriptor(
-                "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)",
-                read_only=True,
-            ),
-        ).value
-        margin = dp(
-            "travel_margin",
-            0.1 * self.rig.travel_limit,
-            descriptor("the e-stop latches this far inside travel_limit [m or rad]", read_only=True, low=0.0, high=1e3),
-        ).value
-        homing = dp(
-            "require_homing",
-            self.rig.system == "linear" and self.backend_name != "sim",
-            descriptor("hold u = 0 until driver/home (default: linear rig on hardware)", read_only=True),
-        ).value
-        initial_angle = dp(
-            "initial_angle", 0.0, descriptor("sim: initial pendulum angle [rad]", read_only=True, low=-10.0, high=10.0)
-        ).value
-        seed = dp("seed", 0, descriptor("sim: noise seed", read_only=True)).value
-        self.start_readers = dp(
-            "start_readers",
-            1,
-            descriptor(
-                "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator "
-                "is one; the supervisor, a recorder and a test observer are others)",
-                read_only=True,
-            ),
-        ).value
-        self.duration = dp(
-            "duration",
-            0.0,
-            descriptor("stop after this much rig time [s]; 0: run until stopped", read_only=True, low=0.0, high=1e6),
-        ).value
-        if not isinstance(watchdog, int) or watchdog < 1:
-            raise ValueError(f"parameter 'watchdog_periods': must be an integer >= 1, got {watchdog!r}")
-        if not isinstance(self.start_readers, int) or not 1 <= self.start_readers <= 100:
-            raise ValueError(f"parameter 'start_readers': must be an integer in [1, 100], got {self.start_readers!r}")
-        if self.lockstep and self.backend_name != "sim":
-            raise ValueError(
-                "parameter 'lockstep': needs backend sim (a real rig runs in real time), "
-                f"got backend {self.backend_name!r}"
-            )
-        self.add_on_set_parameters_callback(self._check)
-        self.safety = DriverSafety(
-            self.rig, watchdog_periods=watchdog, margin=float(margin), require_homing=bool(homing)
-        )
-        self.backend = make_backend(
-            self.backend_name,
-            self.rig,
-            initial_angle=initial_angle,
-            seed=seed,
-            device=device,
-            baud=baud,
-            timeout=serial_timeout,
-        )
-        self.dt = dt
+        values = declare(self, (BACKEND,))
+        rows = driver_params(self.rig, values["backend"])
+        self.config = DriverConfig(**values, **declare(self, rows))
+        watch(self, [p for p in rows if p.writable], self._apply)
+
+    def _apply(self, changes: Mapping[str, Any]) -> None:
+        self.config = replace(self.config, **changes)
+
+    def _make_core(self) -> None:
+        c, rig = self.config, self.rig
+        self.safety = DriverSafety(rig, **c.safety_options())
+        self.backend = make_backend(c.backend, rig, **c.backend_options())
+        self.dt = dt = rig.sample_period
+        self.io = GuardedRig(self.backend, self.safety, dt, self.get_logger(), self._update_status)
+        self.lag = self.io.lag
+        # twice the watchdog: a late tick alone does not trip it
+        self.ledger = CommandLedger(dt, self.lag, 2 * c.watchdog_periods * dt, c.lockstep)
+        self.lockstep_timeouts, self.finished, self._ready, self._status = 0, False, False, ""
+
+    def _make_interface(self) -> None:
         self.names = list(self.rig.joints)
         self.pub_js = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
-        self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.lockstep else None
+        self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.config.lockstep else None
         self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
         # serialized (raw): the driver parses the stamp and u itself (conversions.command_stamped_from_cdr)
         self.sub_cmd = self.create_subscription(
             JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True
         )
-        self.create_service(Trigger, "driver/estop", self._srv_estop)
-        self.create_service(Trigger, "driver/reset", self._srv_reset)
-        self.create_service(Trigger, "driver/home", self._srv_home)
-        self.health = Health(
-            self, dt, self._diag_values, self._diag_level, hardware_id=f"{self.rig.system}/{self.backend_name}"
-        )
-        self.k = 0
-        self.u_held = 0.0
-        self._u_last = 0.0
-        self.lag = int(getattr(self.backend, "measurement_lag", 0))
-        self.offset = 0.0  # homing: raw position that reads 0
-        self.answered = False
-        self.lockstep_timeouts = 0
-        self.backend_errors = 0
-        self.finished = False
-        self.connected = True
-        self._status = ""
-        self._last_reconnect = -math.inf
-        self._published_at = time.monotonic()
-        # what the recent samples were: index and wall time published (ring of RECENT)
-        self.dt_ns = int(round(dt * 1e9))
-        self._sent_k = [-1] * RECENT
-        self._sent_wall = [-math.inf] * RECENT
-        self.max_answer_age = 2 * watchdog * dt  # twice the watchdog: a late tick alone does not trip it
-        self._held_k = -1  # the sample the held command answers
-        self._held_wall = -math.inf  # ... and when that sample went out
-        self._ready = False
-        self._meas = None
-        self._guard(self._read_initial)
-        self._update_status()
-        if self.lockstep:
-            create_timer(self, min(0.05, self.lockstep_timeout / 4), self._lockstep_watchdog)
+        for name, request in (("estop", self.io.estop), ("reset", self.io.reset), ("home", self.io.home)):
+            self.create_service(Trigger, f"driver/{name}", _trigger(request, then=self._update_status))
+        hardware_id = f"{self.rig.system}/{self.config.backend}"
+        self.health = Health(self, self.dt, self._diag_values, self._diag_level, hardware_id=hardware_id)
+
+    def _start_timers(self) -> None:
+        c = self.config
+        if c.lockstep:
+            create_timer(self, min(0.05, c.lockstep_timeout / 4), self._lockstep_watchdog)
             create_timer(self, 0.05, self._start_when_connected)
         else:
-            create_timer(self, dt, self._realtime_tick)
-        self.get_logger().info(
-            f"{self.rig.system} rig, backend {self.backend_name}, {'lockstep' if self.lockstep else 'real time'}, "
-            f"sample period {dt * 1e3:g} ms, watchdog {watchdog} samples, "
-            f"soft travel limit +-{self.safety.soft_limit:g}" + (", waiting for driver/home" if homing else "")
-        )
+            create_timer(self, self.dt, self._realtime_tick)
+        self.get_logger().info(c.describe(self.rig, self.safety.soft_limit))
 
-    def _check(self, params):
-        for p in params:
-            if p.name == "lockstep_timeout" and not (
-                isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0
-            ):
-                return SetParametersResult(
-                    successful=False, reason=f"{p.name} must be a finite number > 0, got {p.value!r}"
-                )
-        for p in params:
-            if p.name == "lockstep_timeout":
-                self.lockstep_timeout = p.value
-        return SetParametersResult(successful=True)
+    @property
+    def k(self) -> int:
+        """Samples stepped so far (sample k is the one published last)."""
+        return self.io.k
 
-    # ------------------------------------------------------------------ safety
-    def _guard(self, fn, *args) -> bool:
-        """Run a backend step; any failure latches the e-stop with u = 0 (never raises)."""
-        try:
-            fn(*args)
-            return True
-        except BackendError as exc:
-            self.backend_errors += 1
-            self.connected = False
-            self.safety.estop(f"backend: {exc}")
-            self.get_logger().error(f"backend error: {exc}; u = 0, e-stop latched, reconnecting")
-        except Exception as exc:  # noqa: BLE001 - the motor must stop whatever went wrong
-            self.safety.estop(f"exception: {type(exc).__name__}: {exc}")
-            self.get_logger().error(f"exception in the driver: {exc!r}; u = 0, e-stop latched")
-            try:
-                self.backend.sample(0.0)
-            except Exception:  # noqa: BLE001
-                self.connected = False
-        self._update_status()
-        return False
-
-    def _read_initial(self) -> None:
-        self._meas = self.backend.initial()
-        self.safety.observe(self._meas.position - self.offset, self.dt)
-
-    def _try_reconnect(self) -> None:
-        now = time.monotonic()
-        if now - self._last_reconnect < RECONNECT_PERIOD:
-            return
-        self._last_reconnect = now
-        try:
-            ok = self.backend.reconnect()
-        except Exception as exc:  # noqa: BLE001
-            ok = False
-            self.get_logger().warning(f"reconnect failed: {exc}")
-        if ok:
-            self.connected = True
-            if self._guard(self._read_initial):
-                self.get_logger().info("backend reconnected; e-stop stays latched until driver/reset")
+    @property
+    def u_held(self) -> float:
+        return self.io.u_held
 
     def _update_status(self) -> None:
-        if not self.connected:
-            text = f"disconnected: {self.safety.estop_reason}"
-        elif self.safety.latched:
-            text = f"estop: {self.safety.estop_reason}"
-        elif not self.safety.homed:
-            text = "not homed"
-        else:
-            text = "ok"
+        text = status_text(self.io)
         if text != self._status:
             self._status = text
             self.pub_status.publish(String(data=text))
 
-    def _srv_estop(self, _req, resp):
-        self.safety.estop("driver/estop service")
-        self._update_status()
-        resp.success, resp.message = True, f"e-stop latched ({self.safety.estop_reason}); u = 0 until driver/reset"
-        return resp
-
-    def _srv_reset(self, _req, resp):
-        if not self.connected:
-            resp.success, resp.message = False, "the backend is disconnected; reconnect first"
-            return resp
-        resp.success, resp.message = self.safety.reset()
-        self._update_status()
-        return resp
-
-    def _srv_home(self, _req, resp):
-        ok, text = self.safety.home()
-        if ok and hasattr(self.backend, "home"):
-            # the bridge zeroes its counter: the zero survives a driver restart
-            self._guard(self.backend.home)
-            self.offset = 0.0
-        elif ok and self._meas is not None:
-            self.offset = self._meas.position
-        resp.success, resp.message = ok, text
-        self._update_status()
-        return resp
-
-    # ------------------------------------------------------------------ I/O
-    @property
-    def t(self) -> float:
-        return self.k * self.dt
-
     def _publish(self) -> None:
-        stamp_t = (self.k - self.lag) * self.dt if self.k >= self.lag else 0.0
+        if self.probe is not None:
+            self.probe.on_publish()
+        stamp_t = self.ledger.stamp(self.k)
         if self.pub_clock is not None:
-            c = Clock()
-            c.clock = to_time(stamp_t)
-            self.pub_clock.publish(c)
-        m = self._meas
-        self.pub_js.publish(
-            joint_state(stamp_t, self.names, (m.position - self.offset, m.angle), (), (self.u_held, 0.0))
-        )
+            self.pub_clock.publish(Clock(clock=to_time(stamp_t)))
+        self.pub_js.publish(joint_state(stamp_t, self.names, self.io.measured(), (), (self.io.u_held, 0.0)))
         truth = self.backend.ground_truth()
         if truth is not None:
             self.pub_truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
-        self._published_at = time.monotonic()
-        i = self.k % RECENT
-        self._sent_k[i] = self.k
-        self._sent_wall[i] = self._published_at
-        self.answered = False
-
-    def answered_sample(self, stamp: int) -> int | None:
-        """The sample index a command stamped ``stamp`` [ns] answers, if it is one of the last
-        RECENT samples this driver published; None otherwise (a stale or made-up stamp)."""
-        k = round(stamp / self.dt_ns) + self.lag
-        if abs(stamp - (k - self.lag) * self.dt_ns) > self.dt_ns // 4:
-            return None
-        if stamp == 0 and k > self.k:
-            k = self.k  # measurement_lag: the first samples all carry stamp 0
-        if k < 0 or k > self.k or self._sent_k[k % RECENT] != k:
-            return None
-        return k
+        self.ledger.published(self.k, time.monotonic())
 
     def _on_command(self, raw: bytes) -> None:
+        if self.probe is not None:
+            self.probe.on_command()
         try:
             stamp, u = command_stamped_from_cdr(raw)
         except BadMessage:
             self.safety.malformed()
             return
         now = time.monotonic()
-        k = self.answered_sample(stamp)
-        if self.lockstep:
-            # only the answer to the sample now pending advances the rig
-            fresh = k == self.k and not self.answered and self._ready
-        else:
-            fresh = k is not None and k >= self._held_k and now - self._sent_wall[k % RECENT] <= self.max_answer_age
-        if not self.safety.accept(u, fresh):
+        if not self.ledger.take(stamp, u, now, self.safety):
             return
-        self._held_k, self._held_wall = k, self._sent_wall[k % RECENT]
-        if k != self.k or self.answered:
-            return
-        self.health.stats.answered(now - self._published_at)
-        self.answered = True
-        if self.lockstep and not self.finished and self.connected:
+        self.health.stats.answered(now - self.ledger.published_at)
+        if self.config.lockstep and not self.finished and self.io.connected:
             self._advance(self.safety.output())
 
     def _advance(self, u: float) -> None:
         self.health.stats.tick(time.monotonic())
-        if self._guard(self._step, u):
+        if self.io.step(u):
             self._update_status()
-            if self.duration and self.t > self.duration + 1e-9:
-                self.finished = True
-                self.stop_motor()
-                # the end of the run, on purpose: a supervisor in another process ends its run too
-                # rather than faulting on a silent driver
-                self._status = "finished"
-                self.pub_status.publish(String(data="finished"))
+            if run_over(self.k * self.dt, self.config.duration):
+                self._finish()
             else:
                 self._publish()
         self.health.stats.done(time.monotonic())
+        if self.probe is not None:
+            self.probe.on_advance()
 
-    def _step(self, u: float) -> None:
-        self._meas = self.backend.sample(u)
-        # the u held over the sample that ended at this measurement: u itself, or the one
-        # before when the backend measures as u starts (serial bridge: measurement_lag 1)
-        self.u_held = self._u_last if self.lag else u
-        self._u_last = u
-        self.k += 1
-        self.safety.observe(self._meas.position - self.offset, self.dt)
+    def _finish(self) -> None:
+        """The end of the run, on purpose: ``finished`` tells a supervisor in another process to
+        end its run too (rather than fault on a silent driver)."""
+        self.finished = True
+        self.ledger.settle()
+        self.stop_motor()
+        self._status = "finished"
+        self.pub_status.publish(String(data="finished"))
 
-    # ------------------------------------------------------------------ modes
     def _start_when_connected(self) -> None:
-        if self._ready or not self.connected:
+        if self._ready or not self.io.connected:
             return
-        # start once the graph can answer: an estimator is up and a command publisher is matched to
-        # our subscription (not merely seen in the graph: a first command sent before the match
-        # completes is lost, and lockstep would then wait lockstep_timeout for it)
-        if (
-            self.pub_js.get_subscription_count() >= self.start_readers
+        if (  # the graph can answer (see the module docstring)
+            self.pub_js.get_subscription_count() >= self.config.start_readers
             and self.count_publishers(topics.STATE_ESTIMATE) > 0
             and self.sub_cmd.get_publisher_count() > 0
         ):
             self._ready = True
             self._publish()
+            if self.probe is not None:
+                self.probe.on_start()
 
     def _lockstep_watchdog(self) -> None:
-        if not self.connected:
-            self._try_reconnect()
+        if not self.io.available(time.monotonic()):
             return
-        if not self._ready or self.answered or self.finished:
+        timeout = self.config.lockstep_timeout
+        if not self.ledger.timed_out(time.monotonic(), timeout):
             return
-        if time.monotonic() - self._published_at > self.lockstep_timeout:
-            self.lockstep_timeouts += 1
-            self.get_logger().warning(
-                f"lockstep: no command for sample {self.k} within {self.lockstep_timeout} s; u = 0"
-            )
-            self.answered = True
-            self.safety.output()
-            self._advance(0.0)
+        self.lockstep_timeouts += 1
+        self.get_logger().warning(f"lockstep: no command for sample {self.k} within {timeout} s; u = 0")
+        self.ledger.settle()
+        self.safety.output()
+        self._advance(0.0)
 
     def _realtime_tick(self) -> None:
-        if self.finished:
+        if self.finished or (self.probe is not None and not self.probe.allow_tick()):
             return
-        if not self.connected:
-            self._try_reconnect()
+        if not self.io.available(time.monotonic()):
             return
-        # wall clock too: after a freeze of this process the held command answers a sample from
-        # before it, however few ticks ran since
-        expired = time.monotonic() - self._held_wall > self.max_answer_age
-        self._advance(self.safety.output(expired))
+        # wall clock too: after a freeze of this process the held command is stale however few ticks ran
+        self._advance(self.safety.output(self.ledger.expired(time.monotonic())))
 
     def stop_motor(self) -> None:
         """u = 0 at the rig (exit, end of run); best effort when the backend is gone."""
-        self.safety.estop("driver stopped", counted=False)
-        try:
-            self.backend.close()
-        except Exception as exc:  # noqa: BLE001
-            self.get_logger().error(f"backend close failed: {exc}")
+        self.io.stop()
 
-    # ------------------------------------------------------------------ reports
     def _diag_values(self) -> dict:
-        c = self.safety.counters
-        return {
-            "status": self._status,
-            "estop": self.safety.latched,
-            "estop_reason": self.safety.estop_reason,
-            "homed": self.safety.homed,
-            "connected": self.connected,
-            "commands": c.commands,
-            "rejected_nonfinite": c.rejected_nonfinite,
-            "rejected_range": c.rejected_range,
-            "rejected_stale": c.rejected_stale,
-            "rejected_malformed": c.rejected_malformed,
-            "watchdog_trips": c.watchdog_trips,
-            "lockstep_timeouts": self.lockstep_timeouts,
-            "backend_errors": self.backend_errors,
-            "position": self.safety.position,
-            "joint_states_subscribers": self.pub_js.get_subscription_count(),
-            **{f"backend_{k}": v for k, v in self.backend.counters().items()},
-        }
+        return diagnostic_values(self.io, self._status, self.lockstep_timeouts, self.pub_js.get_subscription_count())
 
     def _diag_level(self) -> tuple[int, str]:
-        if not self.connected or self.safety.latched:
-            return 2, self._status
-        if not self.safety.homed:
-            return 1, self._status
-        return 0, self._status
+        return status_level(self.io), self._status
 
     def report(self) -> str:
-        c = self.safety.counters
-        backend = ", ".join(f"{k} {v}" for k, v in self.backend.counters().items())
-        return (
-            f"driver: {self.k} samples, {self.lockstep_timeouts} lockstep timeouts, "
-            f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
-            f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
-            f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {self.backend_errors} backend errors"
-            + (f", backend: {backend}" if backend else "")
-            + (f"; status {self._status}" if self._status != "ok" else "")
-        )
+        if self.probe is not None:
+            self.probe.on_report()
+        return report_text(self.io, self.lockstep_timeouts, self._status)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
