@@ -23,13 +23,13 @@ refused while the driver is not ``ok``.
 ``python -m pendulum_ros supervisor`` runs the whole graph in one process
 (driver, estimator, both controllers, supervisor, and a recorder with
 ``record:=DIR``); ``standalone:=true`` runs the supervisor alone against nodes
-started as separate processes.
+started as separate processes. That entry point is the composition,
+:func:`pendulum_ros.nodes.graph.run_graph`.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 import time
 from functools import partial
 from typing import Any, Callable, Mapping, Sequence
@@ -45,7 +45,7 @@ from ..loop.supervision import WATCH_PERIOD, ModeRepeat, SupervisorConfig, Super
 from ..loop.supervisor import CONTROLLERS
 from ..loop.swingup import INTERCEPTIONS, LAWS
 from ..params import RigParams
-from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer
 from .conversions import (
     BadMessage,
     JointStateOut,
@@ -56,10 +56,10 @@ from .conversions import (
     stamp_ns,
     string,
 )
-from .parameters import Param, declare, watch
+from .parameters import COMPOSITION, Param, declare, watch
 from .rig_parameters import declare_rig
 
-__all__ = ["WATCH_PERIOD", "SupervisorConfig", "SupervisorNode", "main", "parse_steps"]
+__all__ = ["WATCH_PERIOD", "SupervisorConfig", "SupervisorNode", "parse_steps"]
 
 #: Default of ``stale_samples``: a controller or the estimator that has not answered for this
 #: many samples counts as gone (a missing answer is bridged for at most STALE_SAMPLES - 1 samples).
@@ -89,8 +89,7 @@ PARAMS = (
     Param("reference_steps", [""], "scripted reference steps VALUE@T (T in rig seconds from the start)"),
     Param("autostart", True, "start the swing-up by itself"),
     Param("duration", 0.0, "end the run after this much rig time; 0: run until Ctrl-C", unit="s", low=0.0, high=1e6),
-    Param("standalone", False, "run the supervisor alone (other nodes as separate processes)"),
-    Param("record", "", "record the run to this bag folder (composed graph only)"),
+    *COMPOSITION,
     Param("lockstep", False, "the driver runs in lockstep"),
 )
 
@@ -287,64 +286,3 @@ class SupervisorNode(Node):
         self.core.stop(self.loop.t_rel)
         for _ in range(3):
             self._send(0.0)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    # decide composition from the parameters the supervisor will see
-    standalone = _flag(args, "standalone")
-    record = _value(args, "record")
-    holder: dict[str, Node] = {}
-
-    def make_supervisor() -> Node:
-        holder["sup"] = SupervisorNode()
-        return holder["sup"]
-
-    factories = [make_supervisor]
-    if not standalone:
-        from .controllers import DynamicControllerNode, LqrControllerNode
-        from .driver import DriverNode
-        from .estimator import EstimatorNode
-
-        def make_driver() -> Node:
-            holder["drv"] = DriverNode()
-            return holder["drv"]
-
-        factories = [EstimatorNode, LqrControllerNode, DynamicControllerNode, make_supervisor, make_driver]
-        if record:
-            from .recorder import RecorderNode
-
-            factories.insert(0, RecorderNode)
-
-    def finished() -> bool:
-        sup = holder.get("sup")
-        drv = holder.get("drv")
-        if sup is not None and drv is not None and drv.finished:
-            sup.end_run()  # type: ignore[attr-defined]
-        return bool(sup is not None and sup.finished)
-
-    def on_exit() -> None:
-        if "drv" in holder:
-            holder["drv"].stop_motor()  # type: ignore[attr-defined]
-            print(holder["drv"].report())  # type: ignore[attr-defined]
-        sup = holder.get("sup")
-        if sup is not None:
-            print(sup.report())  # type: ignore[attr-defined]
-            sup.zero_command()  # type: ignore[attr-defined]
-
-    return run_nodes(factories, args, until=finished, on_exit=on_exit)
-
-
-def _value(args: Sequence[str], name: str) -> str:
-    for a in args:
-        if a.startswith(f"{name}:="):
-            return a.split(":=", 1)[1]
-    return ""
-
-
-def _flag(args: Sequence[str], name: str) -> bool:
-    return _value(args, name).lower() in ("true", "1", "yes")
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
