@@ -625,7 +625,7 @@ def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(mon
         def tick(dt: float = node.dt) -> None:
             clock["t"] += dt
             node._realtime_tick()
-            applied.append(node.u_held)
+            applied.append(node.io.u_held)
 
         for _ in range(20):
             tick()
@@ -666,17 +666,17 @@ def test_lockstep_drops_a_late_answer_instead_of_pairing_it_with_the_next_sample
         node._ready = True  # as _start_when_connected does once the graph is matched
         node._publish()
         answer(0, 0.3)
-        assert (node.k, node.u_held) == (1, 0.3)
+        assert (node.k, node.io.u_held) == (1, 0.3)
         clock["t"] += 0.25  # no answer to sample 1 in time
         node._lockstep_watchdog()
-        assert (node.k, node.u_held, node.lockstep_timeouts) == (2, 0.0, 1)
+        assert (node.k, node.io.u_held, node.lockstep_timeouts) == (2, 0.0, 1)
         answer(1, 0.7)  # the late answer to sample 1
         assert (node.k, node.safety.counters.rejected_stale) == (2, 1)
         answer(2, -0.2)
-        assert (node.k, node.u_held) == (3, -0.2)
+        assert (node.k, node.io.u_held) == (3, -0.2)
         answer(3, 0.1)
         answer(3, 0.9)  # a second answer to the same sample does not step the rig twice
-        assert (node.k, node.u_held) == (4, 0.1)
+        assert (node.k, node.io.u_held) == (4, 0.1)
 
 
 @contextlib.contextmanager

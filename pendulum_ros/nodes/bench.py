@@ -85,7 +85,7 @@ class BenchProbe:
         if (
             self.with_recorder
             and self.timer.phase == "warmup"
-            and (node.pub_js.get_subscription_count() < 2 or node.pub_truth.get_subscription_count() < 1)
+            and (node.out.js.get_subscription_count() < 2 or node.out.truth.get_subscription_count() < 1)
         ):
             self.timer.hold_warmup()  # DDS discovery of the recorder can take a second under load
         if not self.timer.tick(self._perf()):

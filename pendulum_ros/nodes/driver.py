@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -223,6 +223,32 @@ def _trigger(request: Callable[[], tuple[bool, str]], then: Callable[[], None]) 
     return serve
 
 
+class DriverOutputs:
+    """The driver's publishers: one sample out (``joint_states``, ``sim/ground_truth``, and
+    ``clock`` in lockstep) and ``driver/status`` when its text changes."""
+
+    def __init__(self, node: Node, names: list[str], lockstep: bool) -> None:
+        self.names = names
+        self.js = node.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
+        self.truth = node.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
+        self.clock = node.create_publisher(Clock, "clock", PUBLISH_QOS) if lockstep else None
+        self.status_pub = node.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
+        self.status = ""
+
+    def sample(self, stamp_t: float, measured: tuple[float, float], u_held: float, truth) -> None:
+        """Sample at rig time ``stamp_t`` [s]: the positions, the u held over it, the true state if known."""
+        if self.clock is not None:
+            self.clock.publish(Clock(clock=to_time(stamp_t)))
+        self.js.publish(joint_state(stamp_t, self.names, measured, (), (u_held, 0.0)))
+        if truth is not None:
+            self.truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
+
+    def set_status(self, text: str) -> None:
+        if text != self.status:
+            self.status = text
+            self.status_pub.publish(String(data=text))
+
+
 class DriverNode(Node):
     """The ``driver`` node: backend I/O and messages around the core rules of ``loop.driver``."""
 
@@ -243,9 +269,9 @@ class DriverNode(Node):
         values = declare(self, (BACKEND,))
         rows = driver_params(self.rig, values["backend"])
         self.config = DriverConfig(**values, **declare(self, rows))
-        watch(self, [p for p in rows if p.writable], self._apply)
+        watch(self, [p for p in rows if p.writable], lambda changes: self._set_config(**changes))
 
-    def _apply(self, changes: Mapping[str, Any]) -> None:
+    def _set_config(self, **changes: Any) -> None:
         self.config = replace(self.config, **changes)
 
     def _make_core(self) -> None:
@@ -257,22 +283,25 @@ class DriverNode(Node):
         self.lag = self.io.lag
         # twice the watchdog: a late tick alone does not trip it
         self.ledger = CommandLedger(dt, self.lag, 2 * c.watchdog_periods * dt, c.lockstep)
-        self.lockstep_timeouts, self.finished, self._ready, self._status = 0, False, False, ""
+        self.lockstep_timeouts, self.finished, self._ready = 0, False, False
 
     def _make_interface(self) -> None:
-        self.names = list(self.rig.joints)
-        self.pub_js = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
-        self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
-        self.pub_clock = self.create_publisher(Clock, "clock", PUBLISH_QOS) if self.config.lockstep else None
-        self.pub_status = self.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
+        self.out = DriverOutputs(self, list(self.rig.joints), self.config.lockstep)
         # serialized (raw): the driver parses the stamp and u itself (conversions.command_stamped_from_cdr)
         self.sub_cmd = self.create_subscription(
             JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True
         )
         for name, request in (("estop", self.io.estop), ("reset", self.io.reset), ("home", self.io.home)):
             self.create_service(Trigger, f"driver/{name}", _trigger(request, then=self._update_status))
-        hardware_id = f"{self.rig.system}/{self.config.backend}"
-        self.health = Health(self, self.dt, self._diag_values, self._diag_level, hardware_id=hardware_id)
+        self.health = Health(
+            self,
+            self.dt,
+            lambda: diagnostic_values(
+                self.io, self.out.status, self.lockstep_timeouts, self.out.js.get_subscription_count()
+            ),
+            lambda: (status_level(self.io), self.out.status),
+            hardware_id=f"{self.rig.system}/{self.config.backend}",
+        )
 
     def _start_timers(self) -> None:
         c = self.config
@@ -284,30 +313,16 @@ class DriverNode(Node):
         self.get_logger().info(c.describe(self.rig, self.safety.soft_limit))
 
     @property
-    def k(self) -> int:
-        """Samples stepped so far (sample k is the one published last)."""
+    def k(self) -> int:  # samples stepped so far (sample k is the one published last)
         return self.io.k
 
-    @property
-    def u_held(self) -> float:
-        return self.io.u_held
-
     def _update_status(self) -> None:
-        text = status_text(self.io)
-        if text != self._status:
-            self._status = text
-            self.pub_status.publish(String(data=text))
+        self.out.set_status(status_text(self.io))
 
     def _publish(self) -> None:
         if self.probe is not None:
             self.probe.on_publish()
-        stamp_t = self.ledger.stamp(self.k)
-        if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=to_time(stamp_t)))
-        self.pub_js.publish(joint_state(stamp_t, self.names, self.io.measured(), (), (self.io.u_held, 0.0)))
-        truth = self.backend.ground_truth()
-        if truth is not None:
-            self.pub_truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
+        self.out.sample(self.ledger.stamp(self.k), self.io.measured(), self.io.u_held, self.backend.ground_truth())
         self.ledger.published(self.k, time.monotonic())
 
     def _on_command(self, raw: bytes) -> None:
@@ -343,14 +358,13 @@ class DriverNode(Node):
         self.finished = True
         self.ledger.settle()
         self.stop_motor()
-        self._status = "finished"
-        self.pub_status.publish(String(data="finished"))
+        self.out.set_status("finished")
 
     def _start_when_connected(self) -> None:
         if self._ready or not self.io.connected:
             return
         if (  # the graph can answer (see the module docstring)
-            self.pub_js.get_subscription_count() >= self.config.start_readers
+            self.out.js.get_subscription_count() >= self.config.start_readers
             and self.count_publishers(topics.STATE_ESTIMATE) > 0
             and self.sub_cmd.get_publisher_count() > 0
         ):
@@ -360,10 +374,8 @@ class DriverNode(Node):
                 self.probe.on_start()
 
     def _lockstep_watchdog(self) -> None:
-        if not self.io.available(time.monotonic()):
-            return
-        timeout = self.config.lockstep_timeout
-        if not self.ledger.timed_out(time.monotonic(), timeout):
+        timeout, now = self.config.lockstep_timeout, time.monotonic()
+        if not self.io.available(now) or not self.ledger.timed_out(now, timeout):
             return
         self.lockstep_timeouts += 1
         self.get_logger().warning(f"lockstep: no command for sample {self.k} within {timeout} s; u = 0")
@@ -374,7 +386,7 @@ class DriverNode(Node):
     def _realtime_tick(self) -> None:
         if self.finished or (self.probe is not None and not self.probe.allow_tick()):
             return
-        if not self.io.available(time.monotonic()):
+        if not self.io.available(time.monotonic()):  # a failed backend: reconnecting
             return
         # wall clock too: after a freeze of this process the held command is stale however few ticks ran
         self._advance(self.safety.output(self.ledger.expired(time.monotonic())))
@@ -383,16 +395,10 @@ class DriverNode(Node):
         """u = 0 at the rig (exit, end of run); best effort when the backend is gone."""
         self.io.stop()
 
-    def _diag_values(self) -> dict:
-        return diagnostic_values(self.io, self._status, self.lockstep_timeouts, self.pub_js.get_subscription_count())
-
-    def _diag_level(self) -> tuple[int, str]:
-        return status_level(self.io), self._status
-
     def report(self) -> str:
         if self.probe is not None:
             self.probe.on_report()
-        return report_text(self.io, self.lockstep_timeouts, self._status)
+        return report_text(self.io, self.lockstep_timeouts, self.out.status)
 
 
 def _exit(node: DriverNode) -> None:
