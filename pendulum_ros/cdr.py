@@ -22,8 +22,8 @@ String        data string
 
 The loop's messages have a fixed layout per topic (names from the rig, fixed array sizes, empty
 ``frame_id``): :class:`JointStateTemplate` computes it at configure time, so encoding is one
-``Struct.pack`` (the constant bytes passed as ``s`` items) and decoding a length check, a few
-``startswith`` of the constant bytes and one ``Struct.unpack_from``. Anything else goes through
+``Struct.pack`` (the constant bytes passed as ``s`` items) and decoding a length check, one
+``unpack_from`` of the constant bytes compared with the template's and one of the values. Anything else goes through
 the general, defensive parser (:func:`decode_joint_state`). Every malformed or truncated input
 raises :class:`CdrError`, never ``IndexError`` or ``struct.error``. Values are returned as sent,
 finite or not: the callers judge them.
@@ -76,7 +76,13 @@ def _pad(offset: int, size: int) -> int:
 
 
 def encode_float64(x: float) -> bytes:
-    """A serialized ``std_msgs/msg/Float64`` holding ``x``."""
+    """A serialized ``std_msgs/msg/Float64`` holding ``x`` (any float, non-finite too).
+
+    Raises
+    ------
+    CdrError
+        If ``x`` is not a number.
+    """
     try:
         return _FLOAT64_MSG.pack(ENCAPSULATION, x)
     except struct.error as exc:
@@ -97,8 +103,48 @@ def _string_bytes(s: str) -> bytes:
 
 
 def encode_string(s: str) -> bytes:
-    """A serialized ``std_msgs/msg/String`` holding ``s``; CdrError if ``s`` holds a NUL."""
+    """A serialized ``std_msgs/msg/String`` holding ``s``.
+
+    Raises
+    ------
+    CdrError
+        If ``s`` is not a str, holds a NUL (rclpy would cut the string there) or a lone surrogate.
+    """
     return ENCAPSULATION + _string_bytes(s)
+
+
+def _layout(
+    names: tuple[str, ...], counts: tuple[int, int, int], frame_id: str
+) -> tuple[bytes, list[bool], tuple[bytes, bytes, bytes], str, str]:
+    """A JointState layout: (the message with zero stamp and values, ``fixed``, segments, pack and
+    unpack formats). ``fixed[i]``: byte i is neither padding, stamp nor a value, so every message of
+    the layout holds the same byte there. Segments: the bytes before each array's values (its count
+    and padding, and before the positions the frame_id and names), packed as ``s`` items."""
+    msg = bytearray(ENCAPSULATION + bytes(8))
+    fixed = [False] * 12
+
+    def put(data: bytes, align: int) -> None:
+        pad = _pad(len(msg), align)
+        msg.extend(bytes(pad) + data)
+        fixed.extend([False] * pad + [True] * len(data))
+
+    put(_string_bytes(frame_id), 4)
+    put(_U32.pack(len(names)), 4)
+    for name in names:
+        put(_string_bytes(name), 4)
+    segments, start = [], 12
+    pack_fmt, unpack_fmt = ["<4siI"], ["<4xiI"]
+    for n in counts:
+        put(_U32.pack(n), 4)
+        if n:  # an empty float64 sequence is not aligned
+            put(b"", 8)
+        segments.append(bytes(msg[start:]))
+        pack_fmt.append(f"{len(msg) - start}s{n}d")
+        unpack_fmt.append(f"{len(msg) - start}x{n}d")
+        msg.extend(bytes(8 * n))
+        fixed.extend([False] * 8 * n)
+        start = len(msg)
+    return bytes(msg), fixed, (segments[0], segments[1], segments[2]), "".join(pack_fmt), "".join(unpack_fmt)
 
 
 class JointStateTemplate:
@@ -132,49 +178,24 @@ class JointStateTemplate:
         self.frame_id = frame_id
         self.n_position, self.n_velocity, self.n_effort = counts
         self.counts = counts
-        # the message with zero stamp and values; `fixed[i]`: byte i is neither padding,
-        # stamp nor a value, so every message of this layout holds the same byte there
-        msg = bytearray(ENCAPSULATION + bytes(8))
-        fixed = [False] * 12
-
-        def put(data: bytes, align: int, is_fixed: bool = True) -> None:
-            pad = _pad(len(msg), align)
-            msg.extend(bytes(pad) + data)
-            fixed.extend([False] * pad + [is_fixed] * len(data))
-
-        put(_string_bytes(frame_id), 4)
-        put(_U32.pack(len(self.names)), 4)
-        for name in self.names:
-            put(_string_bytes(name), 4)
-        segments = []  # the bytes before each array's values, passed to Struct.pack as `s` items
-        start = 12
-        pack_fmt, unpack_fmt = ["<4siI"], ["<4xiI"]
-        for n in counts:
-            put(_U32.pack(n), 4)
-            if n:
-                put(b"", 8)  # the padding before the values
-            segments.append(bytes(msg[start:]))
-            pack_fmt.append(f"{len(msg) - start}s{n}d")
-            unpack_fmt.append(f"{len(msg) - start}x{n}d")
-            msg.extend(bytes(8 * n))  # aligned above
-            fixed.extend([False] * 8 * n)
-            start = len(msg)
+        msg, fixed, self._segments, pack_fmt, unpack_fmt = _layout(self.names, counts, frame_id)
         self.size = len(msg)
-        self._segments = tuple(segments)
-        self._pack = struct.Struct("".join(pack_fmt)).pack
-        self._unpack = struct.Struct("".join(unpack_fmt)).unpack_from
-        # the constant bytes as runs (bytes, offset), padding left out: Fast DDS does not clear it
-        runs, i = [], 0
+        self._pack = struct.Struct(pack_fmt).pack
+        self._unpack = struct.Struct(unpack_fmt).unpack_from
+        # the constant bytes, padding left out (Fast DDS does not clear it), read by one unpack_from
+        # as `s` items and compared as a tuple: faster than a startswith per run
+        runs, fmt, i, end = [], ["<"], 0, 0
         while i < self.size:
-            if fixed[i]:
-                j = i
-                while j < self.size and fixed[j]:
-                    j += 1
-                runs.append((bytes(msg[i:j]), i))
-                i = j
-            else:
-                i += 1
-        self._runs = tuple(runs)
+            j = i
+            while j < self.size and fixed[j]:
+                j += 1
+            if j > i:
+                runs.append(msg[i:j])
+                fmt.append(f"{i - end}x{j - i}s")
+                end = j
+            i = j + 1
+        self._fixed = tuple(runs)
+        self._read_fixed = struct.Struct("".join(fmt)).unpack_from
 
     def encode(
         self, stamp: int, position: Sequence[float] = (), velocity: Sequence[float] = (), effort: Sequence[float] = ()
@@ -200,12 +221,7 @@ class JointStateTemplate:
 
     def matches(self, raw: bytes) -> bool:
         """Whether ``raw`` is a message of exactly this layout (length and constant bytes)."""
-        if len(raw) != self.size or not raw.startswith(_LITTLE_ENDIAN):
-            return False
-        for run, offset in self._runs:
-            if not raw.startswith(run, offset):
-                return False
-        return True
+        return len(raw) == self.size and raw.startswith(_LITTLE_ENDIAN) and self._read_fixed(raw) == self._fixed
 
     def decode(self, raw: bytes) -> tuple[int, tuple[float, ...]]:
         """``(stamp [ns], values)`` of a serialized JointState with this template's array sizes.
@@ -238,7 +254,13 @@ def encode_joint_state(
     effort: Sequence[float] = (),
     frame_id: str = "",
 ) -> bytes:
-    """A serialized JointState of any layout (builds a :class:`JointStateTemplate`: not for a loop)."""
+    """A serialized JointState of any layout (builds a :class:`JointStateTemplate`: not for a loop).
+
+    Raises
+    ------
+    CdrError
+        As :meth:`JointStateTemplate.encode`, or if a name or ``frame_id`` is not encodable.
+    """
     return JointStateTemplate(names, len(position), len(velocity), len(effort), frame_id).encode(
         stamp, position, velocity, effort
     )
@@ -333,7 +355,13 @@ def stamp_ns(raw: bytes) -> int:
 
 
 def decode_header(raw: bytes) -> tuple[int, str]:
-    """``(stamp [ns], frame_id)`` of a serialized message that starts with a Header."""
+    """``(stamp [ns], frame_id)`` of a serialized message that starts with a Header.
+
+    Raises
+    ------
+    CdrError
+        If ``raw`` is not little-endian CDR or its Header is truncated or malformed.
+    """
     stamp, frame_id, _ = _header(raw)
     return stamp, frame_id
 
@@ -410,7 +438,13 @@ def decode_command(raw: bytes) -> tuple[int, float]:
 
 
 def decode_float64(raw: bytes) -> float:
-    """``data`` of a serialized ``std_msgs/msg/Float64``, as sent (finite or not)."""
+    """``data`` of a serialized ``std_msgs/msg/Float64``, as sent (finite or not).
+
+    Raises
+    ------
+    CdrError
+        If ``raw`` is shorter than 12 bytes or not little-endian CDR.
+    """
     if len(raw) < 12 or not raw.startswith(_LITTLE_ENDIAN):
         _check_encapsulation(raw)
         raise CdrError(f"{len(raw)} bytes: a Float64 needs 12")
@@ -418,7 +452,15 @@ def decode_float64(raw: bytes) -> float:
 
 
 def decode_string(raw: bytes) -> str:
-    """``data`` of a serialized ``std_msgs/msg/String``."""
+    """``data`` of a serialized ``std_msgs/msg/String``.
+
+    A length of 0 reads as "" and an embedded NUL ends the string, as rclpy reads them.
+
+    Raises
+    ------
+    CdrError
+        If ``raw`` is not little-endian CDR, truncated, or its string lacks the NUL or is not UTF-8.
+    """
     _check_encapsulation(raw)
     try:
         return _string(raw, 4, "data")[0]
