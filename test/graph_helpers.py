@@ -105,8 +105,8 @@ def wait_graph_connected(obs, ns: str = "", timeout: float = 60) -> None:
         timeout,
         "the supervisor matched to the estimator and both controllers",
     )
-    # and each controller to the estimator (seen once: lqr had not, never answered, and the
-    # supervisor fell back to dynamic at the catch)
+    # and each controller to the estimator (one that has not matched yet never answers, and the
+    # supervisor would fall back to the other at the catch)
     wait_for(
         lambda: all(
             int(obs.diag_value(f"{ns}/{c}_controller", "matched_state_estimate") or 0) >= 1 for c in ("lqr", "dynamic")

@@ -552,6 +552,8 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
                 "the driver's joint_states matched by all 4 readers",
             )
             time.sleep(0.5)
+            # the reaction is measured from here: a graph already in fault would show nothing
+            assert not obs.mode.startswith("fault"), f"faulted before the freeze: {obs.mode}"
             t_stop = time.monotonic()
             drv.signal(signal.SIGSTOP)
             wait_for(lambda: obs.mode.startswith("fault"), 10, "fault on a silent driver")
@@ -616,9 +618,8 @@ def _driver_on_a_fake_clock(monkeypatch, *params: str):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("order", ["stale answer first", "fault's zero first"])
 def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(monkeypatch, order) -> None:
-    # what the frozen-driver graph test saw once in CI: after SIGCONT the answer to the last sample
-    # before the freeze arrived after the resume and was applied for 2 samples. Its stamp names
-    # that sample, published 0.8 s ago: it is stale whenever it arrives.
+    # after SIGCONT the answer to the last sample before the freeze can arrive after the resume.
+    # Its stamp names that sample, published 0.8 s ago: it is stale whenever it arrives.
     with _driver_on_a_fake_clock(monkeypatch) as (node, clock, answer):
         applied = []
 
@@ -656,8 +657,8 @@ def test_a_frozen_driver_never_resumes_with_an_answer_from_before_the_freeze(mon
 
 @pytest.mark.timeout(120)
 def test_lockstep_drops_a_late_answer_instead_of_pairing_it_with_the_next_sample(monkeypatch) -> None:
-    # after a lockstep timeout the late answer to the timed-out sample used to drive the next one,
-    # and the pipeline stayed one sample out of step (seen in CI: 177 late answers, then a fallback)
+    # after a lockstep timeout the late answer to the timed-out sample must not drive the next one
+    # (the pipeline would stay one sample out of step: late answers, then a fallback)
     with _driver_on_a_fake_clock(monkeypatch, "-p", "lockstep:=true", "-p", "lockstep_timeout:=0.2") as (
         node,
         clock,
@@ -727,7 +728,7 @@ def test_a_stall_of_the_supervisor_itself_is_not_a_silent_driver(monkeypatch) ->
 @pytest.mark.timeout(120)
 def test_a_burst_of_samples_ahead_of_the_estimates_is_not_a_stalled_estimator(monkeypatch) -> None:
     # samples that reach the supervisor in a burst, 3 ahead of estimates already on their way (a
-    # reader that matched late at start-up; seen in CI at t = 0.02 s), do not fault it; an estimator
+    # reader that matched late at start-up, at t = 0.02 s), do not fault it; an estimator
     # still 3 behind at the next on-time watchdog tick does
     with _supervisor_on_a_fake_clock(monkeypatch) as (node, tick):
         dt = node.rig.sample_period

@@ -183,7 +183,7 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
 
 def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> None:
     # the driver's duration is over: driver/status "finished" ends the supervisor's run with
-    # u = 0 and no fault (it used to wait forever, or fault 'driver silent' in real time)
+    # u = 0 and no fault (not a wait for ever, nor a 'driver silent' fault in real time)
     bag_dir = tmp_path / "bag"
     common = ["--ros-args", "-p", "system:=rotary", *LOCKSTEP]
     with Graph(tmp_path) as g:
@@ -191,7 +191,7 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
             # lockstep runs 3 s in a fraction of a second: without start_readers the recorder
-            # may match the driver only after the run is over (seen in CI)
+            # may match the driver only after the run is over
             drv = start_driver(g, common, "-p", "duration:=3.0")
             assert drv.wait(timeout=120) == 0, drv.output()
             assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()

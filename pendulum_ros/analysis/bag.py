@@ -43,10 +43,18 @@ class _Serializer:
         self._f64, self._str = t["std_msgs/msg/Float64"], t["std_msgs/msg/String"]
         self._empty = np.array([], dtype=np.float64)
 
+    def _array(self, values) -> np.ndarray:
+        return np.asarray(values, dtype=np.float64) if len(values) else self._empty
+
     def joint_state(self, t_ns: int, names: list[str], position=(), velocity=(), effort=()) -> bytes:
         h = self._header(stamp=self._time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id="")
-        arr = lambda v: np.asarray(v, dtype=np.float64) if len(v) else self._empty  # noqa: E731
-        msg = self._js(header=h, name=names, position=arr(position), velocity=arr(velocity), effort=arr(effort))
+        msg = self._js(
+            header=h,
+            name=names,
+            position=self._array(position),
+            velocity=self._array(velocity),
+            effort=self._array(effort),
+        )
         return self.ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")
 
     def float64(self, value: float) -> bytes:

@@ -1,4 +1,4 @@
-"""``bench``: loop performance of the graph (issue 7), printed as a table and written as JSON.
+"""``bench``: loop performance of the graph, printed as a table and written as JSON.
 
     python -m pendulum_ros bench [--duration 30] [--lockstep-duration 20] [--runs 3]
                                  [--rigs linear,rotary] [--json PATH] [--quick] [--domain N]

@@ -435,7 +435,7 @@ class GuardedRig:
             self.log.error(f"exception in the driver: {exc!r}; u = 0, e-stop latched")
             try:
                 self.backend.sample(0.0)
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - a backend that cannot even take u = 0 is gone
                 self.connected = False
         self.on_failure()
         return False
@@ -478,7 +478,7 @@ class GuardedRig:
             return
         try:
             ok = self.backend.reconnect()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - any failure to reconnect means: still disconnected
             ok = False
             self.log.warning(f"reconnect failed: {exc}")
         if ok:
@@ -514,7 +514,7 @@ class GuardedRig:
         self.safety.estop("driver stopped", counted=False)
         try:
             self.backend.close()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - on the way out the e-stop is latched whatever happens
             self.log.error(f"backend close failed: {exc}")
 
 

@@ -5,7 +5,7 @@ Per rig, each measured in its own processes, one after the other:
 - ping-pong floor: a bare two-node rclpy loop (Float64 out, Float64 back) at the
   rig's period, in one process and in two, on the package's executor and QoS;
 - composed graph, real time: ``supervisor`` composing every node, with the driver
-  wrapped (:class:`~pendulum_ros.nodes.bench.BenchDriverNode`) to time each sample
+  probed (:class:`~pendulum_ros.nodes.bench.BenchProbe`) to time each sample
   from ``joint_states`` out to ``command`` back; CPU of the process;
 - the same graph as five processes (driver, estimator, two controllers,
   standalone supervisor); CPU summed over them;
