@@ -15,6 +15,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 
 from ..params import ConfigError
+from ..realtime import RealtimeConfig
 
 #: Per-sample data, subscribers: reliable (lockstep must not lose a sample), shallow.
 SAMPLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -36,6 +37,8 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, h
 DIAGNOSTICS_PERIOD = 1.0
 
 _PROCESS_CLOCK = None
+#: The real-time config :func:`spin` applied in this process (None: none asked for).
+_REALTIME: RealtimeConfig | None = None
 
 
 def create_timer(node: Node, period: float, callback: Callable[[], None]):
@@ -95,12 +98,27 @@ class Health:
             message=message,
             hardware_id=self.hardware_id,
         )
-        items = {**self.stats.window(), **self.values()}
+        items = {**self.stats.window(), **self.values(), **realtime_values()}
         st.values = [KeyValue(key=k, value=(f"{v:.4g}" if isinstance(v, float) else str(v))) for k, v in items.items()]
         arr = self._msg_type()
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [st]
         self.pub.publish(arr)
+
+
+def realtime_values() -> dict[str, object]:
+    """The scheduling of the calling thread (a node's diagnostics run on its callbacks' thread)
+    and the locked memory, once a real-time config is in use in this process; else nothing."""
+    if _REALTIME is None:
+        return {}
+    from ..realtime import in_force
+
+    now = in_force()
+    return {
+        "thread_sched": f"{now.policy} {now.priority}" if now.priority else now.policy,
+        "thread_cpus": ",".join(map(str, now.cpus)),
+        "memory_locked_kB": now.locked_kb,
+    }
 
 
 class BadMessages:
@@ -162,6 +180,10 @@ def _one_diagnostics_timer(nodes: Sequence[Node]) -> None:
     create_timer(healths[0].node, DIAGNOSTICS_PERIOD, publish_all)
 
 
+#: The OS name of the side executor's thread (it stays SCHED_OTHER whatever the loop's priority).
+SIDE_THREAD_NAME = "pr-side-exec"
+
+
 class _SideExecutor:
     """Nodes whose callbacks take MessageInfo (the recorder's loss accounting), which the
     EventsExecutor cannot deliver, spin in a SingleThreadedExecutor on a thread of their own.
@@ -178,6 +200,9 @@ class _SideExecutor:
         self.thread.start()
 
     def _spin(self) -> None:
+        from ..realtime import name_thread
+
+        name_thread(SIDE_THREAD_NAME)
         while self._run and rclpy.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
@@ -220,9 +245,16 @@ def init_ros(args: Sequence[str] | None) -> bool:
     return True
 
 
-def spin(nodes: Sequence[Node], stop: Callable[[], bool], until: Callable[[], bool] | None) -> None:
+def spin(
+    nodes: Sequence[Node],
+    stop: Callable[[], bool],
+    until: Callable[[], bool] | None,
+    realtime: RealtimeConfig | None = None,
+) -> None:
     """Spin ``nodes`` until ``stop()`` (a signal) or ``until()``; nodes that need MessageInfo
-    (the recorder) on a side executor, drained before returning."""
+    (the recorder) on a side executor, drained before returning. ``realtime`` is applied to
+    this (the executor's) thread after the side executor's thread started, so that one stays
+    SCHED_OTHER like the DDS threads (rclpy.init and the nodes created them already)."""
     executor = _main_executor()
     side = [n for n in nodes if getattr(n, "needs_message_info", False)]
     main_nodes = [n for n in nodes if n not in side]
@@ -230,6 +262,8 @@ def spin(nodes: Sequence[Node], stop: Callable[[], bool], until: Callable[[], bo
     for n in main_nodes:
         executor.add_node(n)
     side_loop = _SideExecutor(side) if side else None
+    if realtime is not None and realtime.enabled:
+        enter_realtime(realtime)
     done = Future()
 
     def check() -> None:
@@ -258,18 +292,57 @@ def spin(nodes: Sequence[Node], stop: Callable[[], bool], until: Callable[[], bo
             side_loop.stop()
 
 
+def enter_realtime(config: RealtimeConfig) -> None:
+    """Apply ``config`` to the calling thread; one warning (logger ``realtime``) for what the OS
+    refused (the run goes on), else one line saying what is in force."""
+    global _REALTIME
+    from rclpy.logging import get_logger
+
+    from ..realtime import apply, in_force
+
+    _REALTIME = config
+    warnings = apply(config)
+    logger = get_logger("realtime")
+    if warnings:
+        logger.warning("real time: " + " / ".join(warnings))
+    else:
+        logger.info(f"real time: loop thread {in_force().describe()}")
+
+
+#: Where :func:`run_process` takes its real-time settings: a config, the name of the node whose
+#: parameters (``REALTIME`` of nodes/parameters.py) give it, or None (off).
+RealtimeSource = RealtimeConfig | str | None
+
+
+def read_realtime(source: RealtimeSource, context=None) -> RealtimeConfig | None:
+    """The config of ``source``; a node name is read (after rclpy.init) by a short-lived node of
+    that name, as the node itself will see its parameters. ValueError naming a bad parameter."""
+    if source is None or isinstance(source, RealtimeConfig):
+        return source
+    from .parameters import REALTIME, declare
+
+    probe = Node(source, context=context, start_parameter_services=False, enable_rosout=False)
+    try:
+        return RealtimeConfig.from_parameters(declare(probe, REALTIME))
+    finally:
+        probe.destroy_node()
+
+
 def run_process(
     build: Callable[[list[Node]], None],
     args: Sequence[str] | None = None,
     until: Callable[[], bool] | None = None,
     on_exit: Callable[[], None] | None = None,
+    realtime: RealtimeSource = None,
 ) -> int:
     """rclpy.init with ``args``, ``build(nodes)`` (appends the process's nodes as it creates
     them), spin them until Ctrl-C / SIGTERM or ``until()``, ``on_exit()``, destroy, shut down.
 
+    ``realtime`` (:func:`read_realtime`, before ``build``): the loop thread's SCHED_FIFO
+    priority, CPUs and memory locking, applied by :func:`spin`.
     Exits 0 at the end of the run, 2 on a bad configuration: a ConfigError or ValueError from
-    ``build`` is one line on stderr, and the nodes built so far are destroyed before anything
-    is published per sample.
+    ``build`` (or a bad real-time parameter) is one line on stderr, and the nodes built so far
+    are destroyed before anything is published per sample.
     """
     if not init_ros(args):
         return 2
@@ -283,11 +356,12 @@ def run_process(
     signal.signal(signal.SIGINT, on_term)
     try:
         try:
+            config = read_realtime(realtime)
             build(nodes)
         except (ConfigError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        spin(nodes, lambda: stopped[0], until)
+        spin(nodes, lambda: stopped[0], until, config)
         return 0
     finally:
         if on_exit is not None:
@@ -326,6 +400,7 @@ def run_nodes(
     args: Sequence[str] | None = None,
     until: Callable[[], bool] | None = None,
     on_exit: Callable[[], None] | None = None,
+    realtime: RealtimeSource = None,
 ) -> int:
     """Create the nodes of ``factories`` in one process and spin them (:func:`run_process`)."""
 
@@ -333,7 +408,7 @@ def run_nodes(
         for make in factories:
             nodes.append(make())
 
-    return run_process(build, args, until, on_exit)
+    return run_process(build, args, until, on_exit, realtime)
 
 
 def run_node(
@@ -341,6 +416,7 @@ def run_node(
     args: Sequence[str] | None = None,
     until: Callable[[Node], bool] | None = None,
     on_exit: Callable[[Node], None] | None = None,
+    realtime: RealtimeSource = None,
 ) -> int:
     """One node in its own process (:func:`run_nodes`); ``until`` and ``on_exit`` get the node."""
     built: list[Node] = []
@@ -354,4 +430,5 @@ def run_node(
         args,
         until=(lambda: bool(built) and until(built[0])) if until is not None else None,
         on_exit=(lambda: built and on_exit(built[0])) if on_exit is not None else None,
+        realtime=realtime,
     )

@@ -126,3 +126,37 @@ COMPOSITION = (
     Param("standalone", False, "run the supervisor alone (the other nodes as separate processes)"),
     Param("record", "", "record the run to this bag folder (composed graph only); empty: no recording"),
 )
+
+
+def _cpus_reason(value: Any) -> str:
+    from ..realtime import cpus_reason
+
+    return cpus_reason(value)
+
+
+#: The real-time settings of a process's loop thread (ros2_control_node's names; opt-in here):
+#: the process entry (nodes/common.py, ``run_process(..., realtime=NODE)``) reads them from the
+#: parameters of the node NODE and applies them on the executor thread before it spins.
+#: msg_docs/realtime.md has the details and the figures.
+REALTIME = (
+    Param(
+        "thread_priority",
+        0,
+        "SCHED_FIFO priority of the loop's executor thread (DDS threads and a recorder stay "
+        "SCHED_OTHER below it); 0: off, SCHED_OTHER. Refused by the OS: one warning, the loop runs as without",
+        low=0,
+        high=99,
+    ),
+    Param(
+        "cpu_affinity",
+        [-1],
+        "CPUs (0-based) the loop's executor thread may run on, e.g. [1]; [-1]: every CPU",
+        check=_cpus_reason,
+    ),
+    Param(
+        "lock_memory",
+        False,
+        "lock the process's memory in RAM (mlockall MCL_CURRENT | MCL_FUTURE) before the loop starts: "
+        "no page faults in the loop; costs resident memory",
+    ),
+)

@@ -1,0 +1,300 @@
+"""Real-time settings of the loop's thread (pendulum_ros.realtime, ROS-free) and how the process
+entry applies them (nodes/common.py): SCHED_FIFO on the executor thread only, refusals as one
+warning, memory locked only when asked."""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import json
+import os
+import subprocess
+import sys
+import threading
+from contextlib import contextmanager
+
+import pytest
+
+from pendulum_ros import realtime
+from pendulum_ros.realtime import RealtimeConfig, apply, in_force
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def on_a_thread(fn):
+    """``fn()`` on a fresh thread (whatever it does to its scheduling ends with the thread)."""
+    out: list = []
+    t = threading.Thread(target=lambda: out.append(fn()))
+    t.start()
+    t.join(timeout=30)
+    assert not t.is_alive()
+    return out[0]
+
+
+# ------------------------------------------------------------------------------ validation
+
+
+def test_the_default_is_off_and_the_parameter_forms_of_every_cpu() -> None:
+    assert not RealtimeConfig().enabled
+    assert RealtimeConfig().describe() == "SCHED_OTHER, CPUs all, memory not locked"
+    for every in (None, [], [-1], (-1,)):
+        assert RealtimeConfig.from_parameters({"cpu_affinity": every}).cpus == ()
+    cfg = RealtimeConfig.from_parameters({"thread_priority": 80, "cpu_affinity": [0], "lock_memory": True})
+    assert cfg == RealtimeConfig(80, (0,), True) and cfg.enabled
+    assert cfg.describe() == "SCHED_FIFO 80, CPUs 0, memory locked"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"priority": 100}, "thread_priority: must be 0 \\(off\\) or in \\[1, 99\\], got 100"),
+        ({"priority": -1}, "thread_priority"),
+        ({"priority": True}, "thread_priority: must be an integer"),
+        ({"priority": 50.0}, "thread_priority: must be an integer"),
+        ({"cpus": (os.cpu_count(),)}, f"cpu_affinity: this machine has CPUs 0..{os.cpu_count() - 1}"),
+        ({"cpus": (-2,)}, "cpu_affinity: this machine has CPUs"),
+        ({"cpus": (0, 0)}, "cpu_affinity: a CPU listed twice"),
+        ({"cpus": ("0",)}, "cpu_affinity: must be CPU numbers"),
+        ({"cpus": 3}, "cpu_affinity: must be a list"),
+    ],
+)
+def test_invalid_settings_name_the_parameter(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        RealtimeConfig(**kwargs)
+
+
+# ------------------------------------------------------------------------------ apply
+
+
+def _fifo_or_skip(warnings: list[str]) -> None:
+    if warnings:
+        pytest.skip(f"this machine refuses SCHED_FIFO: {warnings}")
+
+
+def test_apply_sets_sched_fifo_on_the_calling_thread_only() -> None:
+    main_before = in_force()
+
+    def worker():
+        warnings = apply(RealtimeConfig(priority=1))
+        return warnings, os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, in_force()
+
+    warnings, policy, priority, state = on_a_thread(worker)
+    _fifo_or_skip(warnings)
+    assert (policy, priority) == (os.SCHED_FIFO, 1)
+    assert (state.policy, state.priority) == ("FIFO", 1)
+    assert in_force() == main_before  # the main thread (and the process) left alone
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_threads_started_by_a_fifo_thread_inherit_it_older_ones_do_not() -> None:
+    """The EventsExecutor's timer thread starts when the executor first spins (after apply): it
+    is part of the loop. Threads that existed before (DDS, the side executor) stay below."""
+    old_state: list = []
+    release = threading.Event()
+
+    def old():
+        release.wait(10)
+        old_state.append(in_force())
+
+    older = threading.Thread(target=old)
+    older.start()
+
+    def worker():
+        warnings = apply(RealtimeConfig(priority=1))
+        return warnings, on_a_thread(in_force)
+
+    warnings, child = on_a_thread(worker)
+    release.set()
+    older.join(10)
+    _fifo_or_skip(warnings)
+    assert (child.policy, child.priority) == ("FIFO", 1)
+    assert (old_state[0].policy, old_state[0].priority) == ("OTHER", 0)
+
+
+def test_apply_pins_the_calling_thread_only() -> None:
+    main_cpus = os.sched_getaffinity(0)
+    cpu = min(main_cpus)
+
+    def worker():
+        return apply(RealtimeConfig(cpus=(cpu,))), os.sched_getaffinity(0)
+
+    warnings, cpus = on_a_thread(worker)
+    assert warnings == [] and cpus == {cpu}
+    assert os.sched_getaffinity(0) == main_cpus
+
+
+def test_a_refused_priority_is_one_warning_and_no_exception(monkeypatch) -> None:
+    calls = []
+
+    def refuse(*args):
+        calls.append(args)
+        raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
+    warnings = on_a_thread(lambda: apply(RealtimeConfig(priority=80)))
+    assert len(calls) == 1 and calls[0][0] == 0  # pid 0: the calling thread
+    assert len(warnings) == 1
+    assert "SCHED_FIFO priority 80 refused by the OS (EPERM" in warnings[0]
+    assert "the loop runs SCHED_OTHER" in warnings[0]
+
+
+def test_a_refused_affinity_is_one_warning(monkeypatch) -> None:
+    def refuse(pid, cpus):
+        raise OSError(errno.EINVAL, "Invalid argument")
+
+    monkeypatch.setattr(realtime.os, "sched_setaffinity", refuse)
+    warnings = on_a_thread(lambda: apply(RealtimeConfig(cpus=(0,))))
+    assert len(warnings) == 1 and "cpu_affinity [0] refused by the OS (EINVAL" in warnings[0]
+
+
+class FakeLibc:
+    def __init__(self, result: int, err: int = 0) -> None:
+        self.result, self.err, self.calls = result, err, []
+
+    def mlockall(self, flags: int) -> int:
+        self.calls.append(flags)
+        ctypes.set_errno(self.err)
+        return self.result
+
+
+def test_memory_is_locked_only_when_asked(monkeypatch) -> None:
+    libc = FakeLibc(0)
+    monkeypatch.setattr(realtime, "_libc", lambda: libc)
+    assert on_a_thread(lambda: apply(RealtimeConfig(cpus=(min(os.sched_getaffinity(0)),)))) == []
+    assert on_a_thread(lambda: apply(RealtimeConfig(priority=0))) == []
+    assert libc.calls == []
+    assert apply(RealtimeConfig(lock_memory=True)) == []
+    assert libc.calls == [realtime.MCL_CURRENT | realtime.MCL_FUTURE]
+
+
+def test_a_refused_mlockall_is_one_warning(monkeypatch) -> None:
+    monkeypatch.setattr(realtime, "_libc", lambda: FakeLibc(-1, errno.ENOMEM))
+    warnings = apply(RealtimeConfig(lock_memory=True))
+    assert len(warnings) == 1 and "mlockall refused by the OS (ENOMEM" in warnings[0]
+
+
+def test_mlockall_locks_the_process_memory() -> None:
+    code = (
+        "from pendulum_ros.realtime import RealtimeConfig, apply, locked_kb\n"
+        "before = locked_kb(); w = apply(RealtimeConfig(lock_memory=True)); print(before, locked_kb(), w)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    before, after, warnings = out.stdout.split(maxsplit=2)
+    if warnings.strip() != "[]":
+        pytest.skip(f"this machine refuses mlockall: {warnings}")
+    assert int(before) == 0 and int(after) > 1000  # kB: the interpreter's pages, at least
+
+
+# ------------------------------------------------------------------------------ the process entry
+
+
+@contextmanager
+def ros(*args: str):
+    import rclpy
+    from graph_helpers import new_domain, release_domain
+    from rclpy.context import Context
+
+    domain = new_domain()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=["x", "--ros-args", *args])
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)
+        release_domain(domain)
+
+
+def test_the_parameters_of_the_named_node_give_the_config(tmp_path) -> None:
+    from pendulum_ros.nodes.common import read_realtime
+
+    f = tmp_path / "rt.yaml"
+    f.write_text("supervisor:\n  ros__parameters:\n    thread_priority: 80\n    cpu_affinity: [0]\n")
+    with ros("--params-file", str(f)) as ctx:
+        assert read_realtime("supervisor", ctx) == RealtimeConfig(80, (0,), False)
+        assert read_realtime("driver", ctx) == RealtimeConfig()  # another node's section
+    with ros("-p", "lock_memory:=true") as ctx:
+        assert read_realtime("supervisor", ctx) == RealtimeConfig(lock_memory=True)
+    assert read_realtime(None) is None
+    for bad, match in (
+        ("thread_priority:=120", "thread_priority"),
+        (f"cpu_affinity:=[{os.cpu_count()}]", "cpu_affinity"),
+        ("cpu_affinity:=1", "cpu_affinity"),
+    ):
+        with ros("-p", bad) as ctx, pytest.raises(ValueError, match=match):
+            read_realtime("supervisor", ctx)
+
+
+#: A process with a loop node (main executor) and a side node (MessageInfo: the side executor),
+#: each recording the scheduling its timer callback runs with; the thread table at that time.
+PROBE = """
+import dataclasses, json, os, sys
+from rclpy.node import Node
+from pendulum_ros.nodes.common import create_timer, realtime_values, run_nodes
+from pendulum_ros.realtime import in_force, threads
+
+seen = {}
+
+class Side(Node):
+    needs_message_info = True
+    def __init__(self):
+        super().__init__("rt_side")
+        self.create_timer(0.01, lambda: seen.setdefault("side", dataclasses.asdict(in_force())))
+
+class Loop(Node):
+    def __init__(self):
+        super().__init__("rt_loop")
+        create_timer(self, 0.01, self.tick)
+    def tick(self):
+        if "side" in seen and "loop" not in seen:
+            seen.update(loop=dataclasses.asdict(in_force()), threads=threads(), values=realtime_values())
+            seen["pid"] = os.getpid()
+
+sys.exit(run_nodes([Side, Loop], sys.argv[1:], until=lambda: "loop" in seen,
+                   on_exit=lambda: print("SEEN " + json.dumps(seen)), realtime="rt_loop"))
+"""
+
+
+def run_probe(*params: str) -> tuple[subprocess.CompletedProcess, dict]:
+    from graph_helpers import new_domain, release_domain
+
+    domain = new_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env["PYTHONPATH"] = REPO + os.pathsep + env.get("PYTHONPATH", "")
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", PROBE, "--ros-args", *params],
+            capture_output=True,
+            text=True,
+            timeout=60,  # kills the process (a spinning rclpy process may ignore SIGTERM)
+            cwd=REPO,
+            env=env,
+            start_new_session=True,
+        )
+    finally:
+        release_domain(domain)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("SEEN ")]
+    return out, json.loads(lines[-1][5:]) if lines else {}
+
+
+def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
+    cpu = min(os.sched_getaffinity(0))
+    out, seen = run_probe("-p", "thread_priority:=1", "-p", f"cpu_affinity:=[{cpu}]")
+    assert out.returncode == 0 and seen, out.stderr[-2000:]
+    if "refused" in out.stderr:
+        pytest.skip(f"this machine refuses SCHED_FIFO: {out.stderr[-500:]}")
+    assert "[realtime]: real time: loop thread SCHED_FIFO 1, CPUs " in out.stderr
+    assert (seen["loop"]["policy"], seen["loop"]["priority"], seen["loop"]["cpus"]) == ("FIFO", 1, [cpu])
+    assert (seen["side"]["policy"], seen["side"]["priority"]) == ("OTHER", 0)
+    assert len(seen["side"]["cpus"]) == len(os.sched_getaffinity(0))
+    by_name = {}
+    for _tid, name, policy, _prio in seen["threads"]:
+        by_name.setdefault(name, set()).add(policy)
+    assert by_name["pr-side-exec"] == {"OTHER"}
+    dds = {n: p for n, p in by_name.items() if n.startswith("dds.")}
+    assert dds and all(p == {"OTHER"} for p in dds.values()), dds
+    fifo = [tid for tid, _n, policy, _p in seen["threads"] if policy == "FIFO"]
+    assert (
+        seen["pid"] in fifo and len(fifo) <= 3
+    )  # the main thread, the executor's timer thread(s): created after apply
+    assert seen["values"]["thread_sched"] == "FIFO 1" and seen["values"]["thread_cpus"] == str(cpu)
