@@ -15,10 +15,27 @@ import pytest
 from graph_helpers import Proc, new_domain, ros_env
 
 from pendulum_ros.cli.bench import options
-from pendulum_ros.perf.benchmarks import LoopTimer, figures
-from pendulum_ros.perf.harness import GROUPS, group_of, per_topic_rate, report, run_once
+from pendulum_ros.perf.benchmarks import RECORDED_RUNS, LoopTimer, figures
+from pendulum_ros.perf.harness import GROUPS, group_of, per_topic_rate, report, run_once, unanswered_latency_keys
 from pendulum_ros.perf.loopstats import LoopStats
-from pendulum_ros.perf.processes import ChildProcess
+from pendulum_ros.perf.processes import (
+    CLK_TCK,
+    ChildProcess,
+    child_pids,
+    process_tree,
+    tree_cpu_between,
+    tree_cpu_seconds,
+    tree_cpu_snapshot,
+)
+from pendulum_ros.perf.recorded import (
+    UPRIGHT_TOLERANCE,
+    driver_diagnostics,
+    exit_counts,
+    judge_recorded_run,
+    judge_run,
+    run_figures,
+    user_command,
+)
 
 
 def test_quick_bench_produces_every_figure(tmp_path) -> None:
@@ -35,16 +52,28 @@ def test_quick_bench_produces_every_figure(tmp_path) -> None:
     text = p.output()
     assert rc == 0, text[-5000:]
     doc = json.loads(out_json.read_text())
-    expected = figures(["linear", "rotary"])
+    expected = figures(["linear", "rotary"], recorded_runs=1)
     missing = [f.key for f in expected if not math.isfinite(doc["median"].get(f.key, math.nan))]
-    assert missing == [], missing
+    # NaN is honest in one place only: the latency of the five-process linear graph (it needs more CPU
+    # than two cores) when its window got no answer at all (missed == samples, said under the table)
+    unanswered = unanswered_latency_keys(doc["median"])
+    assert set(missing) <= set(unanswered), (missing, unanswered)
+    assert {k.rsplit(".", 1)[0] for k in unanswered} <= {"linear.multiproc"}, unanswered
     assert [f["key"] for f in doc["figures"]] == [f.key for f in expected]
+    assert [f["target"] for f in doc["figures"]] == [list(f.target) if f.target else None for f in expected]
     for key in ("cpu", "nproc", "memory_gib", "loadavg"):
         assert key in doc["machine"]
     for f in expected:
         assert f.label in text, f.label
     table = text[text.index("pendulum_ros bench:") :]
-    assert " nan " not in table, table
+    nan_labels = {f.label for f in expected if f.key in missing}
+    nan_lines = [line for line in table.splitlines() if " nan " in line]
+    assert all(any(line.startswith(label + " ") for label in nan_labels) for line in nan_lines), nan_lines
+    if missing:
+        assert "latency nan in linear.multiproc: no answer came back" in table
+    # the recorded run was judged and its verdict printed, with the reasons if it did not balance
+    assert doc["median"]["recorded_runs.runs"] == 1.0 and len(doc["details"]["recorded_runs"]) == 1
+    assert "recorded run 1/1 (" in table
 
 
 def test_loop_timer_pairs_answers_with_samples() -> None:
@@ -155,9 +184,13 @@ def test_test_proc_runs_pendulum_ros(tmp_path) -> None:
 def test_bench_options() -> None:
     args, rigs, only = options(["--quick", "--rigs", "rotary", "--only", "composed,core", "--domain", "7"])
     assert (args.duration, args.lockstep_duration, args.warmup, args.runs) == (2.0, 2.0, 0.5, 1)
+    assert (args.recorded_runs, args.recorded_duration) == (1, 4.0)
+    full = options([])[0]
+    assert (full.recorded_runs, full.recorded_duration) == (RECORDED_RUNS, 12.0) and RECORDED_RUNS >= 10
     assert rigs == ["rotary"] and only == {"composed", "core"} and args.domain == 7
     assert options([])[2] == set(GROUPS)
-    for bad in (["--rigs", "planar"], ["--rigs", ","], ["--runs", "0"], ["--duration", "0"]):
+    bad_args = (["--rigs", "planar"], ["--rigs", ","], ["--runs", "0"], ["--duration", "0"], ["--recorded-runs", "0"])
+    for bad in (*bad_args, ["--recorded-duration", "-1"]):
         assert "--rigs must be" in options(bad)
     assert "unknown measurement(s) nope" in options(["--only", "core,nope"])
 
@@ -178,6 +211,9 @@ class _FakeBench:
     def composed(self, rig: str) -> dict[str, float]:
         return self._res(f"{rig}.composed", latency_p50_ms=0.4)
 
+    def composed_rec(self, rig: str) -> dict[str, float]:
+        return self._res(f"{rig}.composed_rec", latency_p50_ms=0.2)
+
     def multiproc(self, rig: str) -> dict[str, float]:
         return self._res(f"{rig}.multiproc", latency_p50_ms=2.0)
 
@@ -190,12 +226,17 @@ class _FakeBench:
     def recorder(self) -> dict[str, float]:
         return self._res("recorder", lost=0.0)
 
+    def recorded_runs(self) -> dict[str, float]:
+        return self._res("recorded_runs", balanced=3.0)
+
 
 def test_run_once_ratios_and_selection() -> None:
     b = _FakeBench()
     figs, load = run_once(b, ["linear", "rotary"], set(GROUPS), lambda _text: None)  # type: ignore[arg-type]
-    assert b.calls[:6] == [f"linear.{g}" for g in GROUPS[:6]] and b.calls[-1] == "recorder"
+    assert b.calls[:7] == [f"linear.{g}" for g in GROUPS[:7]] and b.calls[-2:] == ["recorder", "recorded_runs"]
     assert figs["linear.composed.p50_over_floor"] == pytest.approx(4.0)
+    assert figs["rotary.composed_rec.p50_over_floor"] == pytest.approx(2.0)  # over the 1-process floor
+    assert figs["recorded_runs.balanced"] == 3.0
     assert figs["rotary.multiproc.p50_over_floor"] == pytest.approx(4.0)
     assert figs["linear.lockstep.core_over_graph"] == pytest.approx(3.0)
     assert set(load) == set(b.calls)
@@ -203,6 +244,9 @@ def test_run_once_ratios_and_selection() -> None:
     figs, _ = run_once(b, ["rotary"], {"composed"}, lambda _text: None)  # type: ignore[arg-type]
     assert b.calls == ["rotary.composed"] and math.isnan(figs["rotary.composed.p50_over_floor"])
     assert {group_of(k) for k in figs} == {"composed"}
+    b = _FakeBench()  # a later bench run: the recorded runs (N runs already) only in the first
+    run_once(b, ["rotary"], set(GROUPS), lambda _text: None, first=False)  # type: ignore[arg-type]
+    assert "recorded_runs" not in b.calls and b.calls[-1] == "recorder"
 
 
 def test_figures_groups_and_report() -> None:
@@ -211,11 +255,242 @@ def test_figures_groups_and_report() -> None:
     assert len(keys) == len(set(keys))
     assert {group_of(k) for k in keys} == set(GROUPS)
     targets = {f.key: f.target for f in figs if f.target}
-    assert targets["linear.composed.latency_p50_ms"] == ("<=", 0.3)
-    assert targets["rotary.core.rtf"] == (">=", 200.0) and "linear.core.rtf" not in targets
+    # issue 12's targets ...
+    issue12 = {
+        "linear.composed_rec.on_time_pct": (">=", 99.9),
+        "linear.composed_rec.p50_over_floor": ("<=", 2.5),
+        "linear.composed_rec.latency_p99_ms": ("<=", 0.5),
+        "linear.composed_rec.cpu_pct": ("<=", 40.0),
+        "linear.composed_rec.lost": ("==", 0.0),
+        "linear.composed.cpu_pct": ("<=", 25.0),
+        "rotary.composed_rec.on_time_pct": (">=", 99.99),
+        "rotary.composed_rec.cpu_pct": ("<=", 8.0),
+        "rotary.composed_rec.lost": ("==", 0.0),
+        "rotary.multiproc.on_time_pct": (">=", 99.9),
+        "rotary.multiproc.cpu_pct": ("<=", 30.0),
+        "recorder.lost": ("==", 0.0),
+        "recorder.cpu_pct": ("<=", 12.0),
+        "linear.lockstep.rtf": (">=", 8.0),
+        "rotary.lockstep.rtf": (">=", 40.0),
+        "linear.lockstep.timeouts": ("==", 0.0),
+        "rotary.lockstep.timeouts": ("==", 0.0),
+        "rotary.core.rtf": (">=", 300.0),
+        "linear.core.rtf": (">=", 60.0),
+        "recorded_runs.balanced": ("==", float(RECORDED_RUNS)),
+    }
+    assert {k: targets.get(k) for k in issue12} == issue12
+    # ... and issue 7's where issue 12 sets none
+    issue7 = {
+        "linear.composed.latency_p50_ms": ("<=", 0.3),
+        "linear.composed.latency_p99_ms": ("<=", 1.0),
+        "linear.composed.on_time_pct": (">=", 99.5),
+        "linear.composed.p50_over_floor": ("<=", 3.0),
+        "rotary.composed.latency_p99_ms": ("<=", 1.0),
+        "rotary.composed.on_time_pct": (">=", 99.9),
+        "rotary.composed.cpu_pct": ("<=", 15.0),
+        "recorder.missing_joint_states": ("==", 0.0),
+    }
+    assert {k: targets.get(k) for k in issue7} == issue7
+    assert set(targets) == set(issue12) | set(issue7)
+    assert {f.key: f.target for f in figures(["linear"], recorded_runs=5)}["recorded_runs.balanced"] == ("==", 5.0)
     assert per_topic_rate({"a": 30, "b": 60}, {"published_total": 10.0}) == 9000.0
     args = Namespace(runs=2, duration=2.0, lockstep_duration=2.0)
     info = {"cpu": "cpu", "nproc": 2, "memory_gib": 1.0, "python": "3"}
     runs = [{"recorder.lost": 0.0}, {"recorder.lost": 2.0}]
     text = report(args, info, [f for f in figs if f.key == "recorder.lost"], runs, [{"recorder": 0.5}] * 2)
     assert text.startswith("pendulum_ros bench: cpu, 2 cores") and "MISS" in text and "0..2.00" in text
+
+
+# ---------------------------------------------------------------------------- issue 12: CPU of a process tree
+
+
+def test_child_pids_from_task_children_or_by_walking_proc() -> None:
+    """``/proc/<pid>/task/*/children`` where the kernel has it, else every ``/proc/<n>/stat`` whose ppid matches."""
+    files = {"/proc/10/task/10/children": "11 12 ", "/proc/10/task/13/children": "14", "/proc/11/task/11/children": ""}
+    dirs = {"/proc/10/task": ["10", "13"], "/proc/11/task": ["11"]}
+
+    def read(path: str) -> str:
+        if path not in files:
+            raise FileNotFoundError(path)
+        return files[path]
+
+    assert child_pids(10, read, dirs.__getitem__) == [11, 12, 14]
+    assert child_pids(11, read, dirs.__getitem__) == []
+    assert child_pids(99, read, lambda p: (_ for _ in ()).throw(FileNotFoundError(p))) == []  # gone
+    # no children files: walk /proc (a comm with spaces and parentheses must not confuse the ppid)
+    stats = {"/proc/20/stat": "20 (a) S 1 0", "/proc/21/stat": "21 (x) y) S 20 0", "/proc/22/stat": "22 (b) S 21 0"}
+    dirs2 = {"/proc/20/task": ["20"], "/proc": ["20", "21", "22", "self", "23"]}
+
+    def read2(path: str) -> str:
+        if path not in stats:
+            raise FileNotFoundError(path)  # no children file; pid 23 ended meanwhile
+        return stats[path]
+
+    assert child_pids(20, read2, dirs2.__getitem__) == [21]
+
+
+def test_tree_cpu_counts_descendants_born_and_ended_in_the_window() -> None:
+    """Graph 1 with a recorder child 2 and a helper 3 at the start; in the window 3 ends (its CPU
+    moves to 1's cutime) and 4 is born: the sum over the tree is exactly the CPU used in between."""
+    tree0 = {1: [2, 3], 2: [], 3: []}
+    cpu0 = {1: 10.0, 2: 5.0, 3: 1.0}
+    before = tree_cpu_snapshot(1, tree0.__getitem__, cpu0.__getitem__)
+    assert process_tree(1, tree0.__getitem__) == [1, 2, 3] and before == cpu0
+    tree1 = {1: [2], 2: [4], 4: []}
+    cpu1 = {1: 10.5 + 1.25, 2: 7.0, 4: 0.5}  # 1 used 0.5 s itself, and 3 ended at 1.25 s (0.25 s in the window)
+    after = tree_cpu_snapshot(1, tree1.__getitem__, cpu1.__getitem__)
+    assert tree_cpu_between(before, after) == pytest.approx(0.5 + 0.25 + 2.0 + 0.5)
+    gone = tree_cpu_snapshot(1, tree1.__getitem__, lambda p: (_ for _ in ()).throw(FileNotFoundError(p)))
+    assert gone == {} and math.isnan(tree_cpu_between(before, gone))
+    stat = "7 (python -m x) S 1 7 7 0 -1 0 0 0 0 0 100 50 30 20 20 0 1"  # utime stime cutime cstime = 100 50 30 20
+    assert tree_cpu_seconds(7, lambda _p: stat) == pytest.approx(200 / CLK_TCK)
+
+
+def test_child_process_tree_cpu_includes_a_child_process(tmp_path) -> None:
+    """A real tree (no ROS): a sleeping parent whose child burns 0.3 s of CPU; the root alone shows ~0."""
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\nprint('burnt', flush=True)"
+    code = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {burn!r}]).wait(); time.sleep(30)"
+    p = ChildProcess(_python(code), dict(os.environ), tmp_path / "t.log", die_with_parent=True)
+    try:
+        before = p.tree_cpu()
+        end = time.monotonic() + 60
+        while "burnt" not in p.output() and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(0.2)  # the parent waits for the child: its CPU is in the parent's cutime now
+        after = p.tree_cpu()
+        assert tree_cpu_between(before, after) >= 0.29
+        assert p.cpu() < 0.29  # the root's own CPU (utime + stime) does not include it
+    finally:
+        p.stop(grace=1.0)
+    assert p.tree_cpu() == {}
+
+
+# ---------------------------------------------------------------------------- issue 12: recorded runs
+
+
+def _summary(**over) -> dict:
+    s = {
+        "samples": 12000,
+        "duration": 11.999,
+        "modes": ["idle", "swingup", "catch", "balance"],
+        "catch_time": 1.2,
+        "balance_time": 1.45,
+        "final_upright_error": 0.01,
+    }
+    s.update(over)
+    return s
+
+
+_CLEAN = {"watchdog_trips": 0.0, "estops": 0.0, "late_controller_answers": 0.0, "late_answers": 0.0, "lost": 0.0}
+
+
+def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
+    ok = judge_run(_summary(), _CLEAN, 0, 12.0)
+    assert ok.balanced and ok.reasons == [] and ok.text() == "balanced"
+    assert ok.figures["final_upright_error"] == 0.01 and ok.figures["watchdog_trips"] == 0.0
+    cases = [
+        (dict(summary=_summary(modes=["idle", "swingup", "catch", "swingup"])), "never_balanced", "never reached"),
+        (
+            dict(summary=_summary(modes=["idle", "swingup", "balance", "fallen", "swingup", "balance"])),
+            "fell",
+            "fallen",
+        ),
+        (dict(summary=_summary(modes=["idle", "swingup", "balance", "fault"])), "fell", "fault after"),
+        (dict(summary=_summary(final_upright_error=0.5)), "upright_error", "0.500 rad"),
+        (dict(counts={**_CLEAN, "watchdog_trips": 3.0}), "watchdog", "3 watchdog trips"),
+        (dict(counts={**_CLEAN, "late_answers": 2.0}), "late", "2 late answers at the driver"),
+        (dict(counts={**_CLEAN, "late_controller_answers": 5.0}), "late", "5 late controller answers"),
+        (dict(counts={**_CLEAN, "lost": 4.0}), "other", "recorder lost 4"),
+        (dict(counts={k: v for k, v in _CLEAN.items() if k != "lost"}), "other", "no loss count"),
+        (dict(rc=None), "other", "killed at its deadline"),
+        (dict(rc=1), "other", "exit code 1"),
+        (dict(summary=_summary(duration=7.0)), "other", "covers 7.00 s of the 12 s run"),
+        (dict(summary=None, problem="bag x: no such bag"), "other", "no such bag"),
+    ]
+    for over, cause, text in cases:
+        v = judge_run(
+            over.get("summary", _summary()),
+            over.get("counts", _CLEAN),
+            over.get("rc", 0),
+            12.0,
+            over.get("problem", ""),
+        )
+        assert not v.balanced and cause in v.causes and text in v.text(), (over, v.text())
+    two = judge_run(_summary(final_upright_error=float("nan")), {**_CLEAN, "watchdog_trips": 1.0}, 0, 12.0)
+    assert two.causes == {"upright_error", "watchdog"} and len(two.reasons) == 2
+    figs = run_figures([ok, two, judge_run(None, _CLEAN, None, 12.0)], [20.0, 30.0, 100.0])
+    assert figs["runs"] == 3 and figs["balanced"] == 1 and figs["upright_error"] == 1 and figs["other"] == 1
+    assert figs["never_balanced"] == 0 and figs["wall_per_run_s"] == 30.0
+
+
+def test_exit_reports_and_driver_diagnostics_counts() -> None:
+    out = (
+        "driver: 12001 samples, 0 lockstep timeouts, commands rejected: 0 non-finite, 0 out of range, 291 stale, "
+        "0 malformed; 130 watchdog trips, 1 e-stops, 0 backend errors; status finished\n"
+        "supervisor: 12000 samples (12.00 s rig time), swing-ups 3, mode fault, active lqr, late controller answers 5\n"
+    )
+    assert exit_counts(out) == {"watchdog_trips": 130.0, "estops": 1.0, "late_controller_answers": 5.0}
+    assert all(math.isnan(v) for v in exit_counts("killed\n").values())
+    msgs = [
+        [
+            {"name": "/ns/driver", "values": {"watchdog_trips": "2", "late_answers": "7"}},
+            {"name": "/ns/supervisor", "values": {"late_answers": "99"}},
+        ],
+        [{"name": "/ns/driver", "values": {"watchdog_trips": "3", "late_answers": "9", "x": "y"}}],
+        [{"name": "/ns/driver", "values": {"late_answers": "bad"}}],
+    ]
+    assert driver_diagnostics(msgs) == {"watchdog_trips": 3.0, "late_answers": 9.0}
+    assert all(math.isnan(v) for v in driver_diagnostics([]).values())
+
+
+def test_judge_recorded_run_from_a_bag(tmp_path, linear_rig) -> None:
+    """A simulated run written as the graph's bag (with the recorder's loss count) judges balanced;
+    the same bag with a killed run, or a recorder that lost messages, does not."""
+    import yaml
+
+    from pendulum_ros.analysis.bag import write_run
+    from pendulum_ros.loop.closed_loop import Experiment, run_experiment
+
+    bag = write_run(run_experiment(linear_rig, Experiment(duration=4.0)), tmp_path / "run", namespace="/bench_1")
+    meta_path = bag / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    meta["rosbag2_bagfile_information"]["custom_data"] = {"pendulum_ros.lost": "0"}
+    meta_path.write_text(yaml.safe_dump(meta))
+    out = "driver: 4001 samples, 0 watchdog trips, 0 e-stops\nsupervisor: 4000 samples, late controller answers 0\n"
+    v = judge_recorded_run(bag, "/bench_1", out, 0, 4.0)
+    assert v.balanced, v.text()
+    assert v.figures["final_upright_error"] < UPRIGHT_TOLERANCE and v.figures["balance_time"] > 0
+    assert math.isnan(v.figures["late_answers"])  # no diagnostics in a simulated bag: the supervisor's count judges
+    killed = judge_recorded_run(bag, "/bench_1", "", None, 4.0)
+    assert not killed.balanced and "killed at its deadline" in killed.text() and "no watchdog count" in killed.text()
+    meta["rosbag2_bagfile_information"]["custom_data"] = {"pendulum_ros.lost": "3"}
+    meta_path.write_text(yaml.safe_dump(meta))
+    assert "recorder lost 3 messages" in judge_recorded_run(bag, "/bench_1", out, 0, 4.0).text()
+    missing = judge_recorded_run(tmp_path / "nope", "/bench_1", out, 0, 4.0)
+    assert not missing.balanced and "no bag to judge" in missing.text()
+    assert user_command(bag, 12.0)[:2] == ["supervisor", "--ros-args"] and f"record:={bag}" in user_command(bag, 12.0)
+
+
+def test_unanswered_latency_figures() -> None:
+    """Latency is NaN, and says so, only where a window got no answer at all."""
+    figs = {
+        "linear.multiproc.samples": 2000.0,
+        "linear.multiproc.missed": 2000.0,
+        "linear.composed.samples": 2000.0,
+        "linear.composed.missed": 3.0,
+        "rotary.multiproc.samples": 0.0,
+        "rotary.multiproc.missed": 0.0,
+    }
+    assert unanswered_latency_keys(figs) == [
+        "linear.multiproc.latency_p50_ms",
+        "linear.multiproc.latency_p99_ms",
+        "linear.multiproc.latency_max_ms",
+        "linear.multiproc.p50_over_floor",
+    ]
+    args = Namespace(runs=1, duration=2.0, lockstep_duration=2.0)
+    info = {"cpu": "cpu", "nproc": 2, "memory_gib": 1.0, "python": "3"}
+    figs_list = [f for f in figures(["linear"]) if f.key == "linear.multiproc.latency_p50_ms"]
+    text = report(args, info, figs_list, [figs], [{}], ["recorded run 1/1: balanced"])
+    assert "latency nan in linear.multiproc: no answer came back" in text and text.endswith(
+        "recorded run 1/1: balanced"
+    )

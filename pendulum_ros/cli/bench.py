@@ -1,6 +1,7 @@
-"""``bench``: loop performance of the graph (issue 7), printed as a table and written as JSON.
+"""``bench``: loop performance of the graph (issues 7 and 12), printed as a table and written as JSON.
 
     python -m pendulum_ros bench [--duration 30] [--lockstep-duration 20] [--runs 3]
+                                 [--recorded-runs 20] [--recorded-duration 12]
                                  [--rigs linear,rotary] [--json PATH] [--quick] [--domain N]
 
 What is measured and how: :mod:`pendulum_ros.perf.harness` and ``docs/benchmarks.md``.
@@ -15,6 +16,7 @@ import os
 import sys
 from typing import Sequence
 
+from ..perf.benchmarks import RECORDED_RUNS
 from ..perf.harness import GROUPS, PERIODS, run
 
 
@@ -33,7 +35,20 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})",
     )
     p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
-    p.add_argument("--quick", action="store_true", help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run")
+    p.add_argument(
+        "--recorded-runs",
+        type=int,
+        default=RECORDED_RUNS,
+        help=f"recorded real-time linear runs as users start them (default {RECORDED_RUNS}, the issue's target)",
+    )
+    p.add_argument(
+        "--recorded-duration", type=float, default=12.0, help="duration of each recorded run [s of rig time]"
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run, one recorded run of 4 s",
+    )
     p.add_argument(
         "--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)"
     )
@@ -48,12 +63,14 @@ def options(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str], set[str
     args = build_parser().parse_args(argv)
     if args.quick:
         args.duration, args.lockstep_duration, args.warmup, args.runs = 2.0, 2.0, 0.5, 1
+        args.recorded_runs, args.recorded_duration = 1, 4.0
     if args.domain is None:
         args.domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     rigs = [r for r in args.rigs.split(",") if r]
     bad = [r for r in rigs if r not in PERIODS]
-    if bad or not rigs or args.runs < 1 or args.duration <= 0 or args.lockstep_duration <= 0:
-        return f"--rigs must be linear and/or rotary, --runs >= 1, durations > 0 (got {args.rigs})"
+    durations = (args.duration, args.lockstep_duration, args.recorded_duration)
+    if bad or not rigs or args.runs < 1 or args.recorded_runs < 1 or min(durations) <= 0:
+        return f"--rigs must be linear and/or rotary, --runs and --recorded-runs >= 1, durations > 0 (got {args.rigs})"
     only = {g for g in args.only.split(",") if g}
     if not only <= set(GROUPS):
         return f"--only: unknown measurement(s) {', '.join(sorted(only - set(GROUPS)))}"

@@ -264,29 +264,39 @@ def _latency_figures(prefix: str, label: str, targets: Mapping[str, tuple[str, f
 
 @dataclass(frozen=True)
 class _RigTargets:
-    """The targets of issue 7 for one rig."""
+    """The targets of one rig (issue 12's; issue 7's where issue 12 sets none, see :func:`_targets`)."""
 
-    realtime: Mapping[str, tuple[str, float]]  # composed graph, real time: figure -> target
+    realtime: Mapping[str, tuple[str, float]]  # composed graph, real time, no recording: figure -> target
     p50_over_floor: tuple[str, float] | None
+    recording: Mapping[str, tuple[str, float]]  # composed graph, real time, recording on
+    recording_p50_over_floor: tuple[str, float] | None
+    multiproc: Mapping[str, tuple[str, float]]  # the graph in five processes
     lockstep_rtf: tuple[str, float] | None
     core_rtf: tuple[str, float] | None
 
 
 def _targets(rig: str) -> _RigTargets:
+    """Issue 12 ("real time with headroom"), per rig. Kept from issue 7 where issue 12 sets none:
+    the linear composed graph without recording (latency p50 <= 0.3 ms, p99 <= 1 ms, >= 99.5 % on
+    time, p50 <= 3x the floor; issue 12 sets its CPU, <= 25 %), the rotary composed graph without
+    recording (p99 <= 1 ms, >= 99.9 % on time, CPU <= 15 %) and zero lockstep timeouts."""
     if rig == "linear":
         rt = {
-            "latency_p50_ms": ("<=", 0.3),
-            "latency_p99_ms": ("<=", 1.0),
-            "on_time_pct": (">=", 99.5),
-            "cpu_pct": ("<=", 50.0),
+            "latency_p50_ms": ("<=", 0.3),  # issue 7
+            "latency_p99_ms": ("<=", 1.0),  # issue 7
+            "on_time_pct": (">=", 99.5),  # issue 7
+            "cpu_pct": ("<=", 25.0),  # issue 12
         }
-        return _RigTargets(rt, ("<=", 3.0), (">=", 2.0), None)
-    rt = {"latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 15.0)}
-    return _RigTargets(rt, None, (">=", 10.0), (">=", 200.0))
+        rec = {"latency_p99_ms": ("<=", 0.5), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 40.0)}
+        return _RigTargets(rt, ("<=", 3.0), rec, ("<=", 2.5), {}, (">=", 8.0), (">=", 60.0))
+    rt = {"latency_p99_ms": ("<=", 1.0), "on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 15.0)}  # issue 7
+    rec = {"on_time_pct": (">=", 99.99), "cpu_pct": ("<=", 8.0)}
+    multi = {"on_time_pct": (">=", 99.9), "cpu_pct": ("<=", 30.0)}
+    return _RigTargets(rt, None, rec, None, multi, (">=", 40.0), (">=", 300.0))
 
 
 def _realtime_figures(p: str, tg: _RigTargets) -> list[Figure]:
-    """Floors, the composed graph and the five-process graph of rig ``p``, in real time."""
+    """Floors, the composed graph (recording off and on) and the five-process graph of rig ``p``, in real time."""
     out = _latency_figures(f"{p}.pingpong", f"{p} ping-pong floor (1 process)", {})
     out += _latency_figures(f"{p}.pingpong2", f"{p} ping-pong floor (2 processes)", {})
     out += _latency_figures(f"{p}.composed", f"{p} composed graph, real time", tg.realtime)
@@ -298,7 +308,17 @@ def _realtime_figures(p: str, tg: _RigTargets) -> list[Figure]:
             tg.p50_over_floor,
         )
     )
-    out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", {})
+    head = f"{p} composed graph, real time, recording on"
+    out += _latency_figures(f"{p}.composed_rec", head, tg.recording)
+    out[-1] = Figure(out[-1].key, f"{head}: CPU (graph + descendants)", "% core", out[-1].target)
+    out += [
+        Figure(
+            f"{p}.composed_rec.p50_over_floor", f"{head}: latency p50 / floor p50", "x", tg.recording_p50_over_floor
+        ),
+        Figure(f"{p}.composed_rec.lost", f"{head}: recorder's messages lost", "msgs", ("==", 0.0)),
+        Figure(f"{p}.composed_rec.processes", f"{head}: processes (graph and descendants)", ""),
+    ]
+    out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", tg.multiproc)
     out.append(
         Figure(
             f"{p}.multiproc.p50_over_floor",
@@ -326,7 +346,7 @@ def _lockstep_figures(p: str, tg: _RigTargets) -> list[Figure]:
 
 
 def _recorder_figures() -> list[Figure]:
-    """The recorder process beside the composed linear graph at 1 kHz."""
+    """The recorder process beside the composed linear graph at 1 kHz (about 9,000 messages per second)."""
     head = "recorder (own process) at 1 kHz"
     return [
         Figure("recorder.lost", f"{head}, all topics: messages lost (sequence gaps)", "msgs", ("==", 0.0)),
@@ -338,19 +358,43 @@ def _recorder_figures() -> list[Figure]:
         ),
         Figure("recorder.messages_per_s", f"{head}: messages written per second", "msg/s"),
         Figure("recorder.drain_after_graph_s", f"{head}: still writing after the graph ended", "s"),
-        Figure("recorder.cpu_pct", f"{head}: recorder CPU", "% core", ("<=", 10.0)),
+        Figure("recorder.cpu_pct", f"{head}: recorder CPU", "% core", ("<=", 12.0)),
         Figure("recorder.graph_cpu_pct", f"{head}: graph process CPU", "% core"),
     ]
 
 
-def figures(rigs: Sequence[str], recorder: bool = True) -> list[Figure]:
-    """Every figure the harness produces, in table order, with the targets of issue 7."""
+def _recorded_run_figures(n: int) -> list[Figure]:
+    """N recorded real-time linear runs as users start them (:mod:`.recorded`)."""
+    head = "recorded real-time linear runs"
+    causes = [
+        ("never_balanced", "never balanced"),
+        ("fell", "fallen/fault after balance"),
+        ("upright_error", "|phi - pi| at the end"),
+        ("watchdog", "watchdog trips"),
+        ("late", "late answers"),
+        ("other", "killed, exit, bag, losses"),
+    ]
+    return [
+        Figure("recorded_runs.runs", f"{head}: runs", "runs"),
+        Figure("recorded_runs.balanced", f"{head}: balanced", "runs", ("==", float(n))),
+        *[Figure(f"recorded_runs.{k}", f"{head}: failed by {text}", "runs") for k, text in causes],
+        Figure("recorded_runs.wall_per_run_s", f"{head}: wall per run incl. start-up", "s"),
+    ]
+
+
+#: the issue's target: 20 of 20 recorded real-time linear runs balanced
+RECORDED_RUNS = 20
+
+
+def figures(rigs: Sequence[str], recorder: bool = True, recorded_runs: int = RECORDED_RUNS) -> list[Figure]:
+    """Every figure the harness produces, in table order, with the targets (:func:`_targets`);
+    the recorded runs' target is all ``recorded_runs`` of them balanced."""
     out: list[Figure] = []
     for rig in rigs:
         tg = _targets(rig)
         out += _realtime_figures(rig, tg) + _lockstep_figures(rig, tg)
     if recorder:
-        out += _recorder_figures()
+        out += _recorder_figures() + _recorded_run_figures(recorded_runs)
     return out
 
 

@@ -42,10 +42,21 @@ from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence
 
 from .benchmarks import END, RESULT, START, Figure, figures, machine, median, table
-from .processes import ChildProcess, pendulum_ros_command
+from .processes import ChildProcess, pendulum_ros_command, tree_cpu_between
+from .recorded import bag_custom_data, judge_recorded_run, run_figures, user_command, wait_for_metadata
 
 PERIODS = {"linear": 0.001, "rotary": 0.005}
-GROUPS = ("pingpong", "pingpong2", "composed", "multiproc", "lockstep", "core", "recorder")
+GROUPS = (
+    "pingpong",
+    "pingpong2",
+    "composed",
+    "composed_rec",
+    "multiproc",
+    "lockstep",
+    "core",
+    "recorder",
+    "recorded_runs",
+)
 
 Figures = dict[str, float]
 
@@ -60,6 +71,7 @@ class FigureGroup:
     def __init__(self, bench: Bench) -> None:
         self.bench = bench
         self.procs: list[ChildProcess] = []
+        self.tree_size: Figures = {}  # processes in each tree at the window's end (``run(tree=True)``)
 
     def start(self, name: str, *args: str) -> ChildProcess:
         # a namespace of our own: another graph that happens to share the ROS domain cannot talk to ours
@@ -82,10 +94,24 @@ class FigureGroup:
                 return
         raise BenchError(f"{proc.name}: no {text!r} within {timeout:.0f} s\n{proc.tail()}")
 
-    def run(self, primary: ChildProcess, timeout: float) -> tuple[dict, Figures, float]:
-        """Until the primary's result (or the deadline): result, CPU % per process over the window, window [s]."""
+    def _cpu(self, tree: bool) -> dict[str, object]:
+        """CPU seconds of each process (``tree``: a snapshot of it and all its descendants)."""
+        return {p.name: p.tree_cpu() if tree else p.cpu() for p in self.procs}
+
+    def _cpu_pct(self, before: Mapping[str, object], tree: bool, window: float) -> Figures:
+        after = self._cpu(tree)
+        if tree:
+            self.tree_size = {name: float(len(snap)) for name, snap in after.items()}  # type: ignore[arg-type]
+            used = {n: tree_cpu_between(before.get(n) or {}, snap) for n, snap in after.items()}  # type: ignore[arg-type]
+        else:
+            used = {n: v - before.get(n, math.nan) for n, v in after.items()}  # type: ignore[operator]
+        return {n: 100.0 * v / window for n, v in used.items()}
+
+    def run(self, primary: ChildProcess, timeout: float, tree: bool = False) -> tuple[dict, Figures, float]:
+        """Until the primary's result (or the deadline): result, CPU % per process over the window
+        (``tree``: each process with all its descendants, their number in ``tree_size``), window [s]."""
         end = time.monotonic() + timeout
-        cpu0: Figures = {}
+        cpu0: dict[str, object] = {}
         t0 = t1 = math.nan
         cpu: Figures = {}
         result = None
@@ -98,10 +124,10 @@ class FigureGroup:
                 continue
             if line.startswith(START):
                 t0 = time.monotonic()
-                cpu0 = {p.name: p.cpu() for p in self.procs}
+                cpu0 = self._cpu(tree)
             elif line.startswith(END):
                 t1 = time.monotonic()
-                cpu = {p.name: 100.0 * (p.cpu() - cpu0.get(p.name, math.nan)) / (t1 - t0) for p in self.procs}
+                cpu = self._cpu_pct(cpu0, tree, t1 - t0)
             elif line.startswith(RESULT):
                 result = json.loads(line[len(RESULT) :])
         if result is None:
@@ -135,6 +161,8 @@ class Bench:
         self.env = env
         self.namespace = f"/bench_{os.getpid()}"
         self.deadline = args.startup_timeout + args.duration + args.warmup + 30.0
+        self.notes: list[str] = []  # lines printed under the table (the recorded runs' verdicts)
+        self.details: dict[str, list] = {}  # per-run details for the JSON
 
     def _window(self) -> list[str]:
         return ["-p", f"bench_window:={self.args.duration}", "-p", f"bench_warmup:={self.args.warmup}"]
@@ -161,12 +189,31 @@ class Bench:
         res["cpu_pct"] = cpu.get(p.name, math.nan)
         return res
 
+    def composed_rec(self, rig: str) -> Figures:
+        """The composed graph with ``record:=DIR`` as users run it; CPU of the graph process and all
+        its descendants (a recorder in a process of its own too), the recorder's losses from the bag."""
+        bag = self.log_dir / f"{rig}_composed_rec_bag_{time.monotonic_ns()}"
+        params = [*self._rt(rig), "-p", f"record:={bag}", "-p", "bench_recorder:=true"]
+        with FigureGroup(self) as g:
+            p = g.start(f"{rig}_composed_rec", "bench", "--worker", "composed", "--ros-args", *params)
+            res, cpu, _w = g.run(p, self.deadline, tree=True)
+        res["cpu_pct"] = cpu.get(p.name, math.nan)
+        res["processes"] = g.tree_size.get(p.name, math.nan)
+        wait_for_metadata(bag, 30.0)
+        try:
+            res["lost"] = float(bag_custom_data(bag).get("pendulum_ros.lost", "nan"))
+        except (OSError, KeyError, ValueError):
+            res["lost"] = math.nan
+        return res
+
     def multiproc(self, rig: str) -> Figures:
         common = ["--ros-args", "-p", f"system:={rig}"]
         with FigureGroup(self) as g:
             for name in ("estimator", "lqr_controller", "dynamic_controller"):
                 g.start(f"{rig}_{name}", name, *common)
-            g.start(f"{rig}_supervisor", "supervisor", *common, "-p", "standalone:=true")
+            # the drain before the window pauses the driver for as long as the backlog takes: that is
+            # the bench's pause, not a dead driver (a fault would change the path measured)
+            g.start(f"{rig}_supervisor", "supervisor", *common, "-p", "standalone:=true", "-p", "driver_timeout:=5.0")
             drv = g.start(f"{rig}_driver", "bench", "--worker", "driver", "--ros-args", *self._rt(rig))
             res, cpu, _w = g.run(drv, self.deadline + 30.0)
         res["cpu_pct"] = sum(cpu.values()) if cpu else math.nan
@@ -221,18 +268,38 @@ class Bench:
             "drain_after_graph_s": res["recorder_drain_s"],
         }
 
+    def recorded_runs(self) -> Figures:
+        """``--recorded-runs`` consecutive recorded real-time linear runs of ``--recorded-duration`` s as
+        users start them (:func:`.recorded.user_command`), each with a hard deadline, judged from its
+        bag and output (:func:`.recorded.judge_recorded_run`); each verdict goes to ``notes``."""
+        n, d = self.args.recorded_runs, self.args.recorded_duration
+        deadline = self.args.startup_timeout + 5.0 * d + 30.0  # an overloaded machine stretches rig time
+        verdicts, walls = [], []
+        for i in range(n):
+            bag = self.log_dir / f"recorded_run_{i + 1}_{time.monotonic_ns()}"
+            with FigureGroup(self) as g:
+                p = g.start(f"recorded_run_{i + 1}", *user_command(bag, d))
+                rc = p.wait(deadline)
+                walls.append(time.monotonic() - p.t_start)
+            wait_for_metadata(bag, 30.0 if rc is not None else 0.0)
+            v = judge_recorded_run(bag, self.namespace, p.output(), rc, d)
+            verdicts.append(v)
+            self.notes.append(f"recorded run {i + 1}/{n} ({walls[-1]:.0f} s wall): {v.text()}")
+            self.details.setdefault("recorded_runs", []).append(
+                {"balanced": v.balanced, "reasons": v.reasons, "figures": v.figures, "wall_s": walls[-1]}
+            )
+        return run_figures(verdicts, walls)
+
     def _recorded(self, bag: Path, lo: float, hi: float) -> tuple[dict, int]:
         """The recorder's custom metadata, and how many of the window's ``joint_states`` it wrote."""
-        import yaml
         from rosbags.rosbag2 import Reader
 
-        meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         # joint_states of the window (the recorder stamps them with the sample's rig time): samples
         # published before the recorder had matched a new publisher (DDS discovery) do not count
         with Reader(bag) as reader:
             conns = [c for c in reader.connections if c.topic == f"{self.namespace}/joint_states"]
             in_window = sum(1 for _c, t_ns, _raw in reader.messages(connections=conns) if lo <= t_ns <= hi)
-        return meta.get("custom_data") or {}, in_window
+        return bag_custom_data(bag), in_window
 
 
 def _drain(rec: ChildProcess, limit: float = 60.0) -> float:
@@ -253,8 +320,11 @@ def per_topic_rate(per_topic: dict, res: dict) -> float:
     return sum(per_topic.values()) / samples * 1000.0 if samples else math.nan
 
 
-def run_once(b: Bench, rigs: list[str], only: set[str], log: Callable[[str], None]) -> tuple[Figures, Figures]:
-    """Every selected measurement once: the figures (``group.name`` keys) and the 1-min load at each group's start."""
+def run_once(
+    b: Bench, rigs: list[str], only: set[str], log: Callable[[str], None], first: bool = True
+) -> tuple[Figures, Figures]:
+    """Every selected measurement once: the figures (``group.name`` keys) and the 1-min load at each
+    group's start. The recorded runs (N runs already) only in the ``first`` of several bench runs."""
     figs: Figures = {}
     load: Figures = {}
     nan = {"latency_p50_ms": math.nan, "wall_s": math.nan}
@@ -275,6 +345,9 @@ def run_once(b: Bench, rigs: list[str], only: set[str], log: Callable[[str], Non
         comp = measure(f"{rig}.composed", b.composed, rig)
         if "composed" in only:
             figs[f"{rig}.composed.p50_over_floor"] = comp["latency_p50_ms"] / floor["latency_p50_ms"]
+        rec = measure(f"{rig}.composed_rec", b.composed_rec, rig)
+        if "composed_rec" in only:
+            figs[f"{rig}.composed_rec.p50_over_floor"] = rec["latency_p50_ms"] / floor["latency_p50_ms"]
         multi = measure(f"{rig}.multiproc", b.multiproc, rig)
         if "multiproc" in only:
             figs[f"{rig}.multiproc.p50_over_floor"] = multi["latency_p50_ms"] / floor2["latency_p50_ms"]
@@ -283,14 +356,16 @@ def run_once(b: Bench, rigs: list[str], only: set[str], log: Callable[[str], Non
         if "lockstep" in only:
             figs[f"{rig}.lockstep.core_over_graph"] = lock["wall_s"] / core["wall_s"]
     measure("recorder", b.recorder)
+    if first:
+        measure("recorded_runs", b.recorded_runs)
     return figs, load
 
 
 def group_of(key: str) -> str:
     """The ``--only`` measurement a figure key belongs to."""
     parts = key.split(".")
-    if parts[0] == "recorder":
-        return "recorder"
+    if parts[0] in ("recorder", "recorded_runs"):
+        return parts[0]
     return "core" if parts[1] == "core" else parts[1]
 
 
@@ -316,8 +391,9 @@ def report(
     fig_list: Sequence[Figure],
     runs: Sequence[Figures],
     loads: Sequence[Figures],
+    notes: Sequence[str] = (),
 ) -> str:
-    """The header line, the table (medians over runs) and the note on latency pairing."""
+    """The header line, the table (medians over runs), the notes on latency and ``notes``."""
     load_med = {g: median(ld.get(g, math.nan) for ld in loads) for g in {k for ld in loads for k in ld}}
     head = (
         f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
@@ -328,7 +404,27 @@ def report(
         "latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "
         "its depth-10 reader queues) the n-th-command pairing shifts and the latency figures are not meaningful"
     )
-    return "\n".join([head, table(fig_list, runs, load_med), note])
+    lines = [head, table(fig_list, runs, load_med), note]
+    unanswered = sorted({k.rsplit(".", 1)[0] for r in runs for k in unanswered_latency_keys(r)})
+    if unanswered:
+        lines.append(
+            f"latency nan in {', '.join(unanswered)}: no answer came back within the window (the graph fell "
+            "further behind than the window is long: it needs more than this machine)"
+        )
+    return "\n".join([*lines, *notes])
+
+
+def unanswered_latency_keys(figs: Mapping[str, float]) -> list[str]:
+    """The latency keys (and latency ratios) of real-time figures that got no answer in their
+    window (``missed`` == ``samples`` > 0): NaN there is the measurement, not a failure."""
+    out = []
+    for key in figs:
+        if not key.endswith(".missed"):
+            continue
+        group = key[: -len(".missed")]
+        if figs.get(f"{group}.samples", 0.0) > 0 and figs[key] == figs[f"{group}.samples"]:
+            out += [f"{group}.{k}" for k in ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "p50_over_floor")]
+    return out
 
 
 def write_json(
@@ -338,8 +434,10 @@ def write_json(
     fig_list: Sequence[Figure],
     runs: Sequence[Figures],
     loads: Sequence[Figures],
+    details: Mapping[str, object] | None = None,
 ) -> None:
-    """Every figure of every run, the medians, the machine and the load at each figure."""
+    """Every figure of every run, the medians, the machine, the load at each figure and ``details``
+    (the recorded runs' verdicts)."""
     keys = sorted({k for r in runs for k in r})
     doc = {
         "machine": dict(info),
@@ -349,6 +447,7 @@ def write_json(
         "runs": list(runs),
         "load1": list(loads),
         "loadavg_end": list(os.getloadavg()),
+        "details": dict(details or {}),
     }
     Path(path).write_text(json.dumps(doc, indent=1, allow_nan=True))
 
@@ -369,7 +468,7 @@ def run(args: argparse.Namespace, rigs: list[str], only: set[str]) -> int:
         try:
             for i in range(args.runs):
                 _log(f"run {i + 1}/{args.runs}")
-                figs, load = run_once(b, rigs, only, _log)
+                figs, load = run_once(b, rigs, only, _log, first=i == 0)
                 runs.append(figs)
                 loads.append(load)
         except BenchError as exc:
@@ -378,9 +477,9 @@ def run(args: argparse.Namespace, rigs: list[str], only: set[str]) -> int:
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return 130
-    fig_list = [f for f in figures(rigs) if group_of(f.key) in only]
-    print(report(args, info, fig_list, runs, loads))
+    fig_list = [f for f in figures(rigs, recorded_runs=args.recorded_runs) if group_of(f.key) in only]
+    print(report(args, info, fig_list, runs, loads, b.notes))
     print(f"total wall {time.monotonic() - t_all:.0f} s; load average at the end {os.getloadavg()}")
     if args.json:
-        write_json(args.json, args, info, fig_list, runs, loads)
+        write_json(args.json, args, info, fig_list, runs, loads, b.details)
     return 0

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Mapping, Sequence
 
 CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
@@ -33,6 +33,93 @@ def process_cpu_seconds(pid: int) -> float:
         text = fh.read()
     fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "; fields[0] is the state
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def _read_text(path: str) -> str:
+    with open(path, encoding="ascii") as fh:
+        return fh.read()
+
+
+def _listdir(path: str) -> list[str]:
+    return os.listdir(path)
+
+
+def child_pids(
+    pid: int, read: Callable[[str], str] = _read_text, listdir: Callable[[str], list[str]] = _listdir
+) -> list[int]:
+    """The children of ``pid``: from ``/proc/<pid>/task/*/children``, or (a kernel without
+    ``CONFIG_PROC_CHILDREN``) by walking ``/proc`` for processes whose parent is ``pid``.
+    ``read`` and ``listdir`` stand for the file system (tests give fakes)."""
+    try:
+        tasks = listdir(f"/proc/{pid}/task")
+    except OSError:
+        return []
+    try:
+        return sorted({int(c) for t in tasks for c in read(f"/proc/{pid}/task/{t}/children").split()})
+    except FileNotFoundError:
+        pass
+    except OSError:
+        return []
+    out = []
+    for name in listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            stat = read(f"/proc/{name}/stat")
+        except OSError:
+            continue
+        if int(stat[stat.rindex(")") + 2 :].split()[1]) == pid:  # fields after "pid (comm) ": state, ppid
+            out.append(int(name))
+    return sorted(out)
+
+
+def process_tree(pid: int, children: Callable[[int], list[int]] = child_pids) -> list[int]:
+    """``pid`` and all its descendants (breadth first)."""
+    out, todo, seen = [], [pid], {pid}
+    while todo:
+        p = todo.pop(0)
+        out.append(p)
+        for c in children(p):
+            if c not in seen:
+                seen.add(c)
+                todo.append(c)
+    return out
+
+
+def tree_cpu_seconds(pid: int, read: Callable[[str], str] = _read_text) -> float:
+    """User + system CPU of one process plus that of its children it has waited for
+    (``cutime`` + ``cstime``: the CPU of a descendant that ended stays in the tree) [s]."""
+    text = read(f"/proc/{pid}/stat")
+    f = text[text.rindex(")") + 2 :].split()
+    return sum(int(v) for v in f[11:15]) / CLK_TCK
+
+
+def tree_cpu_snapshot(
+    pid: int,
+    children: Callable[[int], list[int]] = child_pids,
+    cpu: Callable[[int], float] = tree_cpu_seconds,
+) -> dict[int, float]:
+    """CPU seconds of ``pid`` and each descendant (:func:`tree_cpu_seconds`), by pid, now.
+
+    :func:`tree_cpu_between` of two snapshots is the CPU the whole tree used in between:
+    a process started in between counts from 0, one that ended and was waited for by a
+    member of the tree is in its parent's ``cutime``/``cstime``. (Not counted: a descendant
+    that ended without being waited for by the tree, e.g. one re-parented to init.)
+    """
+    out = {}
+    for p in process_tree(pid, children):
+        try:
+            out[p] = cpu(p)
+        except (OSError, ValueError):
+            pass  # ended meanwhile: its CPU is its parent's once waited for
+    return out
+
+
+def tree_cpu_between(before: Mapping[int, float], after: Mapping[int, float]) -> float:
+    """CPU seconds a process tree used between two :func:`tree_cpu_snapshot` (NaN if the root had gone)."""
+    if not after or not before:
+        return float("nan")
+    return sum(after.values()) - sum(before.values())
 
 
 def kill_on_parent_death() -> None:
@@ -134,6 +221,12 @@ class ChildProcess:
             return process_cpu_seconds(self.p.pid)
         except (OSError, ValueError):
             return float("nan")
+
+    def tree_cpu(self) -> dict[int, float]:
+        """:func:`tree_cpu_snapshot` of the process and its descendants ({} once it has gone)."""
+        if self.p.poll() is not None:
+            return {}
+        return tree_cpu_snapshot(self.p.pid)
 
     def output(self) -> str:
         """Everything it printed so far."""
