@@ -7,6 +7,9 @@ Per rig, each measured in its own processes, one after the other:
 - composed graph, real time: ``supervisor`` composing every node, with the driver
   wrapped (:class:`~pendulum_ros.nodes.bench.BenchDriverNode`) to time each sample
   from ``joint_states`` out to ``command`` back; CPU of the process;
+- the same composed graph with ``record:=DIR`` (recording on, as users run it): CPU of
+  the graph process and all its descendants (:func:`~.processes.tree_cpu_snapshot`: a
+  recorder in a process of its own counts), the recorder's losses from the bag's metadata;
 - the same graph as five processes (driver, estimator, two controllers,
   standalone supervisor); CPU summed over them;
 - lockstep: the composed graph runs a ``--lockstep-duration`` experiment (the
@@ -15,7 +18,9 @@ Per rig, each measured in its own processes, one after the other:
   same run the pure-core ``run_experiment`` of the same experiment;
 
 and once, at 1 kHz (linear rig): a recorder process on every topic beside the
-composed real-time graph: messages lost, recorder CPU.
+composed real-time graph: messages lost, recorder CPU; and (in the first of ``--runs``
+only) ``--recorded-runs`` consecutive recorded real-time linear runs started exactly as
+the README does, each judged from its bag and output (:mod:`.recorded`).
 
 Every process is a :class:`~.processes.ChildProcess` with a hard deadline (SIGINT,
 then SIGKILL after a grace period) that dies with the harness, and runs under the
