@@ -372,7 +372,7 @@ def _recorded_run_figures(n: int) -> list[Figure]:
         ("upright_error", "|phi - pi| at the end"),
         ("watchdog", "watchdog trips"),
         ("late", "late answers"),
-        ("other", "killed, exit, bag, losses"),
+        ("other", "killed, exit, bag, losses, e-stop"),
     ]
     return [
         Figure("recorded_runs.runs", f"{head}: runs", "runs"),

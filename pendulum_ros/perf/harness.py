@@ -403,7 +403,9 @@ def report(
     head = (
         f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
         f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
-        f"lockstep {args.lockstep_duration:g} s; medians over runs; load1 = 1-min load average at the figure's start"
+        f"lockstep {args.lockstep_duration:g} s, recorded runs {getattr(args, 'recorded_runs', 0)} x "
+        f"{getattr(args, 'recorded_duration', 0.0):g} s (first run only); medians over runs; "
+        "load1 = 1-min load average at the figure's start"
     )
     note = (
         "latency is exact where missed answers = 0; where commands were lost (an overloaded graph drops from "

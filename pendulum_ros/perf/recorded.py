@@ -89,9 +89,10 @@ def _modes_verdict(modes: Sequence[str], add) -> None:
         add("never_balanced", f"never reached balance (modes {' -> '.join(modes)})")
         return
     after = list(modes[modes.index("balance") :])
-    bad = [m for m in after if m in ("fallen", "fault")]
-    if bad:
-        add("fell", f"{bad[0]} after the first balance (modes from then: {' -> '.join(after)})")
+    falls, faults = after.count("fallen"), after.count("fault")
+    if falls or faults:
+        first = next(m for m in after if m in ("fallen", "fault"))
+        add("fell", f"{first} after the first balance ({falls} x fallen, {faults} x fault; last mode {after[-1]})")
 
 
 def _count_verdict(counts: Mapping[str, float], add) -> None:
