@@ -393,7 +393,7 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
         (
             dict(summary=_summary(modes=["idle", "swingup", "balance", "fallen", "swingup", "balance"])),
             "fell",
-            "fallen",
+            "fallen after the first balance (1 x fallen, 0 x fault; last mode balance)",
         ),
         (dict(summary=_summary(modes=["idle", "swingup", "balance", "fault"])), "fell", "fault after"),
         (dict(summary=_summary(final_upright_error=0.5)), "upright_error", "0.500 rad"),
