@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from pendulum_ros import serial_link as link
 from pendulum_ros.params import load_system
 from pendulum_ros.plant.sim import RigSimulator
+from pendulum_ros.rig_io import serial_link as link
 from pendulum_ros.rig_io.backends import make_backend
 from pendulum_ros.rig_io.base import BackendError
 from pendulum_ros.rig_io.bridge_emulator import BridgeEmulator
