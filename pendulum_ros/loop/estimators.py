@@ -27,8 +27,7 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from ..params import ESTIMATOR_KINDS, LINEAR_OBSERVERS, ModelCoefficients, RigParams
-from ..plant.model import C_OUT, acceleration_function, design_linearization, wrap_upright
-from ..plant.sim import rk4_stepper
+from ..plant.model import C_OUT, design_linearization, wrap_upright
 
 Array = npt.NDArray[np.float64]
 
@@ -97,81 +96,65 @@ def observer_design(rig: RigParams, kind: str | None = None) -> ObserverDesign:
 
 
 class LinearObserver:
-    """Discrete full-order observer about the upright; state in coordinates [p', p, phi', phi - pi]."""
+    """Discrete full-order observer about the upright; state in coordinates [p', p, phi', phi - pi].
+
+    The update is the compiled :func:`~pendulum_ros.plant.kernels.observer_step`.
+    """
 
     def __init__(self, design: ObserverDesign) -> None:
+        from ..plant.kernels import observer_step  # numba: only where an observer runs
+
         self.d = design
         self.x = np.zeros(4)
+        self._step = observer_step
+        self._Phi = np.ascontiguousarray(design.Phi, dtype=np.float64)
+        self._gamma_u = np.ascontiguousarray(design.Gamma_u[:, 0], dtype=np.float64)
+        self._Gamma_y = np.ascontiguousarray(design.Gamma_y, dtype=np.float64)
 
     def reset(self, x_upright: npt.ArrayLike) -> None:
-        self.x = np.array(x_upright, dtype=float)
+        self.x = np.array(x_upright, dtype=np.float64).reshape(4)
 
     def update(self, u: float, y_upright: tuple[float, float]) -> Array:
         """Advance one sample with the input held over it and the measurement at its start."""
-        d = self.d
-        self.x = d.Phi @ self.x + d.Gamma_u[:, 0] * u + d.Gamma_y @ np.asarray(y_upright)
-        return self.x
+        x = self.x.copy()
+        self._step(x, self._Phi, self._gamma_u, self._Gamma_y, u, y_upright[0], y_upright[1])
+        self.x = x
+        return x
 
 
 class ExtendedKalmanFilter:
     """Discrete EKF on the nonlinear model (2.11)-(2.14), valid over the whole phase space.
 
     Prediction with one RK4 step of the model (u held), covariance with the
-    Jacobian F = I + dt df/dx; update with y = [phi, p]. Q, R are the
-    continuous densities of the YAML's Kalman-Bucy design, discretized as
-    Q dt and R / dt.
+    Jacobian F = I + dt df/dx (central differences); update with y = [phi, p]. Q, R are
+    the continuous densities of the YAML's Kalman-Bucy design, discretized as
+    Q dt and R / dt. One sample is the compiled :func:`~pendulum_ros.plant.kernels.ekf_step`.
     """
 
     def __init__(self, rig: RigParams, coefficients: ModelCoefficients | None = None) -> None:
+        from ..plant.kernels import coefficient_vector, ekf_step  # numba: only where an EKF runs
+
         self.c = coefficients or rig.model
         self.dt = rig.sample_period
-        self.Qd = np.asarray(rig.estimator.kalman_Q) * self.dt
-        self.Rd = np.asarray(rig.estimator.kalman_R) / self.dt
+        self.Qd = np.ascontiguousarray(np.asarray(rig.estimator.kalman_Q, dtype=np.float64) * self.dt)
+        self.Rd = np.ascontiguousarray(np.asarray(rig.estimator.kalman_R, dtype=np.float64) / self.dt)
         self.C = C_OUT
         self.x = np.zeros(4)
         self.P = np.diag([1.0, 1e-4, 1.0, 1e-4])
-        self._eye = np.eye(4)
-        self._acc = acceleration_function(self.c)
-        self._rk4 = rk4_stepper(self.c)
-        self._K = self.c.K
+        self._step = ekf_step
+        self._cv = coefficient_vector(self.c)
 
     def reset(self, x: npt.ArrayLike, P: npt.ArrayLike | None = None) -> None:
-        self.x = np.array(x, dtype=float)
+        self.x = np.array(x, dtype=np.float64).reshape(4)
         if P is not None:
-            self.P = np.array(P, dtype=float)
-
-    def _jacobian(self, x: list[float], u: float) -> Array:
-        pd, _p, phid, phi = x
-        h = 1e-6
-        h2 = 2 * h
-        acc, Ku = self._acc, self._K * u
-        J = np.zeros((4, 4))
-        J[1, 0] = 1.0
-        J[3, 2] = 1.0
-        # central differences in p', phi', phi (x +- 0 is x exactly: one column at a time)
-        a1, b1 = acc(pd + h, phid, phi, Ku)
-        a0, b0 = acc(pd - h, phid, phi, Ku)
-        J[0, 0], J[2, 0] = (a1 - a0) / h2, (b1 - b0) / h2
-        a1, b1 = acc(pd, phid + h, phi, Ku)
-        a0, b0 = acc(pd, phid - h, phi, Ku)
-        J[0, 2], J[2, 2] = (a1 - a0) / h2, (b1 - b0) / h2
-        a1, b1 = acc(pd, phid, phi + h, Ku)
-        a0, b0 = acc(pd, phid, phi - h, Ku)
-        J[0, 3], J[2, 3] = (a1 - a0) / h2, (b1 - b0) / h2
-        return J
+            self.P = np.array(P, dtype=np.float64).reshape(4, 4)
 
     def update(self, u_prev: float, y: tuple[float, float]) -> Array:
         """Predict over the last sample (input u_prev held), correct with y = [phi, p] taken now."""
-        xl = [float(v) for v in self.x]
-        F = self._eye + self.dt * self._jacobian(xl, u_prev)
-        x = np.array(self._rk4(xl, u_prev, self.dt, 1))
-        P = F @ self.P @ F.T + self.Qd
-        C = self.C
-        S = C @ P @ C.T + self.Rd
-        K = P @ C.T @ np.linalg.inv(S)
-        self.x = x + K @ np.array([y[0] - x[3], y[1] - x[1]])
-        self.P = (self._eye - K @ C) @ P
-        return self.x
+        x = self.x.copy()  # a fresh array per sample (callers may keep the last one); P in place
+        self._step(x, self.P, u_prev, y[0], y[1], self.dt, self.Qd, self.Rd, self._cv)
+        self.x = x
+        return x
 
 
 class StateEstimator:

@@ -58,38 +58,17 @@ def accelerations(pd: float, phid: float, phi: float, u: float, c: ModelCoeffici
 def acceleration_function(c: ModelCoefficients):
     """``acc(pd, phid, phi, Ku) -> (p'', phi'')``: :func:`accelerations` with the coefficients bound.
 
-    The loop's fast path (the simulator and the EKF call it tens of times per
-    sample): constants are looked up once and ``Ku = K u`` is passed in, so one
-    RK4 step computes it once. Every floating-point operation is the one of
-    :func:`accelerations`, in the same order, so the results are identical bit for bit.
+    ``Ku = K u`` is passed in. The compiled :func:`~pendulum_ros.plant.kernels.accelerate`
+    (the simulator's and the EKF's kernels call it inside their loops): every floating-point
+    operation is the one of :func:`accelerations`, in the same order, so the results are
+    identical bit for bit.
     """
-    b, K1, K2 = c.b, c.K1, c.K2
-    m2delta = -2.0 * c.delta
-    wn2 = c.omega_n * c.omega_n
-    k1k2 = K1 * K2
-    mu, mu_p, eps = c.mu, c.mu_p, c.coulomb_velocity_epsilon
-    sin, cos, tanh = math.sin, math.cos, math.tanh
+    from .kernels import accelerate, coefficient_vector  # numba: only where it is used
 
-    if mu and mu_p:
+    cv = coefficient_vector(c)
 
-        def acc(pd: float, phid: float, phi: float, Ku: float) -> tuple[float, float]:
-            s, co = sin(phi), cos(phi)
-            f1 = Ku - b * pd + K1 * phid * phid * s - mu * tanh(pd / eps)
-            f2 = m2delta * phid - wn2 * s - mu_p * tanh(phid / eps)
-            det = 1.0 - k1k2 * co * co
-            return (f1 - K1 * co * f2) / det, (f2 - K2 * co * f1) / det
-    else:
-
-        def acc(pd: float, phid: float, phi: float, Ku: float) -> tuple[float, float]:
-            s, co = sin(phi), cos(phi)
-            f1 = Ku - b * pd + K1 * phid * phid * s
-            f2 = m2delta * phid - wn2 * s
-            if mu:
-                f1 -= mu * tanh(pd / eps)
-            if mu_p:
-                f2 -= mu_p * tanh(phid / eps)
-            det = 1.0 - k1k2 * co * co
-            return (f1 - K1 * co * f2) / det, (f2 - K2 * co * f1) / det
+    def acc(pd: float, phid: float, phi: float, Ku: float) -> tuple[float, float]:
+        return accelerate(pd, phid, phi, Ku, cv)
 
     return acc
 

@@ -1,11 +1,11 @@
 """Fixed-step simulation of a rig: zero-order-hold input, saturation, encoders, noise.
 
 One :class:`RigSimulator` is one rig on the bench. ``step(u)`` holds u for one
-sample period (integrated with classic RK4 on ``substeps`` sub-intervals) and
-returns the measurement taken at the end of the period, as the rig's I/O card
-would: encoder counts times the conversion constant, plus optional white noise
-from a seeded generator. The true state stays available as ``state`` (the
-ground truth of the sim driver).
+sample period (integrated with classic RK4 on ``substeps`` sub-intervals, the
+compiled :func:`~pendulum_ros.plant.kernels.rk4`) and returns the measurement
+taken at the end of the period, as the rig's I/O card would: encoder counts
+times the conversion constant, plus optional white noise from a seeded generator.
+The true state stays available as ``state`` (the ground truth of the sim driver).
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import numpy.typing as npt
 from ..loop.saturation import saturate
 from ..params import ModelCoefficients, RigParams
 from ..rig_io.base import Measurement
-from .model import acceleration_function
 
 Array = npt.NDArray[np.float64]
 
@@ -36,32 +35,14 @@ def quantize(value: float, step: float) -> float:
 def rk4_stepper(c: ModelCoefficients):
     """``step(x, u, h, n) -> x``: ``n`` classic Runge-Kutta steps of (2.11)-(2.14), input held at u.
 
-    The coefficients are bound once (no per-call attribute lookups): the simulator's and
-    the EKF's fast path.
+    The compiled :func:`~pendulum_ros.plant.kernels.rk4` with the coefficients bound once.
     """
-    acc = acceleration_function(c)
-    K = c.K
+    from .kernels import coefficient_vector, rk4  # numba: only where the plant is stepped
+
+    cv = coefficient_vector(c)
 
     def step(x: list[float], u: float, h: float, n: int = 1) -> list[float]:
-        pd, p, phid, phi = x
-        Ku = K * u
-        hh = 0.5 * h
-        h6 = h / 6.0
-        for _ in range(n):
-            a1, b1 = acc(pd, phid, phi, Ku)
-            pd2, phid2 = pd + hh * a1, phid + hh * b1
-            a2, b2 = acc(pd2, phid2, phi + hh * phid, Ku)
-            pd3, phid3 = pd + hh * a2, phid + hh * b2
-            a3, b3 = acc(pd3, phid3, phi + hh * phid2, Ku)
-            pd4, phid4 = pd + h * a3, phid + h * b3
-            a4, b4 = acc(pd4, phid4, phi + h * phid3, Ku)
-            pd, p, phid, phi = (
-                pd + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
-                p + h6 * (pd + 2 * pd2 + 2 * pd3 + pd4),
-                phid + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
-                phi + h6 * (phid + 2 * phid2 + 2 * phid3 + phid4),
-            )
-        return [pd, p, phid, phi]
+        return list(rk4(x[0], x[1], x[2], x[3], u, h, n, cv))
 
     return step
 
@@ -104,7 +85,10 @@ class RigSimulator:
         self.t = 0.0
         self.steps = 0
         self.last_u = 0.0
-        self._rk4 = rk4_stepper(self.coefficients)
+        from .kernels import coefficient_vector, rk4  # numba: only where the plant is stepped
+
+        self._rk4 = rk4
+        self._cv = coefficient_vector(self.coefficients)
         self._h = self.dt / self.substeps
 
     @property
@@ -133,7 +117,8 @@ class RigSimulator:
         """Hold the (saturated) input for one sample period; return the new measurement."""
         u = self.saturate(float(u))
         self.last_u = u
-        self._x = self._rk4(self._x, u, self._h, self.substeps)
+        pd, p, phid, phi = self._x
+        self._x = list(self._rk4(pd, p, phid, phi, u, self._h, self.substeps, self._cv))
         self.steps += 1
         self.t = self.steps * self.dt
         return self.measure()
