@@ -39,7 +39,12 @@ def test_params_file_sections_choose_standalone_and_record(tmp_path) -> None:
     with ros("--params-file", str(f)) as ctx:
         comp = read_composition(ctx)
     assert comp.record == str(tmp_path / "bag") and not comp.standalone
-    assert [r for r, _ in factories(comp)][0] == "recorder"
+    # by default the recorder is a process of its own, not a node of this one
+    assert comp.recorder_process and "recorder" not in [r for r, _ in factories(comp)]
+    f.write_text(f"supervisor:\n  ros__parameters:\n    record: {tmp_path / 'bag'}\n    record_in_process: true\n")
+    with ros("--params-file", str(f)) as ctx:
+        comp = read_composition(ctx)
+    assert not comp.recorder_process and [r for r, _ in factories(comp)][0] == "recorder"
     g = tmp_path / "alone.yaml"
     g.write_text("/**:\n  ros__parameters:\n    standalone: true\n")
     with ros("--params-file", str(g)) as ctx:
@@ -68,6 +73,23 @@ def test_a_callers_driver_factory_takes_the_drivers_role() -> None:
             assert list(graph.nodes) == ["estimator", "lqr_controller", "dynamic_controller", "supervisor", "driver"]
             assert graph.nodes["driver"] is made[0]
             assert not graph.finished()
+        finally:
+            for n in built:
+                n.destroy_node()
+
+
+def test_a_recording_graph_gates_its_lockstep_driver_on_the_recorder() -> None:
+    """With record, the driver's role gets record_gate (it waits for the recorder in lockstep)."""
+    from pendulum_ros.nodes.recorder_gate import COMPOSED_GATE
+
+    built: list = []
+    with ros("-p", "system:=rotary", "-p", "lockstep:=true", default=True):
+        comp = Composition(record="/nonexistent/bag", record_in_process=False)
+        make = dict(factories(comp))["driver"]
+        try:
+            built.append(make())
+            assert built[0].get_parameter("record_gate").value == COMPOSED_GATE
+            assert built[0].record_gate.gate.active
         finally:
             for n in built:
                 n.destroy_node()

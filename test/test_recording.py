@@ -220,3 +220,58 @@ def test_flush_is_due_after_a_write_once_the_period_has_passed() -> None:
     assert led.take(topics.JOINT_STATES, js(2 * S), source_ns=200, now=11.3)
     assert not led.take(topics.JOINT_STATES, js(3 * S), source_ns=300, now=12.2)  # 0.9 s since
     assert led.take(topics.JOINT_STATES, js(4 * S), source_ns=400, now=12.4)
+
+
+def test_progress_is_reported_every_few_samples_soon_after_any_and_as_a_heartbeat() -> None:
+    from pendulum_ros.analysis.recording import ProgressReport
+
+    rep = ProgressReport(samples=20, period=0.005, heartbeat=0.25)
+    assert not rep.due(5, 0.0)  # not ready: its joint_states reader is not matched
+    rep.ready = True
+    assert rep.due(5, 0.0)  # the first report
+    assert not rep.due(6, 0.001)  # moved a little, too soon
+    assert rep.due(25, 0.002)  # 20 more written
+    assert rep.due(26, 0.008)  # moved, period passed
+    assert not rep.due(26, 0.1)  # nothing new
+    assert rep.due(26, 0.26)  # heartbeat
+
+
+def test_the_ledger_counts_the_samples_written_in_both_stamp_modes() -> None:
+    for source in ("rig", "wall"):
+        led = RecordLedger(["joint_states", "command"], lambda *a: None, source)
+        led.take("joint_states", js(5_000_000), 10)
+        led.take("command", b"\x00\x01\x00\x00" + b"\x00" * 8, 11)
+        led.take("joint_states", js(6_000_000), 12)
+        assert led.samples == 2 and led.t_ns == 6_000_000, source
+
+
+def test_the_fast_mcap_path_writes_the_same_bag_as_rosbags(tmp_path) -> None:
+    """message_writer appends MCAP records itself: read_bag, the mcap reader and metadata.yaml
+    see what rosbags' own write gives, flushed chunks included."""
+    import yaml
+    from mcap.reader import make_reader
+
+    from pendulum_ros.analysis.bag import _Serializer, flush_chunk, message_writer, new_writer, read_bag
+
+    ser = _Serializer()
+    for fast in (False, True):
+        path = tmp_path / ("fast" if fast else "slow")
+        w = new_writer(path)
+        w.open()
+        conns = [w.add_connection(f"/t{i}", "sensor_msgs/msg/JointState", typestore=ser.ts) for i in range(3)]
+        writes = [message_writer(w, c) if fast else (lambda t, r, c=c, w=w: w.write(c, t, r)) for c in conns]
+        for k in range(3000):
+            writes[k % 3](7 + k * 1000, bytes(ser.joint_state(k * 1000, ["cart", "pendulum"], (k, 0.5))))
+            if k % 700 == 0:
+                assert flush_chunk(w)
+        w.close()
+        bag = read_bag(path)
+        assert [len(bag[f"/t{i}"]) for i in range(3)] == [1000, 1000, 1000]
+        assert bag["/t1"].fields["position"][:, 0].tolist() == list(range(1, 3000, 3))
+        with open(path / f"{path.name}.mcap", "rb") as f:
+            stats = make_reader(f).get_summary().statistics
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        got = (stats.message_count, stats.message_start_time, stats.message_end_time, info["message_count"])
+        assert got == (3000, 7, 7 + 2999 * 1000, 3000), fast
+        assert info["duration"]["nanoseconds"] == 2999 * 1000
+        assert [t["message_count"] for t in info["topics_with_message_count"]] == [1000, 1000, 1000]

@@ -9,9 +9,10 @@ the messages of a bag per topic as arrays.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -67,6 +68,69 @@ def new_writer(path: str | Path, storage: str = "mcap"):
     if plugin is None:
         raise BagError(f"unknown storage {storage!r}; expected 'mcap' or 'sqlite3'")
     return Writer(path, version=9, storage_plugin=plugin)
+
+
+#: An MCAP Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time
+_MCAP_MESSAGE = struct.Struct("<BQHIQQ")
+#: Its content after the opcode and the length, without the data: channel, sequence, two times
+_MCAP_MESSAGE_FIXED = 2 + 4 + 8 + 8
+#: rosbags' chunk size: a chunk is closed once its buffer passes this
+_MCAP_CHUNK_BYTES = 1 << 20
+
+
+def message_writer(writer: Any, connection: Any) -> Callable[[int, bytes], None]:
+    """``write(t_ns, raw)``: appends one serialized message of ``connection`` to an open rosbags
+    ``writer``, what ``writer.write(connection, t_ns, raw)`` does, at about a fifth of its cost.
+
+    With MCAP storage (uncompressed) it writes the Message record (MCAP spec) straight into the
+    open chunk of rosbags' storage and keeps the bookkeeping rosbags closes the bag with (the
+    chunk's and the bag's time range, its message index, the per-topic counts of metadata.yaml)
+    in step; ``writer.write`` checks the connection against every connection of the bag and
+    builds each record in a fresh buffer from single-integer writes (7.5 us per message here).
+    Any other storage or compression: ``writer.write`` itself.
+    """
+    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2.storage_mcap import McapWriter
+
+    storage = writer.storage
+    if not isinstance(storage, McapWriter) or writer.compression_mode != CompressionMode.NONE:
+        return lambda t, raw: writer.write(connection, t, raw)
+    cid, counts, stats, pack = connection.id, writer.counts, storage.channel_stats, _MCAP_MESSAGE.pack
+
+    def write(t: int, raw: bytes) -> None:
+        chunk = storage.chunk
+        if t < chunk.message_start_time:
+            chunk.message_start_time = t
+        if t > chunk.message_end_time:
+            chunk.message_end_time = t
+        if t < writer.min_timestamp:
+            writer.min_timestamp = storage.message_start_time = t
+        if t > writer.max_timestamp:
+            writer.max_timestamp = storage.message_end_time = t
+        bio = chunk.bio
+        chunk.msgs[cid].append((t, bio.tell()))
+        bio.write(pack(0x05, _MCAP_MESSAGE_FIXED + len(raw), cid, 0, t, t))
+        bio.write(raw)
+        stats[cid] += 1
+        counts[cid] += 1
+        if bio.tell() > _MCAP_CHUNK_BYTES:
+            storage.close_chunk()
+
+    return write
+
+
+def flush_chunk(writer: Any) -> bool:
+    """Close the open MCAP chunk of ``writer`` (if it holds messages) and flush the file, so a
+    killed recorder loses only what came after (``recover``); False for other storage."""
+    storage = getattr(writer, "storage", None)
+    close_chunk, bio = getattr(storage, "close_chunk", None), getattr(storage, "bio", None)
+    chunk = getattr(storage, "chunk", None)
+    if close_chunk is None or bio is None or chunk is None:
+        return False
+    if chunk.msgs:
+        close_chunk()
+        bio.flush()
+    return True
 
 
 def full_name(namespace: str, topic: str) -> str:

@@ -52,6 +52,47 @@ JS_HISTORY_TRIM = 10_000
 PENDING_MAX = 100_000
 
 
+#: The recorder's progress (rosgraph_msgs/Clock, reliable, depth 1): the stamp of the newest
+#: ``joint_states`` it has written. A lockstep driver with ``record_gate`` waits for it.
+PROGRESS = "recorder/progress"
+#: Progress goes out when this many joint_states were written since the last report ...
+PROGRESS_SAMPLES = 20
+#: ... or this long after it (steady s) when anything was written, and at least this often anyway
+PROGRESS_PERIOD = 0.005
+PROGRESS_HEARTBEAT = 0.25
+
+
+class ProgressReport:
+    """When the recorder tells a waiting driver how far it has written (``PROGRESS``).
+
+    :meth:`due` after each batch of writes: the newest ``joint_states`` stamp is reported once
+    ``samples`` more were written, or ``period`` steady seconds after the last report if it
+    moved at all (so a driver waiting on a recorder that caught up hears it within a few ms),
+    and every ``heartbeat`` seconds regardless (the driver knows the recorder is alive). Nothing
+    is reported before the recorder is ``ready`` (its joint_states reader is matched).
+    """
+
+    def __init__(
+        self, samples: int = PROGRESS_SAMPLES, period: float = PROGRESS_PERIOD, heartbeat: float = PROGRESS_HEARTBEAT
+    ) -> None:
+        self.samples, self.period, self.heartbeat = samples, period, heartbeat
+        self.ready = False
+        self.reported = -1  # joint_states count at the last report
+        self.at = -float("inf")  # steady time of the last report
+
+    def due(self, written: int, now: float) -> bool:
+        """``written`` joint_states so far, at steady ``now``: True when a report goes out now."""
+        if not self.ready:
+            return False
+        moved = written != self.reported
+        if (
+            moved and (written - self.reported >= self.samples or now - self.at >= self.period)
+        ) or now - self.at >= self.heartbeat:
+            self.reported, self.at = written, now
+            return True
+        return False
+
+
 def stamp_from_cdr(raw: bytes) -> int:
     """``header.stamp`` [ns] of a serialized message that starts with a Header (JointState):
     after the 4-byte encapsulation header of little-endian CDR, sec (int32) and nanosec (uint32).
@@ -95,6 +136,7 @@ class RecordLedger:
         self.superseded = 0
         self.per_topic: dict[str, int] = {t: 0 for t in recorded}
         self.t_ns = 0  # stamp of the newest joint_states
+        self.samples = 0  # joint_states written
         self._seq: dict[tuple[str, bytes], int] = {}
         self._last_flush = now
         self._pending: list[tuple[str, int, bytes]] = []
@@ -123,6 +165,8 @@ class RecordLedger:
         written = self.received
         if self.wall:
             self._put(topic, source_ns or wall_ns, raw)
+            if topic == topics.JOINT_STATES and len(raw) >= 12:
+                self.t_ns, self.samples = stamp_from_cdr(raw), self.samples + 1
         elif topic == topics.JOINT_STATES and len(raw) >= 12:
             self._sample(raw, source_ns)
         elif self._js_src and source_ns < self._js_src[-1]:
@@ -183,6 +227,7 @@ class RecordLedger:
         if len(self._js_src) > JS_HISTORY_MAX:
             del self._js_src[:JS_HISTORY_TRIM], self._js_stamp[:JS_HISTORY_TRIM]
         self._put(topics.JOINT_STATES, self.t_ns, raw)
+        self.samples += 1
         if self._pending:
             still = []
             for item in self._pending:

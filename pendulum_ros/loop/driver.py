@@ -5,6 +5,7 @@
   reconnection; the homing offset; the u held over each sample);
 - :class:`CommandLedger`: which sample a command answers and whether it is fresh enough to act
   on; when the held command expires; in lockstep, whether the pending sample timed out;
+- :class:`RecorderGate`: in lockstep, whether the next sample must wait for the recorder;
 - :class:`ReconnectThrottle`, :func:`run_over`, :func:`status_text`, :func:`status_level`,
   :func:`diagnostic_values`, :func:`report_text`: the driver node's other rules and texts.
 
@@ -362,6 +363,75 @@ class CommandLedger:
     def timed_out(self, now: float, timeout: float) -> bool:
         """Lockstep: the pending sample went out more than ``timeout`` ago without an answer."""
         return not self.answered and now - self.published_at > timeout
+
+
+class RecorderGate:
+    """Lockstep backpressure: the driver does not outrun its recorder.
+
+    Sample k (joint_states stamp ``stamp_ns``) goes out only while the recorder has written a
+    ``joint_states`` at most ``max_lag`` samples older (its progress reports, :meth:`progress`);
+    before its first report, only once it reported at all (it is up and matched). The graph's
+    reader queues and histories hold 1000 samples, so a recorder held within ``max_lag`` of the
+    driver never has one overwritten. Never a deadlock: when the recorder stays silent for
+    ``timeout`` s while the driver waits (dead, frozen), the gate opens for the rest of the run
+    (``gave_up``; what the recorder then misses it counts as lost, from sequence gaps).
+
+    Parameters
+    ----------
+    max_lag : samples the recorder may be behind; 0: no gate (real time, or no recorder)
+    dt : sample period [s]
+    timeout : wall seconds of recorder silence after which the driver stops waiting
+
+    Wall times are arguments (``now``, any monotonic clock in seconds), never read here.
+    """
+
+    def __init__(self, max_lag: int, dt: float, timeout: float) -> None:
+        if max_lag < 0 or timeout <= 0:
+            raise ValueError(f"record gate: max_lag >= 0 and timeout > 0, got {max_lag}, {timeout}")
+        self.max_lag, self.timeout = max_lag, timeout
+        self.lag_ns = max_lag * int(round(dt * 1e9))
+        self.written_ns: int | None = None  # the newest joint_states stamp the recorder wrote
+        self.heard = -math.inf  # when it last reported
+        self.since: float | None = None  # when the current wait began
+        self.gave_up = False
+        self.waits = 0  # samples that had to wait
+        self.waited = 0.0  # wall seconds spent waiting in all
+
+    @property
+    def active(self) -> bool:
+        return self.max_lag > 0 and not self.gave_up
+
+    def progress(self, written_ns: int, now: float) -> None:
+        """A progress report: the recorder has written joint_states up to stamp ``written_ns``."""
+        self.written_ns = written_ns if self.written_ns is None else max(self.written_ns, written_ns)
+        self.heard = now
+
+    def may_publish(self, stamp_ns: int, now: float) -> bool:
+        """Whether the sample stamped ``stamp_ns`` may go out at ``now`` (False: hold it and ask again)."""
+        if not self.active:
+            return True
+        if self.written_ns is not None and stamp_ns - self.written_ns <= self.lag_ns:
+            self._end_wait(now)
+            return True
+        if self.since is None:
+            self.since, self.waits = now, self.waits + 1
+        if now - max(self.heard, self.since) > self.timeout:
+            self.gave_up = True
+            self._end_wait(now)
+            return True
+        return False
+
+    def _end_wait(self, now: float) -> None:
+        if self.since is not None:
+            self.waited += now - self.since
+            self.since = None
+
+    def describe(self) -> str:
+        """For the driver's report ("" without a gate)."""
+        if not self.max_lag:
+            return ""
+        text = f"recorder gate: {self.waits} samples waited {self.waited:.3g} s"
+        return text + (f"; recorder silent for {self.timeout:g} s, stopped waiting" if self.gave_up else "")
 
 
 class ReconnectThrottle:

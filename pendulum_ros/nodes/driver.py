@@ -63,6 +63,7 @@ from ..rig_io.backends import BACKENDS, make_backend
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, run_node
 from .conversions import BadMessage, command_stamped_from_cdr, joint_state, to_time
 from .parameters import Param, declare, watch
+from .recorder_gate import DriverRecorderGate
 from .rig_parameters import declare_rig
 
 #: Declared first: the default of ``require_homing`` depends on it.
@@ -280,7 +281,7 @@ class DriverNode(Node):
         self.backend = make_backend(c.backend, rig, **c.backend_options())
         self.dt = dt = rig.sample_period
         self.io = GuardedRig(self.backend, self.safety, dt, self.get_logger(), self._update_status)
-        self.lag = self.io.lag
+        self.lag, self.record_gate = self.io.lag, DriverRecorderGate.of(self)  # lockstep: waits for a recorder
         # twice the watchdog: a late tick alone does not trip it
         self.ledger = CommandLedger(dt, self.lag, 2 * c.watchdog_periods * dt, c.lockstep)
         self.lockstep_timeouts, self.finished, self._ready = 0, False, False
@@ -347,7 +348,7 @@ class DriverNode(Node):
             if run_over(self.k * self.dt, self.config.duration):
                 self._finish()
             else:
-                self._publish()
+                self.record_gate.publish_or_hold()
         self.health.stats.done(time.monotonic())
         if self.probe is not None:
             self.probe.on_advance()
@@ -369,7 +370,7 @@ class DriverNode(Node):
             and self.sub_cmd.get_publisher_count() > 0
         ):
             self._ready = True
-            self._publish()
+            self.record_gate.publish_or_hold()
             if self.probe is not None:
                 self.probe.on_start()
 

@@ -2,10 +2,17 @@
 
 ``python -m pendulum_ros supervisor [--ros-args ...]`` runs the whole graph in one process::
 
-    recorder (with record:=DIR), estimator, lqr_controller, dynamic_controller, supervisor, driver
+    estimator, lqr_controller, dynamic_controller, supervisor, driver
 
-in that order (the recorder subscribes before anything is published), or, with
-``standalone:=true``, the supervisor alone against nodes started as separate processes.
+or, with ``standalone:=true``, the supervisor alone against nodes started as separate processes.
+With ``record:=DIR`` a recorder records the run: by default in a process of its own
+(:mod:`~pendulum_ros.nodes.recorder_process`: same ROS arguments, lower priority), started
+before the nodes and discovered before the driver is created, and stopped (SIGINT, SIGKILL
+after a grace) once the graph has ended and its last messages were acknowledged; its exit
+status is the graph's when the graph itself succeeded. A lockstep driver then waits for it
+(``record_gate``, recorder_gate.py), so the graph never outruns its recorder. With
+``record_in_process:=true`` the recorder is the first node of this process instead (on a
+side executor; it shares the loop's GIL).
 The choice comes from the supervisor's own parameters, read by rclpy from the same
 arguments (``-p``, ``--params-file``, node-scoped or ``/**`` sections alike): a short-lived
 node named ``supervisor`` reads ``standalone`` and ``record`` before the graph is built.
@@ -21,12 +28,14 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Sequence
 
 from rclpy.node import Node
 
 from .common import run_process
-from .parameters import COMPOSITION, declare
+from .parameters import COMPOSITION, Param, declare
+from .recorder_process import RecorderProcess
 
 NodeFactory = Callable[[], Node]
 
@@ -37,13 +46,29 @@ class Composition:
 
     standalone: bool = False
     record: str = ""
+    record_in_process: bool = False
+
+    @property
+    def recorder_process(self) -> bool:
+        """Whether a recorder process goes with this process's graph."""
+        return bool(self.record) and not self.standalone and not self.record_in_process
+
+
+#: Read with the supervisor's COMPOSITION parameters (not declared by the supervisor node itself)
+GRAPH_PARAMS = (
+    Param(
+        "record_in_process",
+        False,
+        "with record: run the recorder in the graph's process (shares the loop's GIL) instead of its own",
+    ),
+)
 
 
 def read_composition(context=None) -> Composition:
     """``standalone`` and ``record`` as the supervisor will see them (after rclpy.init)."""
     probe = Node("supervisor", context=context, start_parameter_services=False, enable_rosout=False)
     try:
-        return Composition(**declare(probe, COMPOSITION))
+        return Composition(**declare(probe, COMPOSITION), **declare(probe, GRAPH_PARAMS))
     finally:
         probe.destroy_node()
 
@@ -59,7 +84,7 @@ def factories(composition: Composition, driver: NodeFactory | None = None) -> li
     from .estimator import EstimatorNode
 
     roles: list[tuple[str, NodeFactory]] = []
-    if composition.record:
+    if composition.record and composition.record_in_process:
         from .recorder import RecorderNode
 
         roles.append(("recorder", RecorderNode))
@@ -68,26 +93,51 @@ def factories(composition: Composition, driver: NodeFactory | None = None) -> li
         ("lqr_controller", LqrControllerNode),
         ("dynamic_controller", DynamicControllerNode),
         ("supervisor", SupervisorNode),
-        ("driver", driver or DriverNode),
+        ("driver", _gated(driver or DriverNode) if composition.record else driver or DriverNode),
     ]
     return roles
+
+
+def _gated(make: Callable[..., Node]) -> NodeFactory:
+    """The driver's factory with ``record_gate`` set: in lockstep it waits for the recorder."""
+    from rclpy.parameter import Parameter
+
+    from .recorder_gate import COMPOSED_GATE
+
+    return lambda: make(parameter_overrides=[Parameter("record_gate", value=COMPOSED_GATE)])
 
 
 class Graph:
     """The nodes of this process by role, and the end-of-run rules between them."""
 
-    def __init__(self, driver: NodeFactory | None = None) -> None:
+    def __init__(self, driver: NodeFactory | None = None, ros_args: Sequence[str] = ()) -> None:
         self.driver_factory = driver
+        self.ros_args = list(ros_args)
         self.nodes: dict[str, Node] = {}
+        self.recorder: RecorderProcess | None = None
+        self.failure = ""
 
     def build(self, built: list[Node]) -> None:
-        """Create every node of the composition (``built`` collects them for clean-up)."""
-        for role, make in factories(read_composition(), self.driver_factory):
+        """Create every node of the composition (``built`` collects them for clean-up); with a
+        recorder process, start it first and create the driver once it is discovered."""
+        comp = read_composition()
+        if comp.recorder_process:
+            if Path(comp.record).exists():  # the recorder would refuse; say it before anything runs
+                raise ValueError(f"{comp.record}: exists already; refusing to overwrite a recording")
+            self.recorder = RecorderProcess(self.ros_args, comp.record)
+        for role, make in factories(comp, self.driver_factory):
+            if role == "driver" and self.recorder is not None:
+                self.recorder.wait_discovered(self.nodes["supervisor"])
             node = make()
             built.append(node)
             self.nodes[role] = node
 
     def finished(self) -> bool:
+        if self.recorder is not None and self.recorder.exited() is not None and not self.failure:
+            self.failure = f"the recorder exited with status {self.recorder.exited()} during the run"
+            print(f"error: {self.failure}", file=sys.stderr)
+        if self.failure:
+            return True
         sup, drv = self.nodes.get("supervisor"), self.nodes.get("driver")
         if sup is not None and drv is not None and drv.finished:
             sup.end_run()
@@ -104,7 +154,17 @@ class Graph:
 
 
 def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None = None) -> int:
-    """Run the supervisor's graph in this process (exit 0 at the end of the run, 2 on bad input)."""
+    """Run the supervisor's graph in this process (exit 0 at the end of the run, 2 on bad input,
+    1 when its recorder process failed)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    graph = Graph(driver)
-    return run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit)
+    graph = Graph(driver, args)
+    try:
+        rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit)
+    except RuntimeError as exc:  # the recorder process did not come up
+        print(f"error: {exc}", file=sys.stderr)
+        rc = 1
+    finally:
+        recorder_rc = graph.recorder.stop() if graph.recorder is not None else 0
+    if rc:
+        return rc
+    return recorder_rc if recorder_rc > 0 else (1 if recorder_rc or graph.failure else 0)

@@ -24,11 +24,12 @@ from typing import Any, Mapping, Sequence
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
 from .. import topics
-from ..analysis.bag import new_writer
-from ..analysis.recording import RECORDED, RECORDED_TYPES, RecordLedger
-from .common import PUBLISH_DEPTH, Health, run_nodes
+from ..analysis.bag import flush_chunk, message_writer, new_writer
+from ..analysis.recording import PROGRESS, RECORDED, RECORDED_TYPES, ProgressReport, RecordLedger
+from .common import PUBLISH_DEPTH, Health, create_timer
 from .parameters import Param, declare
 
 #: deep reader queue: bursts are absorbed, not dropped
@@ -42,6 +43,14 @@ RECORD_STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+#: Steady seconds between two checks of readiness / progress heartbeats without messages
+PROGRESS_HEARTBEAT_TIMER = 0.05
+#: The recorder's progress (``recording.PROGRESS``): only the newest value matters
+PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: Steady seconds between two loss warnings while recording
+LOST_WARNING_PERIOD = 1.0
 
 
 def _unknown_topics(wanted: Sequence[str]) -> str:
@@ -102,15 +111,23 @@ def _message_info(info) -> tuple[int, int, bytes]:
     """(source time [ns], publication sequence number, publisher gid) of a MessageInfo (0s if none)."""
     if info is None:
         return 0, 0, b""
-    gid = info.get("publisher_gid") or {}
-    return (
-        int(info.get("source_timestamp") or 0),
-        info.get("publication_sequence_number") or 0,
-        bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"",
-    )
+    try:  # what rmw_fastrtps gives: every key, the gid's data as bytes
+        return info["source_timestamp"], info["publication_sequence_number"] or 0, info["publisher_gid"]["data"]
+    except (KeyError, TypeError):
+        gid = info.get("publisher_gid") or {}
+        return (
+            int(info.get("source_timestamp") or 0),
+            info.get("publication_sequence_number") or 0,
+            bytes(gid.get("data", b"")) if isinstance(gid, dict) else b"",
+        )
 
 
 class RecorderNode(Node):
+    """The ``recorder`` node: subscriptions, the bag writer and the progress report around the
+    ledger. In its own process :func:`pendulum_ros.nodes.record_loop.run_recorder` takes the
+    messages from the subscriptions (:meth:`take`, :meth:`after_batch`); in the composed process
+    (``record_in_process:=true``) an executor calls the subscriptions' callbacks."""
+
     #: its callbacks take MessageInfo (sequence numbers): run_nodes spins it apart (see common.py)
     needs_message_info = True
 
@@ -119,10 +136,14 @@ class RecorderNode(Node):
         self.config = cfg = RecorderConfig.from_values(declare(self, PARAMS))
         self.path = cfg.record
         self.ledger = RecordLedger(cfg.topics, self._write, cfg.stamp_source, cfg.flush_period, time.monotonic())
-        self._conns: dict[str, object] = {}
+        self._writes: dict[str, object] = {}
+        self.subscriptions_by_topic: dict[str, object] = {}
         self.writer = new_writer(cfg.record, cfg.storage)  # BagError (a ValueError) if it exists or storage is unknown
         self.writer.open()
         self._subscribe(cfg.topics)
+        self.report = ProgressReport()
+        self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS)
+        self._flush_due, self._warned_lost, self._warned_at = False, 0, -float("inf")
         led = self.ledger
         self.health = Health(
             self,
@@ -130,8 +151,9 @@ class RecorderNode(Node):
             lambda: {"received": led.received, "lost": led.lost, "superseded": led.superseded, "bag": str(self.path)},
             lambda: (1, f"{led.lost} messages lost") if led.lost else (0, "recording"),
         )
+        create_timer(self, PROGRESS_HEARTBEAT_TIMER, lambda: self.after_batch(time.monotonic()))
         self.get_logger().info(
-            f"recording {len(RECORDED)} topics to {self.path}; if this process is killed, "
+            f"recording {len(cfg.topics)} topics to {self.path}; if this process is killed, "
             f"rebuild the bag with: python -m pendulum_ros recover {self.path}"
         )
 
@@ -148,10 +170,11 @@ class RecorderNode(Node):
         for topic in names:
             msgtype = RECORDED_TYPES[topic]
             latched = topic in topics.LATCHED
-            self._conns[topic] = self.writer.add_connection(
+            conn = self.writer.add_connection(
                 f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=[_offered_qos(latched)]
             )
-            self.create_subscription(
+            self._writes[topic] = message_writer(self.writer, conn)
+            self.subscriptions_by_topic[topic] = self.create_subscription(
                 _msg_class(msgtype),
                 topic,
                 lambda raw, info, tp=topic: self._on(tp, raw, info),
@@ -160,20 +183,38 @@ class RecorderNode(Node):
             )
 
     def _on(self, topic: str, raw: bytes, info=None) -> None:
+        """A subscription's callback (executor-driven, in the composed process)."""
+        now = time.monotonic()
+        self.take(topic, raw, info, now, time.time_ns())
+        self.after_batch(now)
+
+    def take(self, topic: str, raw: bytes, info, now: float, wall_ns: int) -> None:
+        """One message taken from ``topic``'s subscription with its MessageInfo."""
         src, seq, gid = _message_info(info)
-        if self.ledger.take(topic, raw, src, seq, gid, time.monotonic(), time.time_ns()):
-            self._flush()
+        if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
+            self._flush_due = True
+
+    def after_batch(self, now: float) -> None:
+        """After some messages (or none: the heartbeat timer): flush when due, report progress,
+        warn of new losses (at most once a second)."""
+        led = self.ledger
+        if self._flush_due:
+            self._flush_due = False
+            flush_chunk(self.writer)
+        rep = self.report
+        if not rep.ready:
+            # ready once a publisher of joint_states is matched: a gated driver may then start
+            rep.ready = self.subscriptions_by_topic[topics.JOINT_STATES].get_publisher_count() > 0
+        if rep.due(led.samples, now):
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
+            self.progress_pub.publish(msg)
+        if led.lost > self._warned_lost and now - self._warned_at >= LOST_WARNING_PERIOD:
+            self._warned_lost, self._warned_at = led.lost, now
+            self.get_logger().warning(f"recording {self.path}: {led.lost} messages lost so far ({led.lost_per_topic})")
 
     def _write(self, topic: str, t_ns: int, raw: bytes) -> None:
-        self.writer.write(self._conns[topic], t_ns, raw)
-
-    def _flush(self) -> None:
-        storage = getattr(self.writer, "storage", None)
-        close_chunk, bio = getattr(storage, "close_chunk", None), getattr(storage, "bio", None)
-        chunk = getattr(storage, "chunk", None)
-        if close_chunk is not None and bio is not None and chunk is not None and chunk.msgs:
-            close_chunk()
-            bio.flush()
+        self._writes[topic](t_ns, raw)
 
     def destroy_node(self) -> None:
         writer = getattr(self, "writer", None)
@@ -189,7 +230,9 @@ class RecorderNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_nodes([RecorderNode], argv)
+    from .record_loop import run_recorder
+
+    return run_recorder(RecorderNode, argv)
 
 
 if __name__ == "__main__":
