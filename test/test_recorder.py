@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 
@@ -155,3 +156,47 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
     assert (
         qos["/supervisor/mode"]["durability"] == "transient_local" and qos["/joint_states"]["reliability"] == "reliable"
     )
+
+
+def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
+    """A composed lockstep linear graph (10 s) beside a recorder process that is frozen
+    (SIGSTOP) for 3 s wall from the catch on: longer than the publishers' 1000-sample
+    histories last at lockstep speed. The driver waits for the recorder when ``gate`` > 0."""
+    bag_dir = tmp_path / f"bag_{gate}"
+    with Graph(tmp_path) as g:
+        rec = g.start(f"recorder_{gate}", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
+        graph = g.start(
+            f"graph_{gate}",
+            "supervisor",
+            "--ros-args",
+            *("-p", "system:=linear", "-p", "lockstep:=true", "-p", "duration:=10.0"),
+            *("-p", "start_readers:=3", "-p", f"record_gate:={gate}"),
+        )
+        wait_for(lambda: "swingup -> catch" in graph.output(), 240, "the catch")
+        os.kill(rec.p.pid, signal.SIGSTOP)
+        try:
+            time.sleep(3.0)
+        finally:
+            os.kill(rec.p.pid, signal.SIGCONT)
+        assert graph.wait(timeout=300) == 0, graph.output()
+        assert rec.stop(grace=30) == 0, rec.output()
+        out = rec.output()
+    custom = _custom(bag_dir)
+    return json.loads(custom["pendulum_ros.per_topic"]), json.loads(custom["pendulum_ros.lost_per_topic"]), out
+
+
+def test_a_frozen_recorder_loses_counted_samples_without_the_gate_and_none_with_it(tmp_path) -> None:
+    """Backpressure (RecorderGate): the lockstep driver holds its samples while the recorder is
+    more than record_gate samples behind, so nothing is lost; without it the graph overwrites
+    the histories the frozen recorder had not fetched, and every lost message is counted."""
+    n = 10001  # samples t = 0 ... 10 s at 1 ms
+    per_sample = ("joint_states", "state_estimate", "reference", "sim/ground_truth", "lqr/command")
+    written, lost, out = _overrun(tmp_path, 0)
+    assert sum(lost.values()) > 0, (written, lost)
+    for topic in per_sample:
+        assert written[topic] + lost.get(topic, 0) == n, (topic, written[topic], lost)
+    assert "lost so far" in out  # a WARN while recording, not only at the end
+    written, lost, out = _overrun(tmp_path, 200)
+    assert lost == {}, lost
+    for topic in per_sample:
+        assert written[topic] == n, (topic, written[topic])

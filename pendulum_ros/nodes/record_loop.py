@@ -31,7 +31,7 @@ from ..params import ConfigError
 from .common import init_ros
 
 #: Sleep after a wake-up that took messages, so that the next one takes a batch [s]
-BATCH_PERIOD = 0.002
+BATCH_PERIOD = 0.01
 #: The longest single wait, so a stop flag is seen promptly [s]
 WAIT_PERIOD = 0.05
 #: How often the node's timers and services run [s]
