@@ -51,10 +51,14 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
         "lqr/command_stamped": n,
         "dynamic/command_stamped": n,
     }
+    # and the supervisor's three u = 0 on its way out: the recorder (its own process) records
+    # until the graph's last message
+    expected["command"] = n + 3
     bag = read_bag(bag_dir)
     counts = {t.lstrip("/"): len(v) for t, v in bag.items()}
     for topic, count in expected.items():
         assert counts[topic] == count, (topic, counts[topic], count)
+    assert bag["/command"].fields["data"][-3:].tolist() == [0.0, 0.0, 0.0]
     custom = _custom(bag_dir)
     assert custom["pendulum_ros.lost"] == "0"
     assert json.loads(custom["pendulum_ros.per_topic"])["joint_states"] == n
@@ -65,7 +69,7 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
     with open(next(bag_dir.glob("*.mcap")), "rb") as fh:
         summary = make_reader(fh).get_summary()
     by_channel = {summary.channels[cid].topic: c for cid, c in summary.statistics.channel_message_counts.items()}
-    assert by_channel["/joint_states"] == n and by_channel["/command"] == n
+    assert by_channel["/joint_states"] == n and by_channel["/command"] == n + 3
     assert summary.statistics.message_count == sum(counts.values())
 
 
