@@ -184,7 +184,7 @@ def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
             os.kill(rec.p.pid, signal.SIGCONT)
         rc = graph.wait(timeout=300)
         if gate == 0 and rc != 0 and "cannot publish data" in graph.output():
-            # seen once in three runs: Fast DDS refused a publish while the frozen reliable reader
+            # seen in 2 of 4 runs here: Fast DDS refused a publish while the frozen reliable reader
             # held the writer's full history (the graph then ends with an error); without the gate
             pytest.xfail("without the gate a frozen recorder made a publish fail in the graph (Fast DDS)")
         assert rc == 0, graph.output()
