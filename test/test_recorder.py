@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 
@@ -50,10 +51,14 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
         "lqr/command_stamped": n,
         "dynamic/command_stamped": n,
     }
+    # and the supervisor's three u = 0 on its way out: the recorder (its own process) records
+    # until the graph's last message
+    expected["command"] = n + 3
     bag = read_bag(bag_dir)
     counts = {t.lstrip("/"): len(v) for t, v in bag.items()}
     for topic, count in expected.items():
         assert counts[topic] == count, (topic, counts[topic], count)
+    assert bag["/command"].fields["data"][-3:].tolist() == [0.0, 0.0, 0.0]
     custom = _custom(bag_dir)
     assert custom["pendulum_ros.lost"] == "0"
     assert json.loads(custom["pendulum_ros.per_topic"])["joint_states"] == n
@@ -64,7 +69,7 @@ def test_a_20_s_linear_run_at_1_khz_is_recorded_completely(tmp_path) -> None:
     with open(next(bag_dir.glob("*.mcap")), "rb") as fh:
         summary = make_reader(fh).get_summary()
     by_channel = {summary.channels[cid].topic: c for cid, c in summary.statistics.channel_message_counts.items()}
-    assert by_channel["/joint_states"] == n and by_channel["/command"] == n
+    assert by_channel["/joint_states"] == n and by_channel["/command"] == n + 3
     assert summary.statistics.message_count == sum(counts.values())
 
 
@@ -155,3 +160,52 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
     assert (
         qos["/supervisor/mode"]["durability"] == "transient_local" and qos["/joint_states"]["reliability"] == "reliable"
     )
+
+
+def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
+    """A composed lockstep linear graph (10 s) beside a recorder process that is frozen
+    (SIGSTOP) for 3 s wall from the catch on: longer than the publishers' 1000-sample
+    histories last at lockstep speed. The driver waits for the recorder when ``gate`` > 0."""
+    bag_dir = tmp_path / f"bag_{gate}"
+    with Graph(tmp_path) as g:
+        rec = g.start(f"recorder_{gate}", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
+        graph = g.start(
+            f"graph_{gate}",
+            "supervisor",
+            "--ros-args",
+            *("-p", "system:=linear", "-p", "lockstep:=true", "-p", "duration:=10.0"),
+            *("-p", "start_readers:=3", "-p", f"record_gate:={gate}"),
+        )
+        wait_for(lambda: "swingup -> catch" in graph.output(), 240, "the catch")
+        os.kill(rec.p.pid, signal.SIGSTOP)
+        try:
+            time.sleep(3.0)
+        finally:
+            os.kill(rec.p.pid, signal.SIGCONT)
+        rc = graph.wait(timeout=300)
+        if gate == 0 and rc != 0 and "cannot publish data" in graph.output():
+            # seen in 2 of 4 runs here: Fast DDS refused a publish while the frozen reliable reader
+            # held the writer's full history (the graph then ends with an error); without the gate
+            pytest.xfail("without the gate a frozen recorder made a publish fail in the graph (Fast DDS)")
+        assert rc == 0, graph.output()
+        assert rec.stop(grace=30) == 0, rec.output()
+        out = rec.output()
+    custom = _custom(bag_dir)
+    return json.loads(custom["pendulum_ros.per_topic"]), json.loads(custom["pendulum_ros.lost_per_topic"]), out
+
+
+def test_a_frozen_recorder_loses_counted_samples_without_the_gate_and_none_with_it(tmp_path) -> None:
+    """Backpressure (RecorderGate): the lockstep driver holds its samples while the recorder is
+    more than record_gate samples behind, so nothing is lost; without it the graph overwrites
+    the histories the frozen recorder had not fetched, and every lost message is counted."""
+    n = 10001  # samples t = 0 ... 10 s at 1 ms
+    per_sample = ("joint_states", "state_estimate", "reference", "sim/ground_truth", "lqr/command")
+    written, lost, out = _overrun(tmp_path, 200)
+    assert lost == {}, lost
+    for topic in per_sample:
+        assert written[topic] == n, (topic, written[topic])
+    written, lost, out = _overrun(tmp_path, 0)
+    assert sum(lost.values()) > 0, (written, lost)
+    for topic in per_sample:
+        assert written[topic] + lost.get(topic, 0) == n, (topic, written[topic], lost)
+    assert "lost so far" in out  # a WARN while recording, not only at the end
