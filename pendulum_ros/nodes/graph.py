@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 from rclpy.node import Node
 
 from .common import run_process
-from .parameters import COMPOSITION, Param, declare
+from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess
 
 NodeFactory = Callable[[], Node]
@@ -54,21 +54,11 @@ class Composition:
         return bool(self.record) and not self.standalone and not self.record_in_process
 
 
-#: Read with the supervisor's COMPOSITION parameters (not declared by the supervisor node itself)
-GRAPH_PARAMS = (
-    Param(
-        "record_in_process",
-        False,
-        "with record: run the recorder in the graph's process (shares the loop's GIL) instead of its own",
-    ),
-)
-
-
 def read_composition(context=None) -> Composition:
     """``standalone`` and ``record`` as the supervisor will see them (after rclpy.init)."""
     probe = Node("supervisor", context=context, start_parameter_services=False, enable_rosout=False)
     try:
-        return Composition(**declare(probe, COMPOSITION), **declare(probe, GRAPH_PARAMS))
+        return Composition(**declare(probe, COMPOSITION))
     finally:
         probe.destroy_node()
 
@@ -159,7 +149,7 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
     args = list(sys.argv[1:] if argv is None else argv)
     graph = Graph(driver, args)
     try:
-        rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit)
+        rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor")
     except RuntimeError as exc:  # the recorder process did not come up
         print(f"error: {exc}", file=sys.stderr)
         rc = 1

@@ -125,6 +125,11 @@ def watch(
 COMPOSITION = (
     Param("standalone", False, "run the supervisor alone (the other nodes as separate processes)"),
     Param("record", "", "record the run to this bag folder (composed graph only); empty: no recording"),
+    Param(
+        "record_in_process",
+        False,
+        "with record: run the recorder in the graph's process (shares the loop's GIL) instead of its own",
+    ),
 )
 
 

@@ -56,7 +56,7 @@ from .conversions import (
     stamp_ns,
     string,
 )
-from .parameters import COMPOSITION, Param, declare, watch
+from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
 
 __all__ = ["WATCH_PERIOD", "SupervisorConfig", "SupervisorNode", "parse_steps"]
@@ -90,6 +90,7 @@ PARAMS = (
     Param("autostart", True, "start the swing-up by itself"),
     Param("duration", 0.0, "end the run after this much rig time; 0: run until Ctrl-C", unit="s", low=0.0, high=1e6),
     *COMPOSITION,
+    *REALTIME,
     Param("lockstep", False, "the driver runs in lockstep"),
 )
 
@@ -133,7 +134,9 @@ def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any
     values |= declare(node, rows[len(PARAMS) :])
     values["reference_steps"] = tuple(parse_steps([s for s in values["reference_steps"] if s]))
     watch(node, [p for p in rows if p.writable], apply)
-    return SupervisorConfig(**values)
+    # the composition's and the loop thread's rows are declared here to show with the others;
+    # the process entry reads them (nodes/graph.py, nodes/common.py)
+    return SupervisorConfig(**{k: v for k, v in values.items() if k in SupervisorConfig.__dataclass_fields__})
 
 
 class SupervisorNode(Node):
