@@ -13,6 +13,7 @@ import signal
 
 import numpy as np
 import pytest
+import yaml
 from graph_helpers import (
     Graph,
     Observer,
@@ -216,7 +217,12 @@ def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
         bag = read_bag(tmp_path / ns)
         assert all(topic.startswith(f"/{ns}/") for topic in bag)
         assert bag[f"/{ns}/joint_states"].fields["name"] == [joint, "pendulum"]
-        assert len(bag[f"/{ns}/command"]) == n
+        assert len(bag[f"/{ns}/joint_states"]) == n
+        # one answer per sample, then the supervisor's u = 0 on its way out (3 times)
+        command = bag[f"/{ns}/command"].fields["data"]
+        assert len(command) == n + 3 and list(command[-3:]) == [0.0, 0.0, 0.0]
+        meta = yaml.safe_load((tmp_path / ns / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert meta["custom_data"]["pendulum_ros.lost"] == "0"
         assert "balance" in modes_of(bag, f"/{ns}")
 
 
