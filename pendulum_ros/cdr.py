@@ -18,6 +18,7 @@ JointState    header.stamp.sec int32, header.stamp.nanosec uint32, header.frame_
               name string[], position float64[], velocity float64[], effort float64[]
 Float64       data float64 (at offset 4)
 String        data string
+Time, Clock   sec int32, nanosec uint32 (``rosgraph_msgs/Clock`` is one Time)
 ============  ===================================================================================
 
 The loop's messages have a fixed layout per topic (names from the rig, fixed array sizes, empty
@@ -47,6 +48,7 @@ __all__ = [
     "encode_float64",
     "encode_joint_state",
     "encode_string",
+    "encode_time",
     "stamp_ns",
 ]
 
@@ -87,6 +89,22 @@ def encode_float64(x: float) -> bytes:
         return _FLOAT64_MSG.pack(ENCAPSULATION, x)
     except struct.error as exc:
         raise CdrError(f"cannot encode {x!r} as float64: {exc}") from None
+
+
+def encode_time(stamp: int) -> bytes:
+    """A serialized ``builtin_interfaces/msg/Time`` of ``stamp`` [ns], which is also a serialized
+    ``rosgraph_msgs/msg/Clock`` (its one field is a Time).
+
+    Raises
+    ------
+    CdrError
+        If the stamp is not an integer or out of range (int32 seconds).
+    """
+    try:
+        sec, nsec = divmod(stamp, _NS)
+        return ENCAPSULATION + _STAMP.pack(sec, nsec)
+    except (struct.error, TypeError) as exc:
+        raise CdrError(f"cannot encode stamp {stamp!r} as a Time: {exc}") from None
 
 
 def _string_bytes(s: str) -> bytes:
@@ -222,6 +240,17 @@ class JointStateTemplate:
     def matches(self, raw: bytes) -> bool:
         """Whether ``raw`` is a message of exactly this layout (length and constant bytes)."""
         return len(raw) == self.size and raw.startswith(_LITTLE_ENDIAN) and self._read_fixed(raw) == self._fixed
+
+    def read(self, raw: bytes) -> tuple | None:
+        """The fast path alone: ``(sec, nanosec, *values)`` if ``raw`` is a message of exactly this
+        layout (:meth:`matches`), else None (the caller falls back to :func:`decode_joint_state`).
+
+        ``values`` as in :meth:`decode`. One tuple, no stamp arithmetic: the loop's readers take
+        the items they need (``sec * 1_000_000_000 + nanosec`` is the stamp [ns]).
+        """
+        if len(raw) == self.size and raw.startswith(_LITTLE_ENDIAN) and self._read_fixed(raw) == self._fixed:
+            return self._unpack(raw)
+        return None
 
     def decode(self, raw: bytes) -> tuple[int, tuple[float, ...]]:
         """``(stamp [ns], values)`` of a serialized JointState with this template's array sizes.

@@ -2,6 +2,13 @@
 
 Shared by the nodes, the bag writer and the tools so a simulated run and a
 graph run produce the same bag layout.
+
+The protocol (what the loop's nodes read): ``joint_states``, ``state_estimate``,
+``<controller>/command_stamped``, ``command_stamped``, ``supervisor/mode``,
+``supervisor/reference``, ``driver/status``. The conveniences (per sample, for
+people, plots, bags and tests; published only while someone subscribes):
+``command``, ``lqr/command``, ``dynamic/command``, ``reference``,
+``sim/ground_truth`` and, in lockstep, ``clock``.
 """
 
 from __future__ import annotations
@@ -12,7 +19,8 @@ COMMAND = "command"  # std_msgs/Float64, u the supervisor sent (for people, plot
 COMMAND_STAMPED = (
     "command_stamped"  # sensor_msgs/JointState, the same u stamped with the sample it answers (the driver's input)
 )
-REFERENCE = "reference"  # std_msgs/Float64, cart/arm position reference
+REFERENCE = "reference"  # std_msgs/Float64, the reference of each sample (for people, plots, bags)
+SETPOINT = "supervisor/reference"  # std_msgs/Float64, the same on change (latched): what the controllers read
 MODE = "supervisor/mode"  # std_msgs/String, the supervisor's mode
 GROUND_TRUTH = "sim/ground_truth"  # sensor_msgs/JointState, true state (sim driver only)
 LQR_COMMAND = "lqr/command"  # std_msgs/Float64, the LQ controller's u
@@ -26,6 +34,7 @@ TYPES = {
     COMMAND: "std_msgs/msg/Float64",
     COMMAND_STAMPED: "sensor_msgs/msg/JointState",
     REFERENCE: "std_msgs/msg/Float64",
+    SETPOINT: "std_msgs/msg/Float64",
     MODE: "std_msgs/msg/String",
     GROUND_TRUTH: "sensor_msgs/msg/JointState",
     LQR_COMMAND: "std_msgs/msg/Float64",
@@ -35,7 +44,7 @@ TYPES = {
 }
 
 #: Topics whose last message reaches late joiners (transient local).
-LATCHED = (MODE, DRIVER_STATUS)
+LATCHED = (MODE, SETPOINT, DRIVER_STATUS)
 
-#: How often the mode is repeated when it does not change [s].
+#: How often the mode (and the supervisor's reference) is repeated when it does not change [s].
 MODE_REPEAT_PERIOD = 1.0

@@ -175,6 +175,8 @@ def test_the_graph_layouts_take_the_fast_path(system: str) -> None:
             assert t.matches(raw), topic
             stamp_read, values = t.decode(raw)
             assert stamp_read == stamp and _bits(values) == _bits(pos + vel + eff)
+            sec, nsec, *flat = t.read(raw)  # the fast path alone: what the nodes' readers take
+            assert sec * S + nsec == stamp and _bits(flat) == _bits(pos + vel + eff)
             # rclpy's serialization (trailing bytes, padding garbage) reads the same, by the general parser
             stamp_read, values = t.decode(serialize_message(_message(f)))
             assert stamp_read == stamp and _bits(values) == _bits(pos + vel + eff)
@@ -201,7 +203,7 @@ def test_other_names_or_frame_id_fall_back_and_other_sizes_are_refused() -> None
     values = ((1.0, 2.0), (), (3.0, math.nan))
     for names, frame_id in ((["cart", "pent"], ""), (["x"], ""), ([], "map"), (["cart", "pend"], "abcdefg")):
         raw = cdr.encode_joint_state(5, names, *values, frame_id=frame_id)
-        assert not t.matches(raw)
+        assert not t.matches(raw) and t.read(raw) is None
         stamp, got = t.decode(raw)
         assert stamp == 5 and _bits(got) == _bits((1.0, 2.0, 3.0, math.nan))
     for sizes in ((2, 0, 1), (2, 2, 2), (0, 2, 2), (2, 0, 3), (4, 0, 0)):
@@ -247,6 +249,24 @@ def test_float64_and_string_both_ways() -> None:
         cdr.decode_string(b"\x00\x01\x00\x00\x02\x00\x00\x00ab")  # no NUL
     with pytest.raises(CdrError):
         cdr.encode_float64("1.0")
+
+
+def test_time_and_clock_are_rclpys_serialization() -> None:
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    rng = random.Random(15)
+    for _ in range(1000):
+        stamp = rng.choice([0, 1, -1, 2**31 - 1, -(2**31), rng.randrange(-(2**31), 2**31)]) * S + rng.randrange(S)
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = divmod(stamp, S)
+        raw = cdr.encode_time(stamp)
+        assert type(raw) is bytes and raw == serialize_message(m) == serialize_message(m.clock)
+        back = deserialize_message(raw, Clock).clock
+        assert back.sec * S + back.nanosec == stamp
+    for bad in (2**31 * S, -(2**31) * S - 1, 0.5, "0"):
+        with pytest.raises(CdrError):
+            cdr.encode_time(bad)
 
 
 def _decoders(rig):

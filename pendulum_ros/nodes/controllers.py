@@ -1,10 +1,11 @@
 """lqr_controller and dynamic_controller: one balance controller each (core: BalanceRunner).
 
 Per ``state_estimate`` the node runs its controller with the supervisor's last
-``supervisor/mode`` and ``reference`` and publishes its u twice: ``<name>/command``
-(std_msgs/Float64, for people and plots) and ``<name>/command_stamped``
-(sensor_msgs/JointState, ``effort = [u]``, stamped with the estimate it answers,
-which the supervisor pairs with that sample). Gains come from the rig YAML at
+``supervisor/mode`` and ``supervisor/reference`` (both latched, on change) and publishes
+``<name>/command_stamped`` (sensor_msgs/JointState, ``effort = [u]``, stamped with the
+estimate it answers, which the supervisor pairs with that sample) and, while someone
+subscribes, its Float64 twin ``<name>/command`` (for people, plots and bags). Every
+per-sample message travels serialized (``conversions``). Gains come from the rig YAML at
 start-up; the lqr_controller's one parameter of its own (``weights``) is declared from
 :data:`LQR_PARAMS` into :class:`LqrConfig`.
 """
@@ -25,7 +26,16 @@ from ..loop.dynamic import DynamicController
 from ..loop.lqr import WEIGHT_SETS, LqController
 from ..loop.supervisor import Mode
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, run_nodes
-from .conversions import BadMessage, JointStateOut, estimate_from, float_from
+from .conversions import (
+    BadMessage,
+    command_layout,
+    encode_float64,
+    estimate_from,
+    estimate_layout,
+    float_from,
+    string_from,
+)
+from .outputs import OnDemand
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -57,14 +67,16 @@ class ControllerNode(Node):
         self.reference = 0.0
         self.bad = BadMessages(self)
         self.joint = [self.rig.joints[0]]
-        # mode and reference first: when they and an estimate are ready together, they are taken first
-        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS)
-        self.create_subscription(Float64, topics.REFERENCE, self._on_reference, SAMPLE_QOS)
-        self.out = JointStateOut(self.joint, 0, 0, 1)  # reused per sample (see JointStateOut)
-        self.out_plain = Float64()
-        self.pub = self.create_publisher(Float64, f"{name}/command", PUBLISH_QOS)
+        # mode and reference first: when they and an estimate are ready together, they are taken first.
+        # The reference is the supervisor's protocol topic (on change, latched), not its per-sample twin.
+        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS, raw=True)
+        self.create_subscription(Float64, topics.SETPOINT, self._on_reference, STATE_QOS, raw=True)
+        self.layout_in, self.layout_out = estimate_layout(self.rig.joints), command_layout(self.joint[0])
+        self.pub = OnDemand(self, Float64, f"{name}/command", PUBLISH_QOS)  # convenience
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
-        self.sub_est = self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
+        self.sub_est = self.create_subscription(
+            JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, raw=True
+        )
         self.health = Health(
             self,
             self.rig.sample_period,
@@ -78,37 +90,37 @@ class ControllerNode(Node):
             hardware_id=self.rig.system,
         )
 
-    def _on_mode(self, msg: String) -> None:
-        words = msg.data.split(maxsplit=1)
+    def _on_mode(self, raw: bytes) -> None:
+        try:
+            words = string_from(raw).split(maxsplit=1)
+        except BadMessage:
+            return
         mode = MODES.get(words[0]) if words else None
         if mode is not None:
             self.mode = mode
 
-    def _on_reference(self, msg: Float64) -> None:
+    def _on_reference(self, raw: bytes) -> None:
         try:
-            r = float_from(msg)
+            r = float_from(raw)
         except BadMessage as exc:
-            self.bad(topics.REFERENCE, exc)
+            self.bad(topics.SETPOINT, exc)
             return
         if abs(r) > 100.0 * self.rig.travel_limit:
-            self.bad(topics.REFERENCE, f"{r:g} is beyond any rig's travel")  # a broken publisher
+            self.bad(topics.SETPOINT, f"{r:g} is beyond any rig's travel")  # a broken publisher
             return
         self.reference = r
 
-    def _on_estimate(self, msg: JointState) -> None:
+    def _on_estimate(self, raw: bytes) -> None:
         self.health.stats.tick(time.monotonic())
         try:
-            _t, x, u_prev = estimate_from(msg)
+            stamp, x, u_prev = estimate_from(raw, self.layout_in)
         except BadMessage as exc:
             self.bad(topics.STATE_ESTIMATE, exc)
             return
         u = float(self.runner.step(x, u_prev, self.mode, self.reference))
-        out = self.out
-        out.copy_stamp(msg.header.stamp)  # stamped with the estimate it answers
-        out.effort[0] = u
-        self.pub_stamped.publish(out.msg)
-        self.out_plain.data = u
-        self.pub.publish(self.out_plain)
+        self.pub_stamped.publish(self.layout_out.encode(stamp, (), (), (u,)))  # stamped with the estimate it answers
+        if self.pub.wanted():
+            self.pub.publish(encode_float64(u))
         self.health.stats.done(time.monotonic())
 
 

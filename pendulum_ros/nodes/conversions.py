@@ -1,32 +1,75 @@
-"""The one place where messages become core values and back (design: nodes only move data)."""
+"""The one place where messages become core values and back (design: nodes only move data).
+
+The per-sample topics travel serialized: a ``raw=True`` subscription hands its callback
+``bytes`` and a publisher takes ``bytes`` (no Python message object on either side). The CDR
+itself is :mod:`pendulum_ros.cdr`'s; this module is the bridge between it and the core's values:
+a fixed layout per topic (:class:`~pendulum_ros.cdr.JointStateTemplate`, the fast path), the
+general parser when a message has another layout (other names, a frame_id, other array sizes),
+and the checks a value passes before it reaches the core (:class:`BadMessage` otherwise; a
+:class:`~pendulum_ros.cdr.CdrError` is one).
+
+Every reader also takes a message object (it is serialized first): tests and tools hand those.
+Stamps are integer nanoseconds, made from a rig time ``t`` [s] as ``int(round(t * 1e9))``
+(:func:`to_ns`) and read back as ``sec + nanosec * 1e-9`` (:func:`t_from_ns`), exactly as the
+message objects did, so a lockstep graph and the core simulation agree bit for bit.
+"""
 
 from __future__ import annotations
 
 import math
-import struct
 from array import array
-from typing import Sequence
+from typing import Any, Sequence
 
 from builtin_interfaces.msg import Time
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+
+from .. import cdr
+from ..cdr import CdrError, JointStateTemplate, encode_float64, encode_string, encode_time
+
+__all__ = [
+    "BadMessage",
+    "JointStateTemplate",
+    "command_layout",
+    "command_stamped_from_cdr",
+    "encode_float64",
+    "encode_string",
+    "encode_time",
+    "estimate_from",
+    "estimate_layout",
+    "float_from",
+    "joint_state",
+    "measurement_from",
+    "measurement_layout",
+    "string_from",
+    "t_from_ns",
+    "to_ns",
+    "to_time",
+    "truth_layout",
+]
+
+_NS = 1_000_000_000
 
 
 class BadMessage(ValueError):
-    """A message that must not reach the core (non-finite, wrong sizes ...)."""
+    """A message that must not reach the core (non-finite, wrong sizes, malformed CDR ...)."""
+
+
+def to_ns(t: float) -> int:
+    """The stamp [ns] of rig time ``t`` [s]."""
+    return int(round(t * 1e9))
+
+
+def t_from_ns(stamp: int) -> float:
+    """Rig time [s] of a stamp [ns], as ``sec + nanosec * 1e-9`` of its builtin_interfaces/Time."""
+    sec, nsec = divmod(stamp, _NS)
+    return sec + nsec * 1e-9
 
 
 def to_time(t: float) -> Time:
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def from_time(stamp: Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def stamp_ns(stamp: Time) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+    """A builtin_interfaces/Time of rig time ``t`` [s] (message objects: tools and tests)."""
+    sec, nsec = divmod(to_ns(t), _NS)
+    return Time(sec=sec, nanosec=nsec)
 
 
 def joint_state(
@@ -36,11 +79,9 @@ def joint_state(
     velocity: Sequence[float] = (),
     effort: Sequence[float] = (),
 ) -> JointState:
+    """A JointState object stamped at rig time ``t`` [s] (tools and tests; the loop sends bytes)."""
     msg = JointState()
-    ns = int(round(t * 1e9))
-    stamp = msg.header.stamp  # filled in place: no second Time() per message
-    stamp.sec = ns // 1_000_000_000
-    stamp.nanosec = ns % 1_000_000_000
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(to_ns(t), _NS)
     msg.name = list(names)
     msg.position = array("d", position)
     msg.velocity = array("d", velocity)
@@ -48,118 +89,117 @@ def joint_state(
     return msg
 
 
-class JointStateOut:
-    """One outgoing JointState of fixed layout, refilled in place for every sample.
+def _raw(msg: Any) -> bytes:
+    """What a raw subscription hands over; a message object is serialized first."""
+    return msg if type(msg) is bytes else serialize_message(msg)
 
-    ``publish`` serializes the message before it returns (rclpy), so a node that
-    publishes each sample at once can reuse one message instead of building one
-    (Header, Time, three arrays) per sample. ``position``, ``velocity`` and
-    ``effort`` are the message's own arrays: assign their items.
+
+# ------------------------------------------------------------------ the loop's layouts
+def measurement_layout(names: Sequence[str]) -> JointStateTemplate:
+    """``joint_states`` as the driver sends it: 2 positions, ``effort = [u_held, 0]``."""
+    return JointStateTemplate(names, 2, 0, 2)
+
+
+def truth_layout(names: Sequence[str]) -> JointStateTemplate:
+    """``sim/ground_truth``: 2 positions, 2 velocities."""
+    return JointStateTemplate(names, 2, 2, 0)
+
+
+def estimate_layout(names: Sequence[str]) -> JointStateTemplate:
+    """``state_estimate`` as the estimator sends it: 2 positions, 2 velocities, ``effort = [u_held, 0]``."""
+    return JointStateTemplate(names, 2, 2, 2)
+
+
+def command_layout(joint: str) -> JointStateTemplate:
+    """``command_stamped`` and ``<controller>/command_stamped``: ``name = [joint]``, ``effort = [u]``."""
+    return JointStateTemplate([joint], 0, 0, 1)
+
+
+def _fields(raw: bytes) -> cdr.JointStateFields:
+    try:
+        return cdr.decode_joint_state(raw)
+    except CdrError as exc:
+        raise BadMessage(str(exc)) from None
+
+
+# ------------------------------------------------------------------ readers
+def measurement_from(msg: bytes | JointState, layout: JointStateTemplate) -> tuple[int, float, float, float]:
+    """(stamp [ns], p, phi, u_held) of a driver ``joint_states`` message; BadMessage if unusable.
+
+    Exactly 2 positions; ``effort[0]`` is u (an empty effort: u = 0); every value finite.
     """
-
-    def __init__(self, names: Sequence[str], n_position: int, n_velocity: int = 0, n_effort: int = 0) -> None:
-        self.msg = JointState()
-        self.msg.name = list(names)
-        self.msg.position = array("d", [0.0] * n_position)
-        self.msg.velocity = array("d", [0.0] * n_velocity)
-        self.msg.effort = array("d", [0.0] * n_effort)
-        self.stamp = self.msg.header.stamp
-        self.position = self.msg.position
-        self.velocity = self.msg.velocity
-        self.effort = self.msg.effort
-
-    def copy_stamp(self, stamp: Time) -> None:
-        """The stamp of the sample this message answers, exactly (no float round trip)."""
-        self.stamp.sec = stamp.sec
-        self.stamp.nanosec = stamp.nanosec
-
-
-def measurement_from(msg: JointState) -> tuple[float, float, float, float]:
-    """(t, p, phi, u_held) of a driver ``joint_states`` message; BadMessage if unusable."""
-    if len(msg.position) != 2:
-        raise BadMessage(f"joint_states needs 2 positions, got {len(msg.position)}")
-    p, phi = float(msg.position[0]), float(msg.position[1])
-    u = float(msg.effort[0]) if len(msg.effort) >= 1 else 0.0
+    raw = _raw(msg)
+    v = layout.read(raw)
+    if v is not None:
+        stamp, p, phi, u = v[0] * _NS + v[1], v[2], v[3], v[4]
+    else:
+        f = _fields(raw)
+        if len(f.position) != 2:
+            raise BadMessage(f"joint_states needs 2 positions, got {len(f.position)}")
+        stamp, (p, phi), u = f.stamp, f.position, f.effort[0] if f.effort else 0.0
     if not (math.isfinite(p) and math.isfinite(phi) and math.isfinite(u)):
         raise BadMessage("joint_states holds a non-finite value")
-    return from_time(msg.header.stamp), p, phi, u
+    return stamp, p, phi, u
 
 
-def estimate_from(msg: JointState) -> tuple[float, tuple[float, float, float, float], float]:
-    """(t, x_hat = (p', p, phi', phi), u_held) of a ``state_estimate`` message."""
-    if len(msg.position) != 2 or len(msg.velocity) != 2:
-        raise BadMessage(
-            f"state_estimate needs 2 positions and 2 velocities, got {len(msg.position)}, {len(msg.velocity)}"
-        )
-    x = (float(msg.velocity[0]), float(msg.position[0]), float(msg.velocity[1]), float(msg.position[1]))
-    u = float(msg.effort[0]) if len(msg.effort) >= 1 else 0.0
-    if not all(math.isfinite(v) for v in x) or not math.isfinite(u):
-        raise BadMessage("state_estimate holds a non-finite value")
-    return from_time(msg.header.stamp), x, u
+def estimate_from(
+    msg: bytes | JointState, layout: JointStateTemplate
+) -> tuple[int, tuple[float, float, float, float], float]:
+    """(stamp [ns], x_hat = (p', p, phi', phi), u_held) of a ``state_estimate`` message.
 
-
-def stamp_from_cdr(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a Header (JointState):
-    after the 4-byte encapsulation header of little-endian CDR, sec (int32) and nanosec (uint32).
-    struct.error if ``raw`` is shorter than that."""
-    sec, nanosec = struct.unpack_from("<iI", raw, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
-def command_stamped_from_cdr(raw: bytes) -> tuple[int, float]:
-    """(stamp in ns, u) of a serialized ``command_stamped`` (sensor_msgs/JointState in CDR, as a
-    ``raw=True`` subscription delivers it); BadMessage unless it is one with exactly 1 effort. u is
-    returned as sent, finite or not: the driver's safety layer judges (and counts) the value.
-
-    The driver reads its input this way, and the supervisor the controllers' answers: building
-    the Python JointState (Header, Time, names, three arrays) for every sample cost as much as the
-    rest of the driver's command path (bench A/B, docs/benchmarks.md).
+    Exactly 2 positions and 2 velocities; ``effort[0]`` is u (an empty effort: u = 0); every
+    value finite; BadMessage otherwise.
     """
+    raw = _raw(msg)
+    v = layout.read(raw)
+    if v is not None:
+        stamp, x, u = v[0] * _NS + v[1], (v[4], v[2], v[5], v[3]), v[6]
+    else:
+        f = _fields(raw)
+        if len(f.position) != 2 or len(f.velocity) != 2:
+            raise BadMessage(
+                f"state_estimate needs 2 positions and 2 velocities, got {len(f.position)}, {len(f.velocity)}"
+            )
+        stamp, u = f.stamp, f.effort[0] if f.effort else 0.0
+        x = (f.velocity[0], f.position[0], f.velocity[1], f.position[1])
+    if not (all(math.isfinite(a) for a in x) and math.isfinite(u)):
+        raise BadMessage("state_estimate holds a non-finite value")
+    return stamp, x, u
+
+
+def command_stamped_from_cdr(raw: bytes | JointState, layout: JointStateTemplate | None = None) -> tuple[int, float]:
+    """(stamp in ns, u) of a serialized ``command_stamped`` (a JointState, as a ``raw=True``
+    subscription delivers it); BadMessage unless it is one with exactly 1 effort. u is returned as
+    sent, finite or not: the driver's safety layer judges (and counts) the value.
+
+    ``layout`` (:func:`command_layout`): the fast path for the graph's own commands; any other
+    well-formed JointState with one effort is read by the general parser.
+    """
+    raw = _raw(raw)
+    if layout is not None:
+        v = layout.read(raw)
+        if v is not None:
+            return v[0] * _NS + v[1], v[2]
     try:
-        if raw[0] != 0 or raw[1] != 1:  # little-endian CDR, what Fast DDS writes on these machines
-            raise BadMessage(f"not a little-endian CDR message (encapsulation {bytes(raw[:2]).hex()})")
-        unpack = struct.unpack_from
-        stamp = stamp_from_cdr(raw)
-        (n,) = unpack("<I", raw, 12)  # frame_id length
-        o = 16 + n  # offsets count from the end of the 4-byte encapsulation header
-        o += -(o - 4) % 4
-        (n_names,) = unpack("<I", raw, o)
-        o += 4
-        for _ in range(n_names):
-            o += -(o - 4) % 4
-            (n,) = unpack("<I", raw, o)
-            o += 4 + n
-        for field in ("position", "velocity", "effort"):
-            o += -(o - 4) % 4
-            (n,) = unpack("<I", raw, o)
-            o += 4
-            if n:
-                o += -(o - 4) % 8
-            if field == "effort":
-                if n != 1:
-                    raise BadMessage(f"command_stamped needs 1 effort, got {n}")
-                (u,) = unpack("<d", raw, o)
-            else:
-                o += 8 * n
-    except (struct.error, IndexError, TypeError) as exc:
-        raise BadMessage(f"truncated or malformed JointState: {exc}") from None
-    return stamp, u
+        return cdr.decode_command(raw)
+    except CdrError as exc:
+        raise BadMessage(str(exc)) from None
 
 
-def float64(value: float) -> Float64:
-    msg = Float64()
-    msg.data = float(value)
-    return msg
-
-
-def float_from(msg: Float64) -> float:
-    v = float(msg.data)
+def float_from(msg: bytes | Any) -> float:
+    """``data`` of a std_msgs/Float64; BadMessage if malformed or non-finite."""
+    try:
+        v = cdr.decode_float64(_raw(msg))
+    except CdrError as exc:
+        raise BadMessage(str(exc)) from None
     if not math.isfinite(v):
         raise BadMessage(f"non-finite value {v}")
     return v
 
 
-def string(value: str) -> String:
-    msg = String()
-    msg.data = value
-    return msg
+def string_from(msg: bytes | Any) -> str:
+    """``data`` of a std_msgs/String; BadMessage if malformed."""
+    try:
+        return cdr.decode_string(_raw(msg))
+    except CdrError as exc:
+        raise BadMessage(str(exc)) from None

@@ -61,7 +61,17 @@ from ..loop.driver import (
 from ..params import RigParams
 from ..rig_io.backends import BACKENDS, make_backend
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, run_node
-from .conversions import BadMessage, command_stamped_from_cdr, joint_state, to_time
+from .conversions import (
+    BadMessage,
+    command_layout,
+    command_stamped_from_cdr,
+    encode_string,
+    encode_time,
+    measurement_layout,
+    to_ns,
+    truth_layout,
+)
+from .outputs import OnDemand
 from .parameters import Param, declare, watch
 from .rig_parameters import declare_rig
 
@@ -224,29 +234,32 @@ def _trigger(request: Callable[[], tuple[bool, str]], then: Callable[[], None]) 
 
 
 class DriverOutputs:
-    """The driver's publishers: one sample out (``joint_states``, ``sim/ground_truth``, and
-    ``clock`` in lockstep) and ``driver/status`` when its text changes."""
+    """The driver's publishers: one sample out (``joint_states``; ``sim/ground_truth`` and, in
+    lockstep, ``clock`` while someone subscribes), serialized by fixed layouts, and
+    ``driver/status`` when its text changes."""
 
     def __init__(self, node: Node, names: list[str], lockstep: bool) -> None:
         self.names = names
+        self.js_layout, self.truth_layout = measurement_layout(names), truth_layout(names)
         self.js = node.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
-        self.truth = node.create_publisher(JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
-        self.clock = node.create_publisher(Clock, "clock", PUBLISH_QOS) if lockstep else None
+        self.truth = OnDemand(node, JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
+        self.clock = OnDemand(node, Clock, "clock", PUBLISH_QOS) if lockstep else None
         self.status_pub = node.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
         self.status = ""
 
     def sample(self, stamp_t: float, measured: tuple[float, float], u_held: float, truth) -> None:
         """Sample at rig time ``stamp_t`` [s]: the positions, the u held over it, the true state if known."""
-        if self.clock is not None:
-            self.clock.publish(Clock(clock=to_time(stamp_t)))
-        self.js.publish(joint_state(stamp_t, self.names, measured, (), (u_held, 0.0)))
-        if truth is not None:
-            self.truth.publish(joint_state(stamp_t, self.names, (truth[1], truth[3]), (truth[0], truth[2])))
+        stamp = to_ns(stamp_t)
+        if self.clock is not None and self.clock.wanted():
+            self.clock.publish(encode_time(stamp))
+        self.js.publish(self.js_layout.encode(stamp, measured, (), (u_held, 0.0)))
+        if truth is not None and self.truth.wanted():
+            self.truth.publish(self.truth_layout.encode(stamp, (truth[1], truth[3]), (truth[0], truth[2])))
 
     def set_status(self, text: str) -> None:
         if text != self.status:
             self.status = text
-            self.status_pub.publish(String(data=text))
+            self.status_pub.publish(encode_string(text))
 
 
 class DriverNode(Node):
@@ -287,7 +300,7 @@ class DriverNode(Node):
 
     def _make_interface(self) -> None:
         self.out = DriverOutputs(self, list(self.rig.joints), self.config.lockstep)
-        # serialized (raw): the driver parses the stamp and u itself (conversions.command_stamped_from_cdr)
+        self.cmd_layout = command_layout(self.rig.joints[0])  # its input serialized (raw), parsed by this layout
         self.sub_cmd = self.create_subscription(
             JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True
         )
@@ -329,7 +342,7 @@ class DriverNode(Node):
         if self.probe is not None:
             self.probe.on_command()
         try:
-            stamp, u = command_stamped_from_cdr(raw)
+            stamp, u = command_stamped_from_cdr(raw, self.cmd_layout)
         except BadMessage:
             self.safety.malformed()
             return

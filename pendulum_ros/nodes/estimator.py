@@ -23,7 +23,7 @@ from .. import topics
 from ..loop.estimators import StateEstimator
 from ..params import ESTIMATOR_KINDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, BadMessages, Health, run_nodes
-from .conversions import BadMessage, JointStateOut, measurement_from
+from .conversions import BadMessage, estimate_layout, measurement_from, measurement_layout, t_from_ns
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -68,9 +68,10 @@ class EstimatorNode(Node):
         self.restarts = 0
         #: measurements beyond this are not a rig's (fuzz, a broken bridge): dropped like non-finite ones
         self.plausible = (10.0 * self.rig.travel_limit, 1e4)
-        self.out = JointStateOut(self.names, 2, 2, 2)
+        # serialized both ways, by the loop's fixed layouts (conversions)
+        self.layout_in, self.layout_out = measurement_layout(self.names), estimate_layout(self.names)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS, raw=True)
         self.health = Health(
             self,
             self.rig.sample_period,
@@ -79,10 +80,10 @@ class EstimatorNode(Node):
             hardware_id=self.rig.system,
         )
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         self.health.stats.tick(time.monotonic())
         try:
-            t, p, phi, u = measurement_from(msg)
+            stamp, p, phi, u = measurement_from(raw, self.layout_in)
             if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > self.rig.input_limit + 1e-9:
                 raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
         except BadMessage as exc:
@@ -95,16 +96,12 @@ class EstimatorNode(Node):
         if not all(math.isfinite(v) for v in x):
             # the filter diverged: start it afresh from this measurement rather than publish garbage
             self.restarts += 1
+            t = t_from_ns(stamp)
             self.get_logger().error(f"estimate diverged at t={t:.3f}; estimator restarted ({self.restarts} so far)")
             self.core = StateEstimator(self.rig, kind=self.kind)
             x = self.core.update(phi, p, u)
-        out = self.out
-        out.copy_stamp(msg.header.stamp)  # the estimate carries the sample's own stamp
-        pos, vel = out.position, out.velocity
-        pos[0], pos[1] = x[1], x[3]
-        vel[0], vel[1] = x[0], x[2]
-        out.effort[0] = u
-        self.pub.publish(out.msg)
+        # the estimate carries the sample's own stamp
+        self.pub.publish(self.layout_out.encode(stamp, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
         self.health.stats.done(time.monotonic())
 
 

@@ -48,14 +48,17 @@ from ..params import RigParams
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer
 from .conversions import (
     BadMessage,
-    JointStateOut,
+    command_layout,
     command_stamped_from_cdr,
+    encode_float64,
+    encode_string,
     estimate_from,
-    float64,
+    estimate_layout,
     measurement_from,
-    stamp_ns,
-    string,
+    measurement_layout,
+    t_from_ns,
 )
+from .outputs import OnDemand
 from .parameters import COMPOSITION, Param, declare, watch
 from .rig_parameters import declare_rig
 
@@ -136,6 +139,45 @@ def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any
     return SupervisorConfig(**values)
 
 
+class SupervisorOutputs:
+    """The supervisor's publishers, every message serialized.
+
+    Protocol: ``command_stamped`` (the driver's input: u stamped with the sample it answers, so it
+    can drop a stale one) each sample; ``supervisor/mode`` and ``supervisor/reference`` (what the
+    controllers read; latched) on change and once a second of rig time. Conveniences, each sample
+    while someone subscribes: ``command`` and ``reference`` (for people, plots and bags).
+    """
+
+    def __init__(self, node: Node, joint: str) -> None:
+        pub = node.create_publisher
+        self.cmd_stamped = pub(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
+        self.setpoint, self.mode_pub = pub(Float64, topics.SETPOINT, STATE_QOS), pub(String, topics.MODE, STATE_QOS)
+        self.cmd, self.ref = (
+            OnDemand(node, Float64, topics.COMMAND, PUBLISH_QOS),
+            OnDemand(node, Float64, topics.REFERENCE, PUBLISH_QOS),
+        )
+        self.layout = command_layout(joint)
+        self.mode_repeat, self.ref_repeat = ModeRepeat(topics.MODE_REPEAT_PERIOD), ModeRepeat(topics.MODE_REPEAT_PERIOD)
+
+    def command(self, u: float, stamp: int) -> None:
+        """u answering the sample of ``stamp`` [ns]."""
+        self.cmd_stamped.publish(self.layout.encode(stamp, (), (), (u,)))
+        if self.cmd.wanted():
+            self.cmd.publish(encode_float64(u))
+
+    def reference(self, r: float, t: float) -> None:
+        """The reference of the sample at rig time ``t``, sent before its command (that lets the driver
+        step): the controllers have it before the next estimate, as the core simulation's do."""
+        if self.ref_repeat.due(repr(r), t):  # repr: exact (0.0 and -0.0 differ)
+            self.setpoint.publish(encode_float64(r))
+        if self.ref.wanted():
+            self.ref.publish(encode_float64(r))
+
+    def mode(self, text: str, t: float, force: bool = False) -> None:
+        if self.mode_repeat.due(text, t, force):
+            self.mode_pub.publish(encode_string(text))
+
+
 class SupervisorNode(Node):
     """The supervisor node: converts, calls :class:`~pendulum_ros.loop.supervision.SupervisorLoop`, publishes."""
 
@@ -146,20 +188,15 @@ class SupervisorNode(Node):
         self.cfg = declare_config(self, self.rig, self._apply)
         self.loop = SupervisorLoop(self.rig, self.cfg, WATCH_PERIOD)
         self.core, self.answers, self.liveness = self.loop.core, self.loop.answers, self.loop.liveness
-        self.bad, self.mode_repeat = BadMessages(self), ModeRepeat(topics.MODE_REPEAT_PERIOD)
-        self.pub_cmd = self.create_publisher(Float64, topics.COMMAND, PUBLISH_QOS)
-        # the driver's input: u stamped with the sample it answers, so it can drop a stale one
-        self.pub_cmd_stamped = self.create_publisher(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
-        self.out_cmd, self.out_plain = JointStateOut([self.rig.joints[0]], 0, 0, 1), Float64()
-        self.pub_ref = self.create_publisher(Float64, topics.REFERENCE, PUBLISH_QOS)
-        self.pub_mode = self.create_publisher(String, topics.MODE, STATE_QOS)
-        sub = self.create_subscription  # the controllers' answers raw, parsed like the driver parses ours
+        self.bad, self.out = BadMessages(self), SupervisorOutputs(self, self.rig.joints[0])
+        self.layouts = {"js": measurement_layout(self.rig.joints), "est": estimate_layout(self.rig.joints)}
+        sub = self.create_subscription  # every per-sample input serialized (conversions parses it)
         self.inputs = {
             n: sub(JointState, f"{n}/command_stamped", partial(self._on_controller, n), SAMPLE_QOS, raw=True)
             for n in CONTROLLERS
         }
-        self.inputs["state_estimate"] = sub(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS)
-        sub(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS)
+        self.inputs["state_estimate"] = sub(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, raw=True)
+        sub(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS, raw=True)
         sub(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
@@ -193,12 +230,12 @@ class SupervisorNode(Node):
             self._publish_mode(force=True)
             self._send(0.0)
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         try:
-            measurement_from(msg)
+            stamp = measurement_from(raw, self.layouts["js"])[0]
         except BadMessage:
             return  # the estimator counts and reports these
-        self.liveness.joint_states(stamp_ns(msg.header.stamp), time.monotonic())
+        self.liveness.joint_states(stamp, time.monotonic())
 
     def _on_driver_status(self, msg: String) -> None:
         self.loop.driver_status = msg.data
@@ -215,7 +252,7 @@ class SupervisorNode(Node):
 
     def _on_controller(self, name: str, raw: bytes) -> None:
         try:
-            stamp, u = command_stamped_from_cdr(raw)
+            stamp, u = command_stamped_from_cdr(raw, self.out.layout)
         except BadMessage:
             stamp, u = 0, math.nan
         if not math.isfinite(u):
@@ -223,16 +260,16 @@ class SupervisorNode(Node):
         elif self.answers.answer(name, stamp, u):
             self._try_finish()
 
-    def _on_estimate(self, msg: JointState) -> None:
+    def _on_estimate(self, raw: bytes) -> None:
         try:
-            t, x, _u = estimate_from(msg)
+            stamp, x, _u = estimate_from(raw, self.layouts["est"])
         except BadMessage as exc:
             self.bad("state_estimate", exc)
             return
         self._try_finish(force=True)  # the previous sample, if it still waits
         now = time.monotonic()
         self.health.stats.tick(now)
-        for ev in self.loop.estimate(t, stamp_ns(msg.header.stamp), x, now):
+        for ev in self.loop.estimate(t_from_ns(stamp), stamp, x, now):
             self.get_logger().info(f"t={self.loop.t_rel:.3f}: {ev}")
         self.loop.wait(time.monotonic())
         self._try_finish()
@@ -249,23 +286,16 @@ class SupervisorNode(Node):
             self._setting_active = True
             self.set_parameters([Parameter("active_controller", Parameter.Type.STRING, self.core.active)])
             self._setting_active = False
-        self.pub_ref.publish(float64(r))
+        self.out.reference(r, t)
         self._publish_mode()
         self._send(u, stamp)
 
     def _send(self, u: float, stamp: int | None = None) -> None:
         """u to the driver and to people and bags; ``stamp``: the sample it answers [ns] (the newest seen)."""
-        out = self.out_cmd
-        out.stamp.sec, out.stamp.nanosec = divmod(self.liveness.newest if stamp is None else stamp, 1_000_000_000)
-        out.effort[0] = u
-        self.pub_cmd_stamped.publish(out.msg)
-        self.out_plain.data = float(u)
-        self.pub_cmd.publish(self.out_plain)
+        self.out.command(float(u), self.liveness.newest if stamp is None else stamp)
 
     def _publish_mode(self, force: bool = False) -> None:
-        text = self.core.mode_text
-        if self.mode_repeat.due(text, self.loop.t_rel, force):
-            self.pub_mode.publish(string(text))
+        self.out.mode(self.core.mode_text, self.loop.t_rel, force)
 
     def _diag_values(self) -> dict:
         # publishers matched to each input: is the graph connected yet?

@@ -1,0 +1,47 @@
+"""Publishers of the conveniences: per-sample topics that no node of the loop reads.
+
+``command``, ``lqr/command``, ``dynamic/command`` (Float64 twins of the ``command_stamped``
+topics), ``reference`` (the supervisor's reference of each sample), ``sim/ground_truth`` and, in
+lockstep, ``clock`` are for people, plots, bags and tests (msg_docs/topics.md: protocol and
+conveniences). :class:`OnDemand` publishes them only while someone subscribes (a recorder, a
+plot, ``ros2 topic echo``, a test's observer), so a graph nobody watches does not pay for them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+
+
+class OnDemand:
+    """One convenience publisher: :meth:`wanted` while a subscription is matched.
+
+    The matched count comes from the publisher's ``matched`` event, so a watched topic costs one
+    attribute test per sample; while the count is 0 it is asked of the middleware on every call
+    (about half a publish without readers), so the first message after a reader matched goes out
+    as soon as the middleware knows of the reader, however late the event arrives.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
+        self.matched = 0
+        self.pub = node.create_publisher(
+            msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
+        )
+
+    def _on_matched(self, info: Any) -> None:
+        self.matched = info.current_count
+
+    def wanted(self) -> bool:
+        """Someone subscribes: build and :meth:`publish` the message."""
+        if self.matched > 0:
+            return True
+        self.matched = self.pub.get_subscription_count()
+        return self.matched > 0
+
+    def publish(self, raw: bytes) -> None:
+        self.pub.publish(raw)
+
+    def get_subscription_count(self) -> int:
+        return self.pub.get_subscription_count()
