@@ -1,8 +1,9 @@
 """driver: the rig's I/O at its sample period, the last line before the motor.
 
 Publishes ``joint_states`` (measured positions; ``effort[0]`` is the u held over
-the sample that ended at this measurement), ``sim/ground_truth`` (sim backend),
-``driver/status`` and ``diagnostics``, and, in lockstep, ``clock``. Applies the
+the sample that ended at this measurement), ``driver/status`` and ``diagnostics``,
+and, while someone subscribes, ``sim/ground_truth`` (sim backend) and, in lockstep,
+``clock``; every message as serialized bytes (``conversions``). Applies the
 latest valid ``command_stamped`` (the supervisor's u, stamped with the sample it
 answers) through the safety layer (core: ``DriverSafety``): non-finite,
 out-of-range and stale commands are rejected and counted, u = 0 when no

@@ -3,7 +3,10 @@
 Per ``state_estimate`` sample it updates the mode machine (core: ``Supervisor``),
 waits for the active controller's answer to that sample (``*/command_stamped``;
 at most ``controller_timeout`` wall seconds; core: ``ControllerAnswers``), and publishes
-``reference``, ``supervisor/mode`` (on change and once a second of rig time) and ``command``.
+``supervisor/reference`` and ``supervisor/mode`` (each on change and once a second of rig time;
+what the controllers read) and ``command_stamped`` (the driver's input), and, while someone
+subscribes, the per-sample conveniences ``reference`` and ``command`` (:class:`SupervisorOutputs`;
+every per-sample message serialized).
 If the active controller has not answered, the other one takes over when it is
 alive (answered one of the last 2 samples), else the supervisor goes to fault
 (u = 0). ``active_controller`` may be set at any time; services ``start``,
