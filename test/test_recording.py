@@ -9,7 +9,8 @@ import pytest
 
 from pendulum_ros import topics
 from pendulum_ros.analysis import recording
-from pendulum_ros.analysis.recording import RECORDED, RECORDED_TYPES, RecordLedger, stamp_from_cdr
+from pendulum_ros.analysis.recording import RECORDED, RECORDED_TYPES, RecordLedger
+from pendulum_ros.cdr import CdrError, stamp_ns
 
 S = 1_000_000_000  # ns
 
@@ -48,11 +49,11 @@ def test_recorded_topics_are_the_graph_topics_but_command_stamped_plus_the_contr
     assert all(RECORDED_TYPES[t] == topics.TYPES[t] for t in topics.TYPES if t in RECORDED_TYPES)
 
 
-def test_stamp_from_cdr_reads_sec_and_nanosec_after_the_encapsulation_header() -> None:
-    assert stamp_from_cdr(js(3 * S + 250)) == 3 * S + 250
-    assert stamp_from_cdr(b"\x00\x01\x00\x00" + struct.pack("<iI", -2, 5)) == -2 * S + 5
-    with pytest.raises(struct.error):
-        stamp_from_cdr(b"\x00\x01\x00\x00\x01\x00")
+def test_stamp_ns_reads_sec_and_nanosec_after_the_encapsulation_header() -> None:
+    assert stamp_ns(js(3 * S + 250)) == 3 * S + 250
+    assert stamp_ns(b"\x00\x01\x00\x00" + struct.pack("<iI", -2, 5)) == -2 * S + 5
+    with pytest.raises(CdrError):
+        stamp_ns(b"\x00\x01\x00\x00\x01\x00")
 
 
 def test_a_sequence_gap_on_a_sample_topic_is_lost() -> None:

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import bisect
 import json
-import struct
 from typing import Callable, Sequence
 
 from .. import topics
+from ..cdr import LITTLE_ENDIAN, stamp_ns
 
 
 def _recorded_types() -> dict[str, str]:
@@ -93,12 +93,9 @@ class ProgressReport:
         return False
 
 
-def stamp_from_cdr(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a Header (JointState):
-    after the 4-byte encapsulation header of little-endian CDR, sec (int32) and nanosec (uint32).
-    struct.error if ``raw`` is shorter than that."""
-    sec, nanosec = struct.unpack_from("<iI", raw, 4)
-    return sec * 1_000_000_000 + nanosec
+def is_sample(raw: bytes) -> bool:
+    """A joint_states whose stamp can be read (little-endian CDR with a full header stamp)."""
+    return len(raw) >= 12 and raw[:2] == LITTLE_ENDIAN
 
 
 class RecordLedger:
@@ -165,9 +162,9 @@ class RecordLedger:
         written = self.received
         if self.wall:
             self._put(topic, source_ns or wall_ns, raw)
-            if topic == topics.JOINT_STATES and len(raw) >= 12:
-                self.t_ns, self.samples = stamp_from_cdr(raw), self.samples + 1
-        elif topic == topics.JOINT_STATES and len(raw) >= 12:
+            if topic == topics.JOINT_STATES and is_sample(raw):
+                self.t_ns, self.samples = stamp_ns(raw), self.samples + 1
+        elif topic == topics.JOINT_STATES and is_sample(raw):
             self._sample(raw, source_ns)
         elif self._js_src and source_ns < self._js_src[-1]:
             self._put(topic, self._sample_of(source_ns), raw)
@@ -221,7 +218,7 @@ class RecordLedger:
     def _sample(self, raw: bytes, src: int) -> None:
         """A joint_states: written at its own stamp, remembered, and the waiting messages
         published before it written with their samples' stamps."""
-        self.t_ns = stamp_from_cdr(raw)
+        self.t_ns = stamp_ns(raw)
         self._js_src.append(src)
         self._js_stamp.append(self.t_ns)
         if len(self._js_src) > JS_HISTORY_MAX:

@@ -11,14 +11,14 @@ the gate is off whatever ``record_gate`` says.
 
 from __future__ import annotations
 
-import struct
 import time
 from typing import Callable
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from ..analysis.recording import PROGRESS, stamp_from_cdr
+from ..analysis.recording import PROGRESS
+from ..cdr import CdrError, stamp_ns
 from ..loop.driver import RecorderGate
 from .common import create_timer
 from .parameters import Param, declare
@@ -97,8 +97,8 @@ class DriverRecorderGate:
 
     def _on_progress(self, raw: bytes) -> None:
         try:
-            self.gate.progress(stamp_from_cdr(raw), time.monotonic())
-        except struct.error:  # a malformed report is no progress
+            self.gate.progress(stamp_ns(raw), time.monotonic())
+        except CdrError:  # a malformed report is no progress
             return
         self.retry()
 
