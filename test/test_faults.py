@@ -533,7 +533,9 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
 @pytest.mark.timeout(300)
 def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, figure) -> None:
     bag_dir = tmp_path / "bag"
-    common = ["--ros-args", "-p", "system:=rotary"]
+    # real time on a shared machine: the loop threads on SCHED_FIFO (one warning where refused),
+    # as a rig PC would run them, so other load does not fault the graph before the freeze
+    common = ["--ros-args", "-p", "system:=rotary", "-p", "thread_priority:=30"]
     with Graph(tmp_path) as g:
         procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=0.3", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:

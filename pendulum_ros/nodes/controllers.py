@@ -139,8 +139,8 @@ class DynamicControllerNode(ControllerNode):
 
 
 def main_lqr(argv: Sequence[str] | None = None) -> int:
-    return run_nodes([LqrControllerNode], argv)
+    return run_nodes([LqrControllerNode], argv, realtime="lqr_controller")
 
 
 def main_dynamic(argv: Sequence[str] | None = None) -> int:
-    return run_nodes([DynamicControllerNode], argv)
+    return run_nodes([DynamicControllerNode], argv, realtime="dynamic_controller")

@@ -422,7 +422,7 @@ def _exit(node: DriverNode) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node(DriverNode, argv, until=lambda n: n.finished, on_exit=_exit)
+    return run_node(DriverNode, argv, until=lambda n: n.finished, on_exit=_exit, realtime="driver")
 
 
 if __name__ == "__main__":

@@ -106,7 +106,7 @@ class EstimatorNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_nodes([EstimatorNode], argv)
+    return run_nodes([EstimatorNode], argv, realtime="estimator")
 
 
 if __name__ == "__main__":
