@@ -27,6 +27,8 @@ import numpy.typing as npt
 from .saturation import saturate
 from .supervisor import Mode
 
+_CATCH, _BALANCE = Mode.CATCH, Mode.BALANCE  # compared by identity per sample
+
 
 class BalanceController(Protocol):
     integrating: bool
@@ -50,27 +52,29 @@ class BalanceRunner:
         self.limit = input_limit
         self._last_out: float | None = None
         self._snapshot: Any = None
-        self._prev: tuple[npt.ArrayLike, float] | None = None
+        self._prev_x: npt.ArrayLike | None = None  # x_hat and r of the previous sample
+        self._prev_r = 0.0
 
     def step(self, x_hat: npt.ArrayLike, u_applied_prev: float, mode_prev: Mode, r: float) -> float:
         c = self.controller
-        if mode_prev not in (Mode.CATCH, Mode.BALANCE):
-            c.reset(x_hat, r, u_applied_prev if math.isfinite(u_applied_prev) else 0.0)
-            c.integrating = False
-            self._snapshot = None
-        elif mode_prev == Mode.CATCH:
-            c.integrating = False
-            self._snapshot = None
-        else:
-            applied_mine = self._last_out is not None and saturate(self._last_out, self.limit) == u_applied_prev
-            if not applied_mine and self._snapshot is not None and self._prev is not None:
+        if mode_prev is _BALANCE:
+            last = self._last_out
+            applied_mine = last is not None and saturate(last, self.limit) == u_applied_prev
+            if not applied_mine and self._snapshot is not None and self._prev_x is not None:
                 c.set_state(self._snapshot)
-                c.track(u_applied_prev, *self._prev)
+                c.track(u_applied_prev, self._prev_x, self._prev_r)
                 c.integrating = False
             else:
                 c.integrating = True
             self._snapshot = c.get_state()
+        elif mode_prev is _CATCH:
+            c.integrating = False
+            self._snapshot = None
+        else:
+            c.reset(x_hat, r, u_applied_prev if math.isfinite(u_applied_prev) else 0.0)
+            c.integrating = False
+            self._snapshot = None
         out = c.compute(x_hat, r)
         self._last_out = out
-        self._prev = (x_hat, r)
+        self._prev_x, self._prev_r = x_hat, r
         return out

@@ -110,10 +110,9 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     law = make_law(rig, exp.law, u_max=exp.u_max, frequency=freq if isinstance(freq, float) else None)
     sim = RigSimulator(rig, exp.x0, quantized=exp.quantized, noise=exp.noise, seed=exp.seed)
     est = StateEstimator(rig, kind=exp.estimator)
-    runners = {
-        "lqr": BalanceRunner(LqController(rig, exp.weights), rig.input_limit),
-        "dynamic": BalanceRunner(DynamicController(rig), rig.input_limit),
-    }
+    lqr = BalanceRunner(LqController(rig, exp.weights), rig.input_limit)
+    dynamic = BalanceRunner(DynamicController(rig), rig.input_limit)
+    outputs: dict[str, float | None] = {"lqr": None, "dynamic": None}  # refilled every sample
     sup = Supervisor(rig, law, exp.interception, active=exp.controller)
     n = int(round(exp.duration / rig.sample_period))
     dt = rig.sample_period
@@ -137,10 +136,10 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
         X[k] = sim.state
         Y[k] = (meas.angle, meas.position)
         xh = est.update(meas.angle, meas.position, u_prev)
-        outputs = {name: runner.step(xh, u_prev, mode_prev, r_prev) for name, runner in runners.items()}
+        outputs["lqr"] = lqr.step(xh, u_prev, mode_prev, r_prev)
+        outputs["dynamic"] = dynamic.step(xh, u_prev, mode_prev, r_prev)
         r = reference_at(exp, t, ref_steps)
-        flags = sup.update(t, xh)
-        for ev in flags.events:
+        for ev in sup.update(t, xh).events:
             events.append((t, ev))
         u = sup.command(t, xh, outputs)
         XH[k], U[k], R[k] = xh, u, r

@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..params import RigParams
-from ..plant.model import design_linearization, wrap_upright
+from ..plant.model import design_linearization
 
 Array = npt.NDArray[np.float64]
 
@@ -50,34 +50,6 @@ def prefilter_tf(corners: npt.ArrayLike) -> tuple[Array, Array]:
     for w in corners:
         den = np.polymul(den, [1.0 / w, 1.0])
     return np.array([1.0 / den[0]]), den / den[0]
-
-
-class _Block:
-    """A running discrete SISO block."""
-
-    def __init__(self, ss: DiscreteSS) -> None:
-        self.ss = ss
-        self.z = np.zeros(len(ss.B))
-
-    def output(self, e: float) -> float:
-        return float(self.ss.C @ self.z) + self.ss.D * e
-
-    def advance(self, e: float) -> None:
-        self.z = self.ss.A @ self.z + self.ss.B * e
-
-    def set_output(self, y: float, e: float) -> None:
-        """Least-norm state whose output is y for input e (bumpless initialization)."""
-        C = self.ss.C
-        nrm = float(C @ C)
-        self.z = C * ((y - self.ss.D * e) / nrm) if nrm > 0 else np.zeros_like(self.z)
-
-    def set_steady(self, e: float) -> None:
-        """The equilibrium state for a constant input e (z = A z + B e); keeps z if singular."""
-        n = len(self.z)
-        try:
-            self.z = np.linalg.solve(np.eye(n) - self.ss.A, self.ss.B * e)
-        except np.linalg.LinAlgError:
-            pass
 
 
 @dataclass(frozen=True)
@@ -163,6 +135,14 @@ def dynamic_design(rig: RigParams) -> DynamicDesign:
     )
 
 
+def steady_state_map(ss: DiscreteSS) -> Array | None:
+    """(I - A)^-1 B: the equilibrium state per unit constant input (z = A z + B e); None if singular."""
+    try:
+        return np.linalg.solve(np.eye(len(ss.B)) - ss.A, ss.B)
+    except np.linalg.LinAlgError:
+        return None
+
+
 class DynamicController:
     """The double loop at the sample period, with bumpless start and tracking.
 
@@ -171,57 +151,42 @@ class DynamicController:
     (anti-windup: the inner controller is unstable and would otherwise wind up).
     ``reset(x_hat, r, u)`` starts the loop at the catch (see ``init_gain``); ``track(u, x_hat, r)`` keeps
     it ready to take over from another controller without a jump.
+
+    The three blocks' states live in one vector ``z = [z_F, z_x, z_phi]``; what a sample needs
+    (the blocks, the prefilter's steady-state map, ``init_gain``, C_phi's norm) is packed once at
+    construction, and each call is one compiled kernel (:mod:`pendulum_ros.loop.kernels`).
     """
 
     def __init__(self, rig: RigParams) -> None:
-        self.design = dynamic_design(rig)
-        self.c_phi = _Block(self.design.C_phi)
-        self.c_x = _Block(self.design.C_x)
-        self.f = _Block(self.design.F)
+        from . import kernels  # numba: only where a dynamic controller runs
+
+        self.design = d = dynamic_design(rig)
         self.integrating = True  # no integrator to freeze; kept for a uniform interface
         self.limit = rig.input_limit
-
-    def _errors(self, x_hat: npt.ArrayLike, r: float) -> tuple[float, float, float]:
-        _pd, p, _phid, phi = x_hat  # type: ignore[misc]
-        r_f = self.f.output(r)
-        e_x = r_f - p
-        w = self.c_x.output(e_x)
-        return e_x, w, wrap_upright(phi)
+        self.sizes = (len(d.F.B), len(d.C_x.B), len(d.C_phi.B))
+        self.z = np.zeros(sum(self.sizes))
+        self._cv = kernels.dynamic_vector((d.F, d.C_x, d.C_phi), steady_state_map(d.F), d.init_gain, self.limit)
+        self._compute = kernels.dynamic_compute
+        self._reset = kernels.dynamic_reset
+        self._track = kernels.dynamic_track
 
     def compute(self, x_hat: npt.ArrayLike, r: float) -> float:
-        e_x, w, dphi = self._errors(x_hat, r)
-        e_phi = w - dphi
-        u = self.c_phi.output(e_phi)
-        if abs(u) > self.limit:
-            # anti-windup (conditioning): the unstable C_phi must not integrate
-            # what saturation never applied; re-condition its state on the limit
-            u = self.limit if u > 0 else -self.limit
-            self.c_phi.set_output(u, e_phi)
-        self.f.advance(r)
-        self.c_x.advance(e_x)
-        self.c_phi.advance(e_phi)
-        return u
+        """u for this sample: r_f = F r, w = C_x (r_f - p), u = C_phi (w - (phi - pi)); the blocks advance."""
+        _pd, p, _phid, phi = x_hat  # type: ignore[misc]
+        return self._compute(self.z, self._cv, p, phi, r)
 
     def reset(self, x_hat: npt.ArrayLike, r: float = 0.0, u: float = 0.0) -> None:
         """Start at the catch: prefilter settled at the current position, loop states
         from the estimated plant state (``DynamicDesign.init_gain``)."""
-        p = float(np.asarray(x_hat)[1])
-        self.f.set_steady(p)
-        self._initialize(x_hat, p)
+        pd, p, phid, phi = x_hat  # type: ignore[misc]
+        self._reset(self.z, self._cv, pd, p, phid, phi)
 
-    def get_state(self) -> tuple[Array, Array, Array]:
-        """The three blocks' states, for :class:`BalanceRunner`."""
-        return (self.f.z.copy(), self.c_x.z.copy(), self.c_phi.z.copy())
+    def get_state(self) -> Array:
+        """The blocks' states ``[z_F, z_x, z_phi]`` (a copy), for :class:`BalanceRunner`."""
+        return self.z.copy()
 
-    def set_state(self, state: tuple[Array, Array, Array]) -> None:
-        self.f.z, self.c_x.z, self.c_phi.z = (z.copy() for z in state)
-
-    def _initialize(self, x_hat: npt.ArrayLike, r_f: float) -> None:
-        pd, p, phid, phi = (float(v) for v in x_hat)  # type: ignore[union-attr]
-        z = self.design.init_gain @ np.array([pd, p - r_f, phid, wrap_upright(phi)])
-        nx = len(self.c_x.z)
-        self.c_x.z = z[:nx].copy()
-        self.c_phi.z = z[nx:].copy()
+    def set_state(self, state: Array) -> None:
+        self.z[:] = state
 
     def track(self, u_applied: float, x_hat: npt.ArrayLike, r: float) -> None:
         """Follow the applied u while another controller is active, then advance one sample.
@@ -230,15 +195,5 @@ class DynamicController:
         been in the loop), then C_phi's state is corrected by the least-norm amount
         that makes its output the applied u exactly.
         """
-        _pd, p, _phid, phi = x_hat  # type: ignore[misc]
-        r_f = self.f.output(r)
-        e_x = r_f - p
-        self._initialize(x_hat, r_f)
-        w = self.c_x.output(e_x)
-        e_phi = w - wrap_upright(phi)
-        C = self.c_phi.ss.C
-        miss = u_applied - self.c_phi.output(e_phi)
-        self.c_phi.z = self.c_phi.z + C * (miss / float(C @ C))
-        self.f.advance(r)
-        self.c_x.advance(e_x)
-        self.c_phi.advance(e_phi)
+        pd, p, phid, phi = x_hat  # type: ignore[misc]
+        self._track(self.z, self._cv, u_applied, pd, p, phid, phi, r)

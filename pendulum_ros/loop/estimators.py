@@ -121,6 +121,10 @@ class LinearObserver:
         self.x = x
         return x
 
+    def advance(self, u: float, y0: float, y1: float) -> None:
+        """:meth:`update` in place (``x`` is overwritten, no new array), for :class:`StateEstimator`."""
+        self._step(self.x, self._Phi, self._gamma_u, self._Gamma_y, u, y0, y1)
+
 
 class ExtendedKalmanFilter:
     """Discrete EKF on the nonlinear model (2.11)-(2.14), valid over the whole phase space.
@@ -156,6 +160,10 @@ class ExtendedKalmanFilter:
         self.x = x
         return x
 
+    def advance(self, u_prev: float, y_phi: float, y_p: float) -> None:
+        """:meth:`update` in place (``x`` is overwritten, no new array), for :class:`StateEstimator`."""
+        self._step(self.x, self.P, u_prev, y_phi, y_p, self.dt, self.Qd, self.Rd, self._cv)
+
 
 class StateEstimator:
     """What the estimator node runs: EKF everywhere, the linear observer near the upright.
@@ -163,8 +171,9 @@ class StateEstimator:
     ``kind`` (default ``rig.estimator.kind``) is the linear observer, "kalman" or "place";
     "ekf" runs none (the EKF's velocities everywhere). ``update(y, u_prev)`` takes the
     measurement y = (phi, p) of this sample and the input applied over the previous sample
-    and returns x_hat = [p'_hat, p, phi'_hat, phi] (measured positions, estimated
-    velocities). ``using_linear`` tells which estimator produced the velocities.
+    and returns x_hat = (p'_hat, p, phi'_hat, phi) (measured positions, estimated
+    velocities; a tuple of floats, as every consumer of the graph sees it). ``using_linear`` tells
+    which estimator produced the velocities.
     """
 
     def __init__(self, rig: RigParams, kind: str | None = None, linear_region: float | None = None) -> None:
@@ -184,23 +193,28 @@ class StateEstimator:
         self._primed = True
         self._y_prev = (wrap_upright(phi), p)
 
-    def update(self, phi: float, p: float, u_prev: float) -> Array:
-        if not self._primed:
-            self.reset(phi, p)
-            x = self.ekf.x
+    def update(self, phi: float, p: float, u_prev: float) -> tuple[float, float, float, float]:
+        """x_hat = (p'_hat, p, phi'_hat, phi) of this sample: a tuple of floats, as the
+        ``state_estimate`` message carries it (the filters advance in place, nothing is allocated
+        but the tuple)."""
+        ekf = self.ekf
+        if self._primed:
+            ekf.advance(u_prev, phi, p)
         else:
-            x = self.ekf.update(u_prev, (phi, p))
+            self.reset(phi, p)
         d = wrap_upright(phi)
-        if self.linear is not None and abs(d) < self.linear_region:
+        lin = self.linear
+        if lin is not None and abs(d) < self.linear_region:
             if self.using_linear:
-                self.linear.update(u_prev, self._y_prev)
+                y0, y1 = self._y_prev
+                lin.advance(u_prev, y0, y1)
             else:
-                self.linear.reset([x[0], x[1], x[2], wrap_upright(x[3])])
+                x = ekf.x
+                lin.reset([x[0], x[1], x[2], wrap_upright(x[3])])
                 self.using_linear = True
-            xl = self.linear.x
-            out = np.array([xl[0], p, xl[2], phi])
+            pd, _p, phid, _phi = lin.x.tolist()
         else:
             self.using_linear = False
-            out = np.array([x[0], p, x[2], phi])
+            pd, _p, phid, _phi = ekf.x.tolist()
         self._y_prev = (d, p)
-        return out
+        return (pd, p, phid, phi)

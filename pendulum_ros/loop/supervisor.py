@@ -53,6 +53,17 @@ class Mode(str, Enum):
 #: Modes in which a balance controller's output reaches the rig.
 CONTROLLED = (Mode.CATCH, Mode.BALANCE)
 
+# the members as module constants: the per-sample code compares by identity (``Mode.X`` is an
+# attribute lookup through the enum's metaclass, ~0.2 us each)
+_IDLE, _SWINGUP, _CATCH, _BALANCE, _FALLEN, _FAULT = (
+    Mode.IDLE,
+    Mode.SWINGUP,
+    Mode.CATCH,
+    Mode.BALANCE,
+    Mode.FALLEN,
+    Mode.FAULT,
+)
+
 
 @dataclass
 class Flags:
@@ -92,6 +103,11 @@ class Supervisor:
         self._full_authority = False  # the balance controller has had alpha = 1 since CATCH began
         self._pending: list[str] = []
         self.needs_rearm = ""  # why a re-arm is needed before the next swing-up ("" = armed)
+        # the thresholds of the per-sample rules, fixed at construction (rig, cfg, interception are frozen)
+        i, cfg = self.interception, self.cfg
+        self._catch_angle, self._full_angle, self._fall_angle = i.catch_angle, i.full_angle, cfg.fall_angle
+        self._catch_hold, self._fallen_hold = cfg.catch_hold - 1e-12, cfg.fallen_hold - 1e-12
+        self._travel_limit, self._input_limit = rig.travel_limit, rig.input_limit
 
     # ----------------------------------------------------------------- commands
     def start(self, t: float) -> bool:
@@ -168,73 +184,84 @@ class Supervisor:
         """Mode transitions from the estimate at time t [s]."""
         events, self._pending = self._pending, []
         before = self.mode
-        _pd, p, _phid, phi = x_hat
-        finite = all(math.isfinite(v) for v in x_hat)
-        if not finite and self.mode not in (Mode.IDLE, Mode.FAULT):
-            self.fault(t, "non-finite state estimate")
-            events.extend(self._pending)
-            self._pending = []
-        elif finite and abs(p) > self.rig.travel_limit and self.mode not in (Mode.IDLE, Mode.FAULT):
-            self.fault(t, f"travel limit: |p| = {abs(p):.3f} > {self.rig.travel_limit}")
-            events.extend(self._pending)
-            self._pending = []
+        pd, p, phid, phi = x_hat
+        isfinite = math.isfinite
+        finite = isfinite(pd) and isfinite(p) and isfinite(phid) and isfinite(phi)
+        if before is not _IDLE and before is not _FAULT:
+            if not finite:
+                self.fault(t, "non-finite state estimate")
+            elif abs(p) > self._travel_limit:
+                self.fault(t, f"travel limit: |p| = {abs(p):.3f} > {self.rig.travel_limit}")
+            if self._pending:
+                events.extend(self._pending)
+                self._pending = []
         d = abs(wrap_upright(phi)) if finite else math.inf
         m = self.mode
-        if m == Mode.SWINGUP:
-            if d < self.interception.catch_angle:
-                self._enter(Mode.CATCH, t)
-        elif m == Mode.CATCH:
-            if d < self.interception.full_angle:
-                self._full_authority = True
-            if d > self.cfg.fall_angle:
-                self._enter(Mode.SWINGUP, t)
-                events.append("missed catch")
-            elif d < self.interception.full_angle:
-                if self._held_since is None:
-                    self._held_since = t
-                if t - self._held_since >= self.cfg.catch_hold - 1e-12:
-                    self._enter(Mode.BALANCE, t)
-            else:
-                self._held_since = None
-        elif m == Mode.BALANCE:
-            if d > self.cfg.fall_angle:
-                self._enter(Mode.FALLEN, t)
+        if m is _BALANCE:
+            if d > self._fall_angle:
+                self._enter(_FALLEN, t)
                 events.append("fallen")
-        elif m == Mode.FALLEN:
-            if t - self._since >= self.cfg.fallen_hold - 1e-12:
-                self._enter(Mode.SWINGUP if self.cfg.auto_reswing and not self.needs_rearm else Mode.IDLE, t)
-        if self.mode != before:
+        elif m is _SWINGUP:
+            if d < self._catch_angle:
+                self._enter(_CATCH, t)
+        elif m is _CATCH:
+            self._catch(t, d, events)
+        elif m is _FALLEN:
+            if t - self._since >= self._fallen_hold:
+                self._enter(_SWINGUP if self.cfg.auto_reswing and not self.needs_rearm else _IDLE, t)
+        if self.mode is not before:
             events.append(f"mode: {before.value} -> {self.mode.value}")
-        return Flags(mode=self.mode, events=events)
+        return Flags(self.mode, events)
+
+    def _catch(self, t: float, d: float, events: list[str]) -> None:
+        """CATCH: back to swing-up beyond the fall angle, to BALANCE once held in the full region."""
+        if d < self._full_angle:
+            self._full_authority = True
+        if d > self._fall_angle:
+            self._enter(_SWINGUP, t)
+            events.append("missed catch")
+        elif d < self._full_angle:
+            if self._held_since is None:
+                self._held_since = t
+            if t - self._held_since >= self._catch_hold:
+                self._enter(_BALANCE, t)
+        else:
+            self._held_since = None
 
     def command(self, t: float, x_hat: tuple[float, float, float, float], outputs: Mapping[str, float | None]) -> float:
         """The u to apply now. ``outputs`` holds each balance controller's u, or None if not alive."""
         m = self.mode
-        if m in (Mode.IDLE, Mode.FALLEN, Mode.FAULT):
-            return 0.0
-        if m == Mode.SWINGUP:
+        if m is _SWINGUP:
             return self._limit(self.law(t, x_hat))
+        if m is not _BALANCE and m is not _CATCH:
+            return 0.0  # IDLE, FALLEN, FAULT
         u_ctrl = outputs.get(self.active)
         if u_ctrl is None or not math.isfinite(u_ctrl):
-            other = next(
-                (
-                    c
-                    for c in CONTROLLERS
-                    if c != self.active and outputs.get(c) is not None and math.isfinite(outputs[c])
-                ),
-                None,
-            )  # type: ignore[arg-type]
-            if other is None:
-                self.fault(t, f"no balance controller alive (active {self.active})")
+            u_ctrl = self._fall_back(t, outputs)
+            if u_ctrl is None:
                 return 0.0
-            self._pending.append(f"fallback: {self.active} -> {other}")
-            self.needs_rearm = f"fallback: {self.active} -> {other}"
-            self.active = other
-            u_ctrl = outputs[other]
-        if self.alpha(x_hat[3]) >= 1.0:
-            return self._limit(u_ctrl)  # type: ignore[arg-type]
-        # alpha < 1 only in CATCH before full authority, where alpha is the interception's own
-        return self._limit(self.interception.blend(x_hat[3], self.law(t, x_hat), u_ctrl))  # type: ignore[arg-type]
+        if m is _BALANCE or self._full_authority:
+            return self._limit(u_ctrl)
+        # CATCH before full authority: alpha is the interception's own
+        phi = x_hat[3]
+        if self.interception.alpha(phi) >= 1.0:
+            return self._limit(u_ctrl)
+        return self._limit(self.interception.blend(phi, self.law(t, x_hat), u_ctrl))
+
+    def _fall_back(self, t: float, outputs: Mapping[str, float | None]) -> float | None:
+        """The other controller's u when the active one's is missing (it becomes active, a re-arm is
+        needed after the run); None after a FAULT when none is alive."""
+        other = next(
+            (c for c in CONTROLLERS if c != self.active and outputs.get(c) is not None and math.isfinite(outputs[c])),  # type: ignore[arg-type]
+            None,
+        )
+        if other is None:
+            self.fault(t, f"no balance controller alive (active {self.active})")
+            return None
+        self._pending.append(f"fallback: {self.active} -> {other}")
+        self.needs_rearm = f"fallback: {self.active} -> {other}"
+        self.active = other
+        return outputs[other]
 
     def alpha(self, phi: float) -> float:
         """Weight of the balance controller in the applied u.
@@ -245,13 +272,14 @@ class Supervisor:
         fall is detected, rather than handing a pendulum that overshoots the
         region's edge back to the swing-up law.
         """
-        if self.mode == Mode.BALANCE or (self.mode == Mode.CATCH and self._full_authority):
+        m = self.mode
+        if m is _BALANCE or (m is _CATCH and self._full_authority):
             return 1.0
-        if self.mode == Mode.CATCH:
+        if m is _CATCH:
             return self.interception.alpha(phi)
         return 0.0
 
     def _limit(self, u: float) -> float:
         if u != u:  # NaN (from an absurd estimate): nothing sensible to apply
             return 0.0
-        return saturate(u, self.rig.input_limit)
+        return saturate(u, self._input_limit)
