@@ -8,5 +8,6 @@ One module per node's core (the node in ``pendulum_ros.nodes`` only converts and
   ``BalanceRunner`` that decides per sample what they do (reset, freeze, integrate, track);
 - ``swingup``: the five swing-up laws of chapter 3 and the interception (3.10);
 - ``supervisor``: the supervisor node's mode machine (``Supervisor``);
-- ``closed_loop``: the whole loop in one process, sample for sample as the graph runs it.
+- ``closed_loop``: the whole loop in one process, sample for sample as the graph runs it;
+- ``kernels``: the dynamic controller's per-sample arithmetic, compiled (numba).
 """
