@@ -46,6 +46,14 @@ def composed(system: str, duration: float, bag, *params: str) -> list[str]:
     ]
 
 
+def answers(bag, ns: str = "") -> np.ndarray:
+    """The supervisor's ``command`` for every sample: the bag ends with its 3 closing u = 0
+    (sent on its way out, recorded by the recorder's own process), checked and cut off."""
+    u = np.array(bag[f"{ns}/command"].fields["data"])
+    assert len(u) > 3 and list(u[-3:]) == [0.0, 0.0, 0.0], u[-5:]
+    return u[:-3]
+
+
 def modes_of(bag, ns: str = "") -> list[str]:
     return [m.split()[0] for m in bag[f"{ns}/supervisor/mode"].fields["data"]]
 
@@ -86,7 +94,7 @@ def test_lockstep_swing_up_catch_balance_and_step(tmp_path, system, step, contro
     assert seq[:3] == ["idle", "swingup", "catch"] and "balance" in seq, seq
     assert seq[-1] == "balance" and "fault" not in seq and "fallen" not in seq
     n = round(duration / load_system(system).sample_period) + 1  # t = 0 ... duration
-    assert len(bag["/command"]) == n and len(bag["/joint_states"]) == n
+    assert len(answers(bag)) == n and len(bag["/joint_states"]) == n
     err = upright_error(bag)
     t = bag["/sim/ground_truth"].t
     assert err[t >= duration - 1.0].max() < 0.05
@@ -106,7 +114,7 @@ def test_lockstep_graph_is_the_core_simulation_bit_for_bit(tmp_path) -> None:
             p = g.start(f"graph{i}", *composed("rotary", 5.0, bag_dir))
             assert p.wait(timeout=180) == 0, p.output()
         bag = read_bag(bag_dir)
-        commands.append(np.array(bag["/command"].fields["data"]))
+        commands.append(answers(bag))
     np.testing.assert_array_equal(commands[0], commands[1])
     core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
     # the recorder puts every message at the sample it belongs to: mode changes at the core's times
@@ -153,7 +161,7 @@ def test_runtime_swap_lqr_dynamic_lqr_stays_up(tmp_path) -> None:
     t = bag["/sim/ground_truth"].t
     err = upright_error(bag)
     assert err[t > first_balance + 3.0].max() < 0.05
-    u = np.array(bag["/command"].fields["data"])
+    u = answers(bag)
     assert np.max(np.abs(np.diff(u[len(u) // 2 :]))) < 0.2  # no bump at either swap
 
 
@@ -218,11 +226,9 @@ def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
         assert all(topic.startswith(f"/{ns}/") for topic in bag)
         assert bag[f"/{ns}/joint_states"].fields["name"] == [joint, "pendulum"]
         assert len(bag[f"/{ns}/joint_states"]) == n
-        # one answer per sample, then the supervisor's u = 0 on its way out (3 times)
-        command = bag[f"/{ns}/command"].fields["data"]
-        assert len(command) == n + 3 and list(command[-3:]) == [0.0, 0.0, 0.0]
+        assert len(answers(bag, f"/{ns}")) == n  # one answer per sample, then the closing zeros
         meta = yaml.safe_load((tmp_path / ns / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-        assert meta["custom_data"]["pendulum_ros.lost"] == "0"
+        assert meta["custom_data"]["pendulum_ros.lost"] == "0", meta["custom_data"]
         assert "balance" in modes_of(bag, f"/{ns}")
 
 

@@ -406,6 +406,10 @@ class RecorderGate:
         self.written_ns = written_ns if self.written_ns is None else max(self.written_ns, written_ns)
         self.heard = now
 
+    def caught_up(self, stamp_ns: int) -> bool:
+        """Whether the recorder has reported writing the joint_states stamped ``stamp_ns``."""
+        return self.written_ns is not None and self.written_ns >= stamp_ns
+
     def may_publish(self, stamp_ns: int, now: float) -> bool:
         """Whether the sample stamped ``stamp_ns`` may go out at ``now`` (False: hold it and ask again)."""
         if not self.active:

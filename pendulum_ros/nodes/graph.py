@@ -27,6 +27,7 @@ stops the motor and both print their reports, and the supervisor sends u = 0.
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -38,6 +39,9 @@ from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess
 
 NodeFactory = Callable[[], Node]
+
+#: Wall seconds the graph waits at the end of a run for its recorder process to write the last sample
+DRAIN_LIMIT = 10.0
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,7 @@ class Graph:
         self.nodes: dict[str, Node] = {}
         self.recorder: RecorderProcess | None = None
         self.failure = ""
+        self._drain_deadline: float | None = None
 
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
@@ -131,7 +136,22 @@ class Graph:
         sup, drv = self.nodes.get("supervisor"), self.nodes.get("driver")
         if sup is not None and drv is not None and drv.finished:
             sup.end_run()
-        return bool(sup is not None and sup.finished)
+        done = bool(sup is not None and sup.finished)
+        return done and self._recorder_caught_up(drv)
+
+    def _recorder_caught_up(self, drv: Node | None) -> bool:
+        """At the end of a run: True once the recorder process has written the run's last sample
+        (its progress reports), at most ``DRAIN_LIMIT`` s; a recorder still behind then is named."""
+        gate = getattr(drv, "record_gate", None)
+        if self.recorder is None or gate is None or gate.drained():
+            return True
+        now = time.monotonic()
+        if self._drain_deadline is None:
+            self._drain_deadline = now + DRAIN_LIMIT
+        if now < self._drain_deadline:
+            return False
+        print(f"warning: the recorder had not written the last sample {DRAIN_LIMIT:g} s after the run", file=sys.stderr)
+        return True
 
     def on_exit(self) -> None:
         drv, sup = self.nodes.get("driver"), self.nodes.get("supervisor")

@@ -122,6 +122,10 @@ def _message_info(info) -> tuple[int, int, bytes]:
         )
 
 
+#: How long every reader must have been matched before the recorder reports ready [s]
+MATCH_SETTLE = 0.3
+
+
 class RecorderNode(Node):
     """The ``recorder`` node: subscriptions, the bag writer and the progress report around the
     ledger. In its own process :func:`pendulum_ros.nodes.record_loop.run_recorder` takes the
@@ -142,6 +146,7 @@ class RecorderNode(Node):
         self.writer.open()
         self._subscribe(cfg.topics)
         self.report = ProgressReport()
+        self._matched_since: float | None = None
         self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS)
         self._flush_due, self._warned_lost, self._warned_at = False, 0, -float("inf")
         led = self.ledger
@@ -203,8 +208,7 @@ class RecorderNode(Node):
             flush_chunk(self.writer)
         rep = self.report
         if not rep.ready:
-            # ready once a publisher of joint_states is matched: a gated driver may then start
-            rep.ready = self.subscriptions_by_topic[topics.JOINT_STATES].get_publisher_count() > 0
+            rep.ready = self._all_matched(now)
         if rep.due(led.samples, now):
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
@@ -212,6 +216,22 @@ class RecorderNode(Node):
         if led.lost > self._warned_lost and now - self._warned_at >= LOST_WARNING_PERIOD:
             self._warned_lost, self._warned_at = led.lost, now
             self.get_logger().warning(f"recording {self.path}: {led.lost} messages lost so far ({led.lost_per_topic})")
+
+    def _all_matched(self, now: float) -> bool:
+        """Ready (a gated driver may then start) once joint_states and every other recorded topic
+        that has publishers in the graph are matched to all of them, for ``MATCH_SETTLE`` s: a
+        publisher that sends only while someone listens (nodes/outputs.py) must have matched
+        this reader too, and discovery completes on the two sides at slightly different times."""
+        matched = self.subscriptions_by_topic[topics.JOINT_STATES].get_publisher_count() > 0 and all(
+            sub.get_publisher_count() >= self.count_publishers(topic)
+            for topic, sub in self.subscriptions_by_topic.items()
+        )
+        if not matched:
+            self._matched_since = None
+            return False
+        if self._matched_since is None:
+            self._matched_since = now
+        return now - self._matched_since >= MATCH_SETTLE
 
     def _write(self, topic: str, t_ns: int, raw: bytes) -> None:
         self._writes[topic](t_ns, raw)

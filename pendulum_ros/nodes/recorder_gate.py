@@ -58,7 +58,11 @@ class DriverRecorderGate:
         self.node, self.publish, self.stamp = node, publish, stamp
         self.gate = RecorderGate(values["record_gate"] if lockstep else 0, dt, values["record_gate_timeout"])
         self.held = False
-        if self.gate.max_lag:
+        self.last_ns: int | None = None  # the newest sample that went out
+        # a recorder beside the graph (record_gate > 0): its progress also tells when the bag
+        # holds the last sample of the run (real time too, where the driver never waits)
+        self.watching = values["record_gate"] > 0
+        if self.watching:
             node.create_subscription(Clock, PROGRESS, self._on_progress, PROGRESS_QOS, raw=True)
             create_timer(node, RETRY_PERIOD, self.retry)  # a silent recorder's timeout passes without a report
 
@@ -85,7 +89,7 @@ class DriverRecorderGate:
     def publish_or_hold(self) -> None:
         """The next sample, if the gate is open; else it waits for :meth:`retry`."""
         if self.open():
-            self.publish()
+            self._go()
         else:
             self.held = True
 
@@ -93,7 +97,16 @@ class DriverRecorderGate:
         """A held sample goes out if the gate is open now (progress came, or the timeout passed)."""
         if self.held and self.open():
             self.held = False
-            self.publish()
+            self._go()
+
+    def _go(self) -> None:
+        self.last_ns = self._stamp_ns()
+        self.publish()
+
+    def drained(self) -> bool:
+        """Whether the recorder has written the last sample that went out (True without a recorder,
+        or once the driver gave up on a silent one)."""
+        return not self.watching or self.gate.gave_up or self.last_ns is None or self.gate.caught_up(self.last_ns)
 
     def _on_progress(self, raw: bytes) -> None:
         try:
