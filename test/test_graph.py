@@ -161,7 +161,7 @@ def test_runtime_swap_lqr_dynamic_lqr_stays_up(tmp_path) -> None:
     t = bag["/sim/ground_truth"].t
     err = upright_error(bag)
     assert err[t > first_balance + 3.0].max() < 0.05
-    u = answers(bag)
+    u = np.array(bag["/command"].fields["data"])
     assert np.max(np.abs(np.diff(u[len(u) // 2 :]))) < 0.2  # no bump at either swap
 
 
