@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import random
@@ -285,3 +286,20 @@ class Observer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def ros_context(*args: str, default: bool = False):
+    """rclpy initialized with ``--ros-args ARGS`` in a ROS domain of its own (a fresh Context, or the
+    default one with ``default``); shut down and the domain released on the way out."""
+    import rclpy
+    from rclpy.context import Context
+
+    domain = new_domain()
+    ctx = None if default else Context()
+    rclpy.init(context=ctx, domain_id=domain, args=["x", "--ros-args", *args])
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)
+        release_domain(domain)

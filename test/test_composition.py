@@ -3,26 +3,10 @@ parsing of the arguments (``-p``, ``--params-file``), and a caller's factory in 
 
 from __future__ import annotations
 
-import contextlib
-
 import pytest
-import rclpy
-from graph_helpers import new_domain, release_domain
-from rclpy.context import Context
+from graph_helpers import ros_context as ros
 
 from pendulum_ros.nodes.graph import Composition, Graph, factories, read_composition
-
-
-@contextlib.contextmanager
-def ros(*args: str, default: bool = False):
-    domain = new_domain()
-    ctx = None if default else Context()
-    rclpy.init(context=ctx, domain_id=domain, args=["x", "--ros-args", *args])
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
-        release_domain(domain)
 
 
 def test_composition_defaults_to_the_whole_graph_without_a_recorder() -> None:

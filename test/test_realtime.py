@@ -11,7 +11,6 @@ import os
 import subprocess
 import sys
 import threading
-from contextlib import contextmanager
 
 import pytest
 
@@ -189,20 +188,10 @@ def test_mlockall_locks_the_process_memory() -> None:
 # ------------------------------------------------------------------------------ the process entry
 
 
-@contextmanager
 def ros(*args: str):
-    import rclpy
-    from graph_helpers import new_domain, release_domain
-    from rclpy.context import Context
+    from graph_helpers import ros_context
 
-    domain = new_domain()
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain, args=["x", "--ros-args", *args])
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
-        release_domain(domain)
+    return ros_context(*args)
 
 
 def test_the_parameters_of_the_named_node_give_the_config(tmp_path) -> None:

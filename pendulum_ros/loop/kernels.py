@@ -30,25 +30,14 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+
+from ..plant.kernels import compiled
 
 Array = npt.NDArray[np.float64]
 
 _F8 = "float64"
 _VEC = "float64[::1]"
 _HEADER = 6
-
-
-def _compiled(signature: str):
-    """``njit(signature, cache=True)``; without a writable cache folder anywhere, compiled in memory."""
-
-    def decorate(fn):
-        try:
-            return njit(signature, cache=True)(fn)
-        except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-            return njit(signature)(fn)
-
-    return decorate
 
 
 def dynamic_vector(blocks, steady: Array | None, init_gain: Array, limit: float) -> Array:
@@ -68,13 +57,13 @@ def dynamic_vector(blocks, steady: Array | None, init_gain: Array, limit: float)
     return np.ascontiguousarray(np.concatenate(parts))
 
 
-@_compiled(f"{_F8}({_F8})")
+@compiled(f"{_F8}({_F8})")
 def wrap_upright(phi: float) -> float:
     """phi - pi wrapped to [-pi, pi): the operations of ``plant.model.wrap_upright``."""
     return (phi - math.pi + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@_compiled(f"int64({_VEC}, int64)")
+@compiled(f"int64({_VEC}, int64)")
 def _block_offset(cv: Array, which: int) -> int:
     """Offset in ``cv`` of block ``which`` (0 F, 1 C_x, 2 C_phi; 3: the steady-state map)."""
     o = _HEADER
@@ -84,7 +73,7 @@ def _block_offset(cv: Array, which: int) -> int:
     return o
 
 
-@_compiled(f"{_F8}({_VEC}, int64, {_VEC}, int64, int64, {_F8})")
+@compiled(f"{_F8}({_VEC}, int64, {_VEC}, int64, int64, {_F8})")
 def _output(z: Array, zo: int, cv: Array, o: int, n: int, e: float) -> float:
     """y = C z + D e of the block at ``cv[o:]`` with state ``z[zo:zo + n]``."""
     c = o + n * n + n
@@ -96,7 +85,7 @@ def _output(z: Array, zo: int, cv: Array, o: int, n: int, e: float) -> float:
     return s + cv[c + n] * e
 
 
-@_compiled(f"void({_VEC}, int64, {_VEC}, int64, int64, {_F8})")
+@compiled(f"void({_VEC}, int64, {_VEC}, int64, int64, {_F8})")
 def _advance(z: Array, zo: int, cv: Array, o: int, n: int, e: float) -> None:
     """z = A z + B e in place for the block at ``cv[o:]`` with state ``z[zo:zo + n]``."""
     old = np.empty(n)
@@ -110,7 +99,7 @@ def _advance(z: Array, zo: int, cv: Array, o: int, n: int, e: float) -> None:
         z[zo + i] = s + cv[b + i] * e
 
 
-@_compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8})")
+@compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8})")
 def _initialize(z: Array, cv: Array, pd: float, dp: float, phid: float, dphi: float) -> None:
     """[z_x, z_phi] = init_gain [p', p - r_f, phi', wrap(phi - pi)] (the catch initialization)."""
     nf, nc = int(cv[0]), int(cv[1]) + int(cv[2])
@@ -120,7 +109,7 @@ def _initialize(z: Array, cv: Array, pd: float, dp: float, phid: float, dphi: fl
         z[nf + i] = cv[k] * pd + cv[k + 1] * dp + cv[k + 2] * phid + cv[k + 3] * dphi
 
 
-@_compiled(f"{_F8}({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8})")
+@compiled(f"{_F8}({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8})")
 def dynamic_compute(z: Array, cv: Array, p: float, phi: float, r: float) -> float:
     """One sample of the double loop: u, with C_phi re-conditioned on the limit, then all blocks advance.
 
@@ -151,7 +140,7 @@ def dynamic_compute(z: Array, cv: Array, p: float, phi: float, r: float) -> floa
     return u
 
 
-@_compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8})")
+@compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8})")
 def dynamic_reset(z: Array, cv: Array, pd: float, p: float, phid: float, phi: float) -> None:
     """Start at the catch: z_F = (I - A_F)^-1 B_F p (kept if singular), [z_x, z_phi] from init_gain."""
     nf = int(cv[0])
@@ -162,7 +151,7 @@ def dynamic_reset(z: Array, cv: Array, pd: float, p: float, phid: float, phi: fl
     _initialize(z, cv, pd, p - p, phid, wrap_upright(phi))
 
 
-@_compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8})")
+@compiled(f"void({_VEC}, {_VEC}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8})")
 def dynamic_track(
     z: Array, cv: Array, u_applied: float, pd: float, p: float, phid: float, phi: float, r: float
 ) -> None:

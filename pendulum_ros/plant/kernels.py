@@ -48,7 +48,7 @@ _VEC = "float64[::1]"
 _MAT = "float64[:, ::1]"
 
 
-def _compiled(signature: str):
+def compiled(signature: str):
     """``njit(signature, cache=True)``; without a writable cache folder anywhere, compiled in memory."""
 
     def decorate(fn):
@@ -83,7 +83,7 @@ def coefficient_vector(c: ModelCoefficients) -> Array:
     )
 
 
-@_compiled(f"UniTuple({_F8}, 2)({_F8}, {_F8}, {_F8}, {_F8}, {_VEC})")
+@compiled(f"UniTuple({_F8}, 2)({_F8}, {_F8}, {_F8}, {_F8}, {_VEC})")
 def accelerate(pd: float, phid: float, phi: float, Ku: float, cv: Array) -> tuple[float, float]:
     """(p'', phi'') of (2.11)-(2.14) for ``Ku = K u``; the operations of ``accelerations``."""
     b, K1, K2, m2delta, wn2, k1k2, mu, mu_p, eps = cv[1], cv[2], cv[3], cv[4], cv[5], cv[6], cv[7], cv[8], cv[9]
@@ -98,7 +98,7 @@ def accelerate(pd: float, phid: float, phi: float, Ku: float, cv: Array) -> tupl
     return (f1 - K1 * co * f2) / det, (f2 - K2 * co * f1) / det
 
 
-@_compiled(f"UniTuple({_F8}, 4)({_F8}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8}, int64, {_VEC})")
+@compiled(f"UniTuple({_F8}, 4)({_F8}, {_F8}, {_F8}, {_F8}, {_F8}, {_F8}, int64, {_VEC})")
 def rk4(pd: float, p: float, phid: float, phi: float, u: float, h: float, n: int, cv: Array) -> tuple:
     """``n`` classic RK4 steps of length ``h`` with u held: the new ``(p', p, phi', phi)``."""
     Ku = cv[0] * u
@@ -121,7 +121,7 @@ def rk4(pd: float, p: float, phid: float, phi: float, u: float, h: float, n: int
     return pd, p, phid, phi
 
 
-@_compiled(f"void({_VEC}, {_F8}, {_VEC}, {_MAT})")
+@compiled(f"void({_VEC}, {_F8}, {_VEC}, {_MAT})")
 def model_jacobian(x: Array, Ku: float, cv: Array, J: Array) -> None:
     """df/dx of (2.11)-(2.14) at x by central differences (h = 1e-6) in p', phi', phi, into J."""
     pd, phid, phi = x[0], x[2], x[3]
@@ -143,7 +143,7 @@ def model_jacobian(x: Array, Ku: float, cv: Array, J: Array) -> None:
     J[0, 3], J[2, 3] = (a1 - a0) / h2, (b1 - b0) / h2
 
 
-@_compiled(f"void({_VEC}, {_MAT}, {_F8}, {_F8}, {_F8}, {_F8}, {_MAT}, {_MAT}, {_VEC})")
+@compiled(f"void({_VEC}, {_MAT}, {_F8}, {_F8}, {_F8}, {_F8}, {_MAT}, {_MAT}, {_VEC})")
 def ekf_step(
     x: Array, P: Array, u: float, y_phi: float, y_p: float, dt: float, Qd: Array, Rd: Array, cv: Array
 ) -> None:
@@ -201,7 +201,7 @@ def ekf_step(
             P[i, j] = s
 
 
-@_compiled(f"void({_VEC}, {_MAT}, {_VEC}, {_MAT}, {_F8}, {_F8}, {_F8})")
+@compiled(f"void({_VEC}, {_MAT}, {_VEC}, {_MAT}, {_F8}, {_F8}, {_F8})")
 def observer_step(x: Array, Phi: Array, gamma_u: Array, gamma_y: Array, u: float, y0: float, y1: float) -> None:
     """x = Phi x + gamma_u u + Gamma_y y in place (the discrete linear observer, 4x4, 4, 4x2)."""
     x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
