@@ -263,7 +263,6 @@ class SupervisorConfig:
     duration : end of the run [s of rig time], 0: none; lockstep : the driver runs in lockstep
     controller_timeout : wait for an answer [s, wall]; stale_samples : samples until gone
     driver_timeout : driver silence that is a fault [s of the supervisor's run time]
-    standalone, record : how the process is composed (read by ``main``)
     """
 
     swingup_law: str = "energy"
@@ -273,8 +272,6 @@ class SupervisorConfig:
     reference_steps: tuple[tuple[float, float], ...] = ()
     autostart: bool = True
     duration: float = 0.0
-    standalone: bool = False
-    record: str = ""
     lockstep: bool = False
     controller_timeout: float = 5.0
     stale_samples: int = 3
