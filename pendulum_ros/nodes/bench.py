@@ -21,9 +21,10 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from ..perf.benchmarks import DONE, END, MEASURE, RESULT, START, LoopTimer
-from .common import PUBLISH_QOS, SAMPLE_QOS, descriptor, run_node, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, run_node, run_nodes
 from .driver import DriverNode
 from .graph import run_graph
+from .parameters import Param, declare
 
 
 def _marker(phase: str) -> None:
@@ -34,6 +35,16 @@ def _marker(phase: str) -> None:
 
 
 # ---------------------------------------------------------------------------- measuring nodes
+
+
+#: The measurement window of every measuring node (the harness sets both)
+WINDOW_PARAMS = (
+    Param("bench_window", 30.0, "measurement window", unit="s"),
+    Param("bench_warmup", 2.0, "answered samples before the window", unit="s"),
+)
+RECORDER_PARAM = Param(
+    "bench_recorder", False, "a recorder must have matched the driver's publishers before the window"
+)
 
 
 class BenchProbe:
@@ -49,19 +60,10 @@ class BenchProbe:
 
     def attach(self, node: DriverNode) -> None:
         self.node = node
-        window = node.declare_parameter(
-            "bench_window", 30.0, descriptor("measurement window [s]", read_only=True)
-        ).value
-        warmup = node.declare_parameter(
-            "bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)
-        ).value
-        self.with_recorder = node.declare_parameter(
-            "bench_recorder",
-            False,
-            descriptor("a recorder must have matched the driver's publishers before the window", read_only=True),
-        ).value
+        values = declare(node, (*WINDOW_PARAMS, RECORDER_PARAM))
+        self.with_recorder = values["bench_recorder"]
         self.lockstep = node.config.lockstep
-        self.timer = LoopTimer(node.dt, window, warmup=warmup, on_phase=self._phase)
+        self.timer = LoopTimer(node.dt, values["bench_window"], warmup=values["bench_warmup"], on_phase=self._phase)
         self._perf = time.perf_counter
         self._k_first = self._k_last = -1
         self._lockstep_t0 = math.nan
@@ -131,14 +133,9 @@ class PingNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("bench_ping", **kwargs)
-        period = self.declare_parameter("period", 0.001, descriptor("loop period [s]", read_only=True)).value
-        window = self.declare_parameter(
-            "bench_window", 30.0, descriptor("measurement window [s]", read_only=True)
-        ).value
-        warmup = self.declare_parameter(
-            "bench_warmup", 2.0, descriptor("answered samples before the window [s]", read_only=True)
-        ).value
-        self.timer = LoopTimer(period, window, warmup=warmup, on_phase=_marker)
+        values = declare(self, (Param("period", 0.001, "loop period", unit="s"), *WINDOW_PARAMS))
+        period = values["period"]
+        self.timer = LoopTimer(period, values["bench_window"], warmup=values["bench_warmup"], on_phase=_marker)
         self.pub = self.create_publisher(Float64, "bench/ping", PUBLISH_QOS)
         self.create_subscription(Float64, "bench/pong", self._on_pong, SAMPLE_QOS)
         self.create_timer(period, self._tick)

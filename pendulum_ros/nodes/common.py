@@ -8,7 +8,6 @@ import time
 from typing import Callable, Sequence
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -133,20 +132,6 @@ class BadMessages:
         self.count += 1
         if self.count == 1 or self.count % 1000 == 0:
             self.node.get_logger().warning(f"ignored {topic} ({self.count} so far): {reason}")
-
-
-def descriptor(
-    description: str,
-    *,
-    read_only: bool = False,
-    low: float | None = None,
-    high: float | None = None,
-    constraints: str = "",
-) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=read_only, additional_constraints=constraints)
-    if low is not None and high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    return d
 
 
 def _main_executor():
