@@ -40,7 +40,8 @@ from .recorder_process import RecorderProcess
 
 NodeFactory = Callable[[], Node]
 
-#: Wall seconds the graph waits at the end of a run for its recorder process to write the last sample
+#: Wall seconds the graph waits at the end of a run for a recorder (its own or any in the
+#: namespace that reports ``recorder/progress``) to write the last sample
 DRAIN_LIMIT = 10.0
 
 
@@ -111,6 +112,7 @@ class Graph:
         self.recorder: RecorderProcess | None = None
         self.failure = ""
         self._drain_deadline: float | None = None
+        self._drain_given_up = False
 
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
@@ -140,17 +142,24 @@ class Graph:
         return done and self._recorder_caught_up(drv)
 
     def _recorder_caught_up(self, drv: Node | None) -> bool:
-        """At the end of a run: True once the recorder process has written the run's last sample
-        (its progress reports), at most ``DRAIN_LIMIT`` s; a recorder still behind then is named."""
+        """At the end of a run: True once the recorder (this graph's process, or any other that
+        reports progress in the namespace, gate or none) has written the run's last sample, at
+        most ``DRAIN_LIMIT`` s; a recorder still behind then is named with how far it got."""
         gate = getattr(drv, "record_gate", None)
-        if self.recorder is None or gate is None or gate.drained():
+        if gate is None or self._drain_given_up or gate.drained():
             return True
         now = time.monotonic()
         if self._drain_deadline is None:
             self._drain_deadline = now + DRAIN_LIMIT
+            print(f"run over; waiting for the recorder to write the last sample ({gate.behind()})", file=sys.stderr)
         if now < self._drain_deadline:
             return False
-        print(f"warning: the recorder had not written the last sample {DRAIN_LIMIT:g} s after the run", file=sys.stderr)
+        self._drain_given_up = True
+        print(
+            f"warning: the recorder had not written the last sample {DRAIN_LIMIT:g} s after the run "
+            f"({gate.behind()}): its bag misses the rest",
+            file=sys.stderr,
+        )
         return True
 
     def on_exit(self) -> None:

@@ -7,6 +7,11 @@ says so; a held sample goes out when a progress report opens the gate, or from t
 lockstep watchdog timer once a silent recorder's timeout has passed (then a warning: the bag
 will miss samples, which the recorder counts as lost). In real time the driver never waits:
 the gate is off whatever ``record_gate`` says.
+
+Whatever ``record_gate`` says, the progress of any recorder in the namespace is followed, so
+the composed graph's end waits for that recorder to write the run's last sample (graph.py,
+``DRAIN_LIMIT``): a recorder frozen past the end still gets the publishers' histories and
+counts what they no longer held as lost, where it would otherwise lose the tail uncounted.
 """
 
 from __future__ import annotations
@@ -55,15 +60,15 @@ class DriverRecorderGate:
 
     def __init__(self, node: Node, dt: float, lockstep: bool, publish: Callable[[], None], stamp: Callable[[], float]):
         values = declare(node, GATE_PARAMS)
-        self.node, self.publish, self.stamp = node, publish, stamp
+        self.node, self.publish, self.stamp, self.dt = node, publish, stamp, dt
         self.gate = RecorderGate(values["record_gate"] if lockstep else 0, dt, values["record_gate_timeout"])
         self.held = False
         self.last_ns: int | None = None  # the newest sample that went out
-        # a recorder beside the graph (record_gate > 0): its progress also tells when the bag
-        # holds the last sample of the run (real time too, where the driver never waits)
-        self.watching = values["record_gate"] > 0
-        if self.watching:
-            node.create_subscription(Clock, PROGRESS, self._on_progress, PROGRESS_QOS, raw=True)
+        # any recorder in the namespace, gate or none, real time or lockstep: its progress tells
+        # when the bag holds the last sample of the run, so the graph's end waits for it (a
+        # recorder frozen past the run's end would otherwise lose the tail without a count)
+        node.create_subscription(Clock, PROGRESS, self._on_progress, PROGRESS_QOS, raw=True)
+        if self.gate.max_lag:
             create_timer(node, RETRY_PERIOD, self.retry)  # a silent recorder's timeout passes without a report
 
     @classmethod
@@ -103,10 +108,25 @@ class DriverRecorderGate:
         self.last_ns = self._stamp_ns()
         self.publish()
 
+    def recorder_seen(self) -> bool:
+        """Whether a recorder reported progress or its progress publisher is in the graph now."""
+        return self.gate.written_ns is not None or self.node.count_publishers(PROGRESS) > 0
+
     def drained(self) -> bool:
         """Whether the recorder has written the last sample that went out (True without a recorder,
         or once the driver gave up on a silent one)."""
-        return not self.watching or self.gate.gave_up or self.last_ns is None or self.gate.caught_up(self.last_ns)
+        if self.gate.gave_up or self.last_ns is None or not self.recorder_seen():
+            return True
+        return self.gate.caught_up(self.last_ns)
+
+    def behind(self) -> str:
+        """What the recorder has not confirmed: for the warning when the graph stops waiting."""
+        last = (self.last_ns or 0) / 1e9
+        if self.gate.written_ns is None:
+            return f"it reported no sample written; the run's last sample was t = {last:.3f} s"
+        written = self.gate.written_ns / 1e9
+        missing = round(last / self.dt) - round(written / self.dt)
+        return f"it confirmed t = {written:.3f} s of the run's last sample t = {last:.3f} s: {missing} samples"
 
     def _on_progress(self, raw: bytes) -> None:
         try:
