@@ -1,8 +1,11 @@
-"""``recover``: rebuild a bag whose recorder was killed (an MCAP file without its summary).
+"""``recover``: rebuild a bag from what is intact in its MCAP file (a killed recorder, damaged bytes).
 
-Reads every complete chunk of the MCAP file in order (the recorder closes and
-flushes one every ``flush_period``, 1 s by default) and writes them as a new,
-valid bag next to it (``BAG_recovered`` or ``--out``).
+Keeps every chunk of the MCAP file whose structure checks out, skips damaged bytes to the
+next intact chunk, and writes a new, valid bag next to it (``BAG_recovered`` or ``--out``)
+with the original QoS and recorder counters, marked ``pendulum_ros.recovered``
+(``pendulum_ros/analysis/recover.py``). Exit 0: all recovered (a killed recorder's unfinished
+last record aside); 1: damaged bytes or messages were skipped (each named on stderr);
+2: nothing recovered, not a bag, or the output exists (one line; nothing created).
 """
 
 from __future__ import annotations
@@ -12,43 +15,14 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..analysis.bag import BagError, new_writer
+from ..analysis.bag import BagError
+from ..analysis.recover import recover
 from .common import parse, run_tool
-
-
-def recover(bag: Path, out: Path) -> tuple[int, float, float]:
-    from mcap.reader import NonSeekingReader
-    from rosbags.typesys import Stores, get_typestore
-
-    files = sorted(bag.glob("*.mcap")) if bag.is_dir() else [bag]
-    if not files:
-        raise BagError(f"{bag}: no .mcap file to recover")
-    ts = get_typestore(Stores.ROS2_KILTED)
-    writer = new_writer(out, "mcap")
-    conns: dict[tuple[str, str], object] = {}
-    count, first, last = 0, None, None
-    with writer as w:
-        for f in files:
-            with open(f, "rb") as fh:
-                try:
-                    for schema, channel, message in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                        key = (channel.topic, schema.name if schema else "")
-                        if key not in conns:
-                            conns[key] = w.add_connection(channel.topic, key[1], typestore=ts)
-                        w.write(conns[key], message.log_time, message.data)
-                        count += 1
-                        first = message.log_time if first is None else min(first, message.log_time)
-                        last = message.log_time if last is None else max(last, message.log_time)
-                except Exception:  # noqa: BLE001 - the file ends mid-record: keep what was complete
-                    pass
-    if count == 0:
-        raise BagError(f"{bag}: no complete chunk found; nothing could be recovered")
-    return count, (first or 0) * 1e-9, (last or 0) * 1e-9
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="pendulum_ros recover", description=__doc__.splitlines()[0])
-    p.add_argument("bag", help="the bag folder (or .mcap file) of a killed recording")
+    p.add_argument("bag", help="the bag folder (or .mcap file) to recover")
     p.add_argument("--out", default=None, help="bag folder to write (default: BAG_recovered)")
     args = parse(p, argv)
 
@@ -56,12 +30,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         bag = Path(args.bag)
         out = Path(args.out) if args.out else bag.with_name(bag.name + "_recovered")
         try:
-            n, t0, t1 = recover(bag, out)
+            rec = recover(bag, out)
         except BagError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        print(f"recovered {n} messages ({t0:.3f} s to {t1:.3f} s) into {out}")
-        return 0
+        print(rec.summary())
+        for line in rec.details():
+            print(line)
+        for line in rec.damage():
+            print(f"damaged: {line}", file=sys.stderr)
+        return 1 if rec.damaged else 0
 
     return run_tool(body)
 
