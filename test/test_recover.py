@@ -190,19 +190,25 @@ def test_damage_skips_only_its_chunk_and_says_so(recorded, tmp_path, capsys, fig
     )
 
 
-def test_a_damaged_type_definition_is_skipped_alone(recorded, tmp_path, capsys) -> None:
-    """Flipped bytes inside a type definition (the first chunk's Schema record): the definition
-    is named as skipped, exit 1, every message kept (types from metadata.yaml)."""
+@pytest.mark.parametrize("where", ["type definition", "message index"])
+def test_damage_beside_the_messages_is_named_and_loses_none(recorded, tmp_path, capsys, where) -> None:
+    """Flipped bytes inside a type definition (the first chunk's Schema record) or a message index
+    (after the first chunk): named as skipped, exit 1, every message kept."""
     mcap = recorded / "bag.mcap"
     raw = mcap.read_bytes()
-    at = raw.index(b"builtin_interfaces/Time", 0, _chunks(mcap)[0][1])  # inside the first chunk's definitions
+    first_end = _chunks(mcap)[0][1]
+    at = {
+        "type definition": raw.index(b"builtin_interfaces/Time", 0, first_end),
+        "message index": first_end + 9 + 2 + 4,  # the first entry's time of the first index record
+    }[where]
     bag = _copy(recorded, tmp_path / "bag")
     data = bytearray(raw)
     for k in range(8):
         data[at + k] ^= 0xFF
     (bag / "bag.mcap").write_bytes(bytes(data))
     rc, out, err = _run([str(bag)], capsys)
-    assert rc == 1 and "is not text" in err and "skipped bytes" in err
+    assert rc == 1 and "skipped bytes" in err, err
+    assert ("is not text" if where == "type definition" else "no message missing") in err
     assert _bag_messages(tmp_path / "bag_recovered") == _bag_messages(recorded)
 
 

@@ -64,6 +64,7 @@ class Skipped:
     reason: str
     t_before: float | None = None  # log time [s] of the last message kept before (None: none)
     t_after: float | None = None  # ... of the first kept after (None: none)
+    missing: bool = True  # messages may be missing there (False: an index record, rebuilt)
 
     @property
     def bytes(self) -> int:
@@ -72,13 +73,11 @@ class Skipped:
     def describe(self) -> str:
         before = "the start" if self.t_before is None else f"{self.t_before:.3f} s"
         after = "the end" if self.t_after is None else f"{self.t_after:.3f} s"
-        return (
-            f"skipped bytes {self.start}..{self.end} ({self.bytes} bytes) of {self.file}: {self.reason}; "
-            f"messages between {before} and {after} are missing"
-        )
+        what = f"messages between {before} and {after} are missing" if self.missing else "no message missing"
+        return f"skipped bytes {self.start}..{self.end} ({self.bytes} bytes) of {self.file}: {self.reason}; {what}"
 
     def as_dict(self) -> dict[str, Any]:
-        keys = ("file", "start", "end", "bytes", "reason", "t_before", "t_after")
+        keys = ("file", "start", "end", "bytes", "reason", "t_before", "t_after", "missing")
         return {k: getattr(self, k) for k in keys}
 
 
@@ -127,15 +126,16 @@ class Recovery:
         return {t: n - self.per_topic.get(t, 0) for t, n in self.expected.items() if n > self.per_topic.get(t, 0)}
 
     def summary(self) -> str:
-        return f"recovered {self.messages} messages ({self.first:.3f} s to {self.last:.3f} s) into {self.out}" + (
-            f"; DAMAGED: {len(self.skipped)} region(s) skipped" if self.damaged else ""
-        )
+        damage = [f"{len(self.skipped)} region(s) skipped"] if self.skipped else []
+        damage += [f"{sum(self.dropped.values())} message(s) dropped"] if self.dropped else []
+        line = f"recovered {self.messages} messages ({self.first:.3f} s to {self.last:.3f} s) into {self.out}"
+        return line + (f"; DAMAGED: {', '.join(damage)}" if damage else "")
 
     def details(self) -> list[str]:
         """Lines after the summary: unfinished tails, what was carried over."""
         lines = [u.describe() for u in self.unfinished]
         sources = sorted(set(self.qos_from.values()))
-        lines.append("QoS per topic from " + (", ".join(sources) if sources else "nowhere: none survived"))
+        lines.append("QoS per topic from " + (", ".join(sources) if sources else "nowhere (no topic)"))
         counters = {k: v for k, v in self.custom_data.items() if not k.startswith("pendulum_ros.recovered")}
         lines.append(
             "counters carried: " + ", ".join(f"{k}={v}" for k, v in counters.items())
@@ -167,6 +167,7 @@ class _Msg:
     data: memoryview
     offset: int  # byte offset of the message's record (its chunk's, if compressed)
     end: int
+    rel: int  # offset of its record among its chunk's records (the message index's offset)
 
 
 @dataclass
@@ -175,6 +176,8 @@ class _ChunkContent:
     channels: dict[int, Any] = field(default_factory=dict)
     messages: list[_Msg] = field(default_factory=list)
     bad: list[tuple[int, int, str]] = field(default_factory=list)  # start, end, why: definitions skipped
+    start: int = 0  # the chunk's time range [ns]
+    end: int = 0
 
 
 class _Scanner:
@@ -191,12 +194,14 @@ class _Scanner:
         self.schemas: dict[int, Any] = {}
         self.channels: dict[int, Any] = {}
         self.messages: list[_Msg] = []
-        self.skips: list[tuple[int, int, str, int]] = []  # start, end, reason, messages kept before
+        self.skips: list[tuple[int, int, str, int, bool]] = []  # start, end, why, messages before, missing
         self.unfinished: tuple[int, int] | None = None
         self.metadata: dict[str, str] = {}
         self.stats: dict[int, int] | None = None
         self.chunks = 0
         self.tail_start: int | None = None  # the DataEnd record, when the file's end is intact
+        self._index: dict[int, list[tuple[int, int]]] = {}  # the last chunk's (t, rel) per channel
+        self._chunk_at: dict[int, tuple[int, int, int]] = {}  # chunk offset -> length, start, end time
 
     def run(self) -> _Scanner:
         self._read_summary()
@@ -217,21 +222,45 @@ class _Scanner:
             return self._resync(pos, f"a record at byte {pos} claims {length} bytes, past the end", cut=True)
         try:
             if op == 0x06:
-                got = self._chunk(pos, end)
-                self.schemas.update(got.schemas)
-                self.channels.update(got.channels)
-                self.skips += [(a, b, why, len(self.messages)) for a, b, why in got.bad]
-                self.messages += got.messages
-                self.chunks += 1
+                self._commit(pos, end, self._chunk(pos, end))
             elif op == 0x05:
                 self.messages.append(self._top_message(pos, end))
             else:
-                self._note(_parse(op, self.raw[pos + 9 : end]))
+                rec = _parse(op, self.raw[pos + 9 : end])
+                self._note(rec)
+                why = self._index_mismatch(rec)
+                if why:
+                    self.skips.append((pos, end, why, len(self.messages), False))
         except _Damaged as exc:
             return self._resync(pos, str(exc))
         if op == 0x02:  # the footer: the magic must follow and end the file
             return None if end + 8 == self.n and self.closed else self._resync(end, "bytes after the footer")
         return end
+
+    def _commit(self, pos: int, end: int, got: _ChunkContent) -> None:
+        self.schemas.update(got.schemas)
+        self.channels.update(got.channels)
+        self.skips += [(a, b, why, len(self.messages), True) for a, b, why in got.bad]
+        self.messages += got.messages
+        self.chunks += 1
+        self._index = {}
+        for m in got.messages:
+            self._index.setdefault(m.channel, []).append((m.t, m.rel))
+        self._chunk_at[pos] = (end - pos, got.start, got.end)
+
+    def _index_mismatch(self, rec: Any) -> str:
+        """Why an index record disagrees with the chunks read ("" if it agrees or is no index)."""
+        kind = type(rec).__name__
+        if kind == "MessageIndex" and self._index.get(rec.channel_id) != list(rec.records):
+            return f"a message index of channel {rec.channel_id} does not match its chunk (rebuilt)"
+        if kind == "ChunkIndex":
+            at = rec.chunk_start_offset
+            if at in self._chunk_at:
+                if self._chunk_at[at] != (rec.chunk_length, rec.message_start_time, rec.message_end_time):
+                    return f"the chunk index of the chunk at byte {at} does not match it (rebuilt)"
+            elif not any(s[0] == at for s in self.skips):
+                return f"a chunk index names no chunk (byte {at}; rebuilt)"
+        return ""
 
     def _resync(self, pos: int, reason: str, cut: bool = False) -> int | None:
         """Damage at ``pos``: resume at the next chunk that checks out (or the intact tail)."""
@@ -241,7 +270,7 @@ class _Scanner:
         if nxt is None and cut and not self.closed:
             self.unfinished = (pos, self.n - pos)
             return None
-        self.skips.append((pos, self.n if nxt is None else nxt, reason, len(self.messages)))
+        self.skips.append((pos, self.n if nxt is None else nxt, reason, len(self.messages), True))
         return nxt
 
     def _next_chunk(self, start: int) -> int | None:
@@ -304,9 +333,9 @@ class _Scanner:
     def _chunk_records(self, pos: int, body: bytes, chunk: Any, base: int | None) -> _ChunkContent:
         """The records inside a chunk: they must tile it and every message check out (else
         _Damaged); a type or channel definition that does not parse is skipped alone."""
-        got = _ChunkContent()
-        view, p, size = memoryview(body), 0, len(body)
         t0, t1 = chunk.message_start_time, chunk.message_end_time
+        got = _ChunkContent(start=t0, end=t1)
+        view, p, size = memoryview(body), 0, len(body)
         while p < size:
             if p + 9 > size:
                 raise _Damaged(f"the records inside the chunk at byte {pos} do not add up to its size")
@@ -321,7 +350,7 @@ class _Scanner:
                 cid, _, t, _ = _MESSAGE.unpack_from(body, p + 9)
                 if not t0 <= t <= t1:
                     raise _Damaged(f"a message's log time lies outside the range of its chunk at byte {pos}")
-                got.messages.append(_Msg(cid, t, view[p + 9 + _MESSAGE_FIXED : q], at, to))
+                got.messages.append(_Msg(cid, t, view[p + 9 + _MESSAGE_FIXED : q], at, to, p))
             elif op in (0x03, 0x04):
                 try:
                     rec = _parse(op, body[p + 9 : q])
@@ -338,7 +367,7 @@ class _Scanner:
         if end - pos - 9 < _MESSAGE_FIXED:
             raise _Damaged(f"the message at byte {pos} is too short")
         cid, _, t, _ = _MESSAGE.unpack_from(self.raw, pos + 9)
-        return _Msg(cid, t, memoryview(self.raw)[pos + 9 + _MESSAGE_FIXED : end], pos, end)
+        return _Msg(cid, t, memoryview(self.raw)[pos + 9 + _MESSAGE_FIXED : end], pos, end, pos)
 
     def _note(self, rec: Any) -> None:
         """Keep what a record outside the chunks tells: definitions, the rosbag2 metadata, counts."""
@@ -428,8 +457,11 @@ def mcap_files(bag: Path) -> list[Path]:
         if not files:
             raise BagError(f"{bag}: no .mcap file to recover (recover rebuilds MCAP bags)")
         return files
-    with open(bag, "rb") as fh:
-        head = fh.read(8)
+    try:
+        with open(bag, "rb") as fh:
+            head = fh.read(8)
+    except OSError as exc:
+        raise BagError(f"{bag}: cannot read: {exc.strerror}") from None
     if head != MAGIC and bag.suffix != ".mcap":
         raise BagError(f"{bag}: not a bag folder or an MCAP file")
     return [bag]
@@ -551,11 +583,10 @@ def _timed(scan: _Scanner, kept: list[int], bad: list[tuple[int, str]]) -> tuple
     before = list(accumulate(times, max))
     after = list(accumulate(reversed(times), min))[::-1]
 
-    def region(start: int, end: int, reason: str, pos: int) -> Skipped:
+    def region(start: int, end: int, reason: str, pos: int, missing: bool = True) -> Skipped:
         k = bisect_left(kept, pos)  # kept messages read before the region
-        return Skipped(
-            scan.path.name, start, end, reason, before[k - 1] if k else None, after[k] if k < len(after) else None
-        )
+        t0, t1 = before[k - 1] if k else None, after[k] if k < len(after) else None
+        return Skipped(scan.path.name, start, end, reason, t0, t1, missing)
 
     regions = [region(*skip) for skip in scan.skips]
     regions += [region(scan.messages[i].offset, scan.messages[i].end, why, i) for i, why in bad]
