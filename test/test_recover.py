@@ -173,8 +173,8 @@ def test_damage_skips_only_its_chunk_and_says_so(recorded, tmp_path, capsys, fig
     custom = meta["custom_data"]
     (region,) = json.loads(custom["pendulum_ros.recovered_skipped"])
     assert region["start"] == chunks[k][0] and (end is None or region["end"] == end)
-    t_before = max(t for _, t, _ in (m for c in chunks[:k] for m in c[2])) * 1e-9 if k else None
-    t_after = min(t for _, t, _ in chunks[k + 1][2]) * 1e-9 if end else None
+    t_before = chunks[k - 1][2][-1][1] * 1e-9 if k else None  # the last message before it, in file order
+    t_after = chunks[k + 1][2][0][1] * 1e-9 if end else None
     assert region["t_before"] == pytest.approx(t_before) if k else region["t_before"] is None
     assert region["t_after"] == pytest.approx(t_after) if end else region["t_after"] is None
     assert f"skipped bytes {region['start']}..{region['end']}" in err and "DAMAGED" in out

@@ -27,7 +27,6 @@ import struct
 from bisect import bisect_left
 from dataclasses import dataclass, field
 from io import BytesIO
-from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
@@ -62,22 +61,27 @@ class Skipped:
     start: int
     end: int
     reason: str
-    t_before: float | None = None  # log time [s] of the last message kept before (None: none)
-    t_after: float | None = None  # ... of the first kept after (None: none)
+    t_before: float | None = None  # log time [s] of the last message kept before it, in file order (None: none)
+    t_after: float | None = None  # ... of the first kept after it (None: none)
     missing: bool = True  # messages may be missing there (False: an index record, rebuilt)
+    t_message: float | None = None  # log time [s] of the one message skipped (a message that does not decode)
 
     @property
     def bytes(self) -> int:
         return self.end - self.start
 
     def describe(self) -> str:
-        before = "the start" if self.t_before is None else f"{self.t_before:.3f} s"
-        after = "the end" if self.t_after is None else f"{self.t_after:.3f} s"
-        what = f"messages between {before} and {after} are missing" if self.missing else "no message missing"
+        before = "the start" if self.t_before is None else f"the last message kept before it ({self.t_before:.3f} s)"
+        after = "the end" if self.t_after is None else f"the first after it ({self.t_after:.3f} s)"
+        what = f"missing: what was recorded between {before} and {after}"
+        if self.t_message is not None:
+            what = f"missing: that message, stamped {self.t_message:.3f} s"
+        elif not self.missing:
+            what = "no message missing"
         return f"skipped bytes {self.start}..{self.end} ({self.bytes} bytes) of {self.file}: {self.reason}; {what}"
 
     def as_dict(self) -> dict[str, Any]:
-        keys = ("file", "start", "end", "bytes", "reason", "t_before", "t_after", "missing")
+        keys = ("file", "start", "end", "bytes", "reason", "t_before", "t_after", "missing", "t_message")
         return {k: getattr(self, k) for k in keys}
 
 
@@ -106,7 +110,7 @@ class Recovery:
     messages: int
     first: float  # log time [s] of the first message kept
     last: float
-    per_topic: dict[str, int]
+    per_topic: dict[str, int]  # messages kept
     skipped: list[Skipped] = field(default_factory=list)
     unfinished: list[Unfinished] = field(default_factory=list)
     dropped: dict[str, int] = field(default_factory=dict)  # messages read but not kept, per reason
@@ -580,19 +584,19 @@ def _timed(scan: _Scanner, kept: list[int], bad: list[tuple[int, str]]) -> tuple
     """The scan's skipped regions (and messages) and unfinished tail, with the log times of the
     kept messages around them."""
     times = [scan.messages[i].t * 1e-9 for i in kept]
-    before = list(accumulate(times, max))
-    after = list(accumulate(reversed(times), min))[::-1]
 
-    def region(start: int, end: int, reason: str, pos: int, missing: bool = True) -> Skipped:
+    def region(start: int, end: int, reason: str, pos: int, missing: bool = True, t: float | None = None) -> Skipped:
         k = bisect_left(kept, pos)  # kept messages read before the region
-        t0, t1 = before[k - 1] if k else None, after[k] if k < len(after) else None
-        return Skipped(scan.path.name, start, end, reason, t0, t1, missing)
+        t0, t1 = times[k - 1] if k else None, times[k] if k < len(times) else None
+        return Skipped(scan.path.name, start, end, reason, t0, t1, missing, t)
 
     regions = [region(*skip) for skip in scan.skips]
-    regions += [region(scan.messages[i].offset, scan.messages[i].end, why, i) for i, why in bad]
+    for i, why in bad:
+        m = scan.messages[i]
+        regions.append(region(m.offset, m.end, why, i, True, m.t * 1e-9))
     regions.sort(key=lambda s: s.start)
     cut = scan.unfinished
-    unfinished = Unfinished(scan.path.name, cut[0], cut[1], before[-1] if before else None) if cut else None
+    unfinished = Unfinished(scan.path.name, cut[0], cut[1], max(times) if times else None) if cut else None
     return regions, unfinished
 
 
@@ -608,6 +612,8 @@ def recover(bag: str | Path, out: str | Path) -> Recovery:
         raise BagError(f"{out}: exists already; refusing to overwrite a recording")
     scans = [_Scanner(f).run() for f in files]
     for scan in scans:
+        if scan.n == 0:
+            raise BagError(f"{scan.path}: empty (the recorder stopped before it wrote anything)")
         if scan.raw[:8] != MAGIC and scan.chunks == 0 and not scan.messages:
             raise BagError(f"{scan.path}: not an MCAP file (no MCAP magic, no readable chunk)")
     meta, meta_from = original_metadata(bag, scans)
