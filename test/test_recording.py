@@ -195,8 +195,13 @@ def test_end_of_run_drain_writes_the_waiting_messages_with_the_newest_stamp() ->
         "pendulum_ros.lost_per_topic",
         "pendulum_ros.superseded",
         "pendulum_ros.per_topic",
+        "pendulum_ros.publishers_per_topic",
+        "pendulum_ros.publishers",
     ]
     assert custom["pendulum_ros.received"] == "4" and custom["pendulum_ros.lost"] == "1"
+    # the joint_states above came without a gid: only command's publisher A is known
+    assert json.loads(custom["pendulum_ros.publishers_per_topic"]) == {"command": 1}
+    assert json.loads(custom["pendulum_ros.publishers"]) == {"command": [["gid 41", 2]]}
     assert json.loads(custom["pendulum_ros.lost_per_topic"]) == {"command": 1}
     per_topic = json.loads(custom["pendulum_ros.per_topic"])
     assert list(per_topic) == RECORDED and per_topic["joint_states"] == 2 and per_topic["command"] == 2

@@ -3,14 +3,21 @@
 :func:`write_run` stores a core :class:`~pendulum_ros.loop.closed_loop.Run` with the
 graph's topic layout (``pendulum_ros.topics``) under a namespace, so the same
 tools read simulated runs and recorded graph runs. :func:`read_bag` returns
-the messages of a bag per topic as arrays.
+the messages of a bag per topic as arrays. :class:`RecordingBag` is the recorder's bag: a
+failed write (disk full, read-only, I/O) leaves it closed valid up to its last flushed chunk.
 """
 
 from __future__ import annotations
 
+import errno
 import math
+import os
+import shutil
+import sqlite3
 import struct
-from dataclasses import dataclass
+from collections import defaultdict
+from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -86,7 +93,9 @@ _MCAP_MESSAGE_FIXED = 2 + 4 + 8 + 8
 _MCAP_CHUNK_BYTES = 1 << 20
 
 
-def message_writer(writer: Any, connection: Any) -> Callable[[int, bytes], None]:
+def message_writer(
+    writer: Any, connection: Any, close_chunk: Callable[[], None] | None = None
+) -> Callable[[int, bytes], None]:
     """``write(t_ns, raw)``: appends one serialized message of ``connection`` to an open rosbags
     ``writer``, what ``writer.write(connection, t_ns, raw)`` does, at about a fifth of its cost.
 
@@ -95,7 +104,8 @@ def message_writer(writer: Any, connection: Any) -> Callable[[int, bytes], None]
     chunk's and the bag's time range, its message index, the per-topic counts of metadata.yaml)
     in step; ``writer.write`` checks the connection against every connection of the bag and
     builds each record in a fresh buffer from single-integer writes (7.5 us per message here).
-    Any other storage or compression: ``writer.write`` itself.
+    Any other storage or compression: ``writer.write`` itself. ``close_chunk`` closes a full
+    chunk (default: the storage's own).
     """
     from rosbags.rosbag2.enums import CompressionMode
     from rosbags.rosbag2.storage_mcap import McapWriter
@@ -104,6 +114,7 @@ def message_writer(writer: Any, connection: Any) -> Callable[[int, bytes], None]
     if not isinstance(storage, McapWriter) or writer.compression_mode != CompressionMode.NONE:
         return lambda t, raw: writer.write(connection, t, raw)
     cid, counts, stats, pack = connection.id, writer.counts, storage.channel_stats, _MCAP_MESSAGE.pack
+    close_chunk = close_chunk or storage.close_chunk
 
     def write(t: int, raw: bytes) -> None:
         chunk = storage.chunk
@@ -122,7 +133,7 @@ def message_writer(writer: Any, connection: Any) -> Callable[[int, bytes], None]
         stats[cid] += 1
         counts[cid] += 1
         if bio.tell() > _MCAP_CHUNK_BYTES:
-            storage.close_chunk()
+            close_chunk()
 
     return write
 
@@ -139,6 +150,206 @@ def flush_chunk(writer: Any) -> bool:
         close_chunk()
         bio.flush()
     return True
+
+
+#: What a bag write may raise: the file system's errors (ENOSPC, EROFS, EIO ...) and sqlite3's
+WRITE_ERRORS = (OSError, sqlite3.Error)
+#: The file the recorder keeps in the bag folder while recording, deleted to make room for the
+#: bag's index and metadata.yaml when the disk is full
+RESERVE_FILE = ".pendulum_ros_close_reserve"
+#: Its size at the start [bytes]; it grows by as much whenever the index it stands for would not
+#: fit (summary estimate: ``RESERVE_BASE`` plus an MCAP chunk index per closed chunk)
+CLOSE_RESERVE = 1 << 20
+RESERVE_BASE = 256 << 10
+#: The default free space a recording needs at its start [MB]: about 80 s of a linear run at
+#: 1 kHz (msg_docs/recorder.md)
+MIN_FREE_MB = 64.0
+
+
+class BagWriteError(BagError):
+    """A bag cannot be created where asked (read-only, not writable, no space)."""
+
+
+def describe_write_error(exc: BaseException) -> str:
+    """``No space left on device (ENOSPC)``: one line for a failed write."""
+    if isinstance(exc, OSError) and exc.errno:
+        return f"{exc.strerror or os.strerror(exc.errno)} ({errno.errorcode.get(exc.errno, exc.errno)})"
+    return f"{type(exc).__name__}: {exc}"
+
+
+def start_problem(path: str | Path, min_free_mb: float) -> str:
+    """Why a new bag cannot be started at ``path`` ("" when it can): it exists, its file
+    system is read-only or not writable, or has less than ``min_free_mb`` MB free."""
+    path = Path(path).absolute()
+    if path.exists():
+        return f"{path}: exists already; refusing to overwrite a recording"
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    st = os.statvfs(parent)
+    if st.f_flag & os.ST_RDONLY:
+        return f"{path}: cannot record there: {parent} is on a read-only file system"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{path}: cannot record there: {parent} is not writable"
+    free_mb = st.f_bavail * st.f_frsize / 1e6
+    if free_mb < min_free_mb:
+        return (
+            f"{path}: cannot record there: {free_mb:.1f} MB free on its file system, "
+            f"below the {min_free_mb:g} MB a recording needs to start (min_free_mb)"
+        )
+    return ""
+
+
+@dataclass
+class _Good:
+    """An MCAP bag's state after its last flushed chunk: what a failed write rolls back to."""
+
+    offset: int  # bytes of the file that are on disk and complete
+    chunks: int  # chunk index records
+    start: int
+    end: int  # the bag's time range [ns]
+    stats: dict[int, int] = field(default_factory=dict)  # messages per connection id
+    counts: dict[int, int] = field(default_factory=dict)
+
+
+class RecordingBag:
+    """The recorder's bag: a rosbags ``Writer`` opened at once, whose MCAP file can always be
+    closed valid up to its last flushed chunk.
+
+    :meth:`flush` closes the open chunk, flushes the file and remembers that point; a write
+    error (``WRITE_ERRORS``) is raised to the caller, which calls :meth:`fail`: the file is
+    truncated back to that point, the counts and time range rolled back with it. :meth:`close`
+    deletes the reserve file (``RESERVE_FILE``), which holds room for the index and
+    metadata.yaml, and closes the bag. Other storage (sqlite3): no rollback; :meth:`close` tries.
+
+    Raises BagError when the bag exists, the storage is unknown or :func:`start_problem` has
+    one (``min_free_mb``), BagWriteError when it cannot be created (the folder it made is removed).
+    """
+
+    def __init__(
+        self, path: str | Path, storage: str = "mcap", min_free_mb: float = 0.0, reserve: int = CLOSE_RESERVE
+    ) -> None:
+        from rosbags.rosbag2.enums import CompressionMode
+        from rosbags.rosbag2.storage_mcap import McapWriter
+
+        self.path = Path(path)
+        problem = start_problem(self.path, min_free_mb)
+        if problem:
+            raise BagWriteError(problem)
+        self.writer = new_writer(self.path, storage)
+        self.keys: dict[str, int] = {}  # the caller's topic key -> connection id
+        self.writes: dict[str, Callable[[int, bytes], None]] = {}
+        self.reserve_path = self.path / RESERVE_FILE
+        self.reserve_size = 0
+        try:
+            self.writer.open()
+            self.mcap = isinstance(self.writer.storage, McapWriter)
+            self.mcap = self.mcap and self.writer.compression_mode == CompressionMode.NONE
+            self._grow_reserve(reserve)
+            self._good = self._flushed() if self.mcap else None
+        except WRITE_ERRORS as exc:
+            storage, self.writer.storage = self.writer.storage, None
+            try:
+                if storage is not None:
+                    storage.abort()
+            except WRITE_ERRORS:
+                pass
+            shutil.rmtree(self.path, ignore_errors=True)
+            raise BagWriteError(f"{self.path}: cannot create the bag: {describe_write_error(exc)}") from None
+
+    def add_topic(self, key: str, topic: str, msgtype: str, **kwargs: Any) -> Callable[[int, bytes], None]:
+        """A connection (``Writer.add_connection`` arguments); ``write(t_ns, raw)`` for it."""
+        conn = self.writer.add_connection(topic, msgtype, **kwargs)
+        self.keys[key] = conn.id
+        self.writes[key] = message_writer(self.writer, conn, self._close_chunk if self.mcap else None)
+        return self.writes[key]
+
+    def write(self, key: str, t_ns: int, raw: bytes) -> None:
+        """One message of ``key``'s connection at bag time ``t_ns``."""
+        self.writes[key](t_ns, raw)
+
+    def counts(self) -> dict[str, int]:
+        """Messages per key in the bag (after :meth:`fail`: those it keeps)."""
+        return {key: self.writer.counts[cid] for key, cid in self.keys.items()}
+
+    @property
+    def time_range(self) -> tuple[int, int]:
+        """(first, last) message time in the bag [ns]; (0, 0) when empty."""
+        w = self.writer
+        return (w.min_timestamp, w.max_timestamp) if sum(w.counts.values()) else (0, 0)
+
+    def flush(self) -> None:
+        """Close the open MCAP chunk (if it holds messages) and flush the file: a killed recorder
+        loses only what came after (``recover``), a failed write only what came after."""
+        if self.mcap and self.writer.storage.chunk.msgs:
+            self._close_chunk()
+
+    def fail(self) -> None:
+        """After a write error: back to the last flushed chunk (MCAP), so the bag can close valid."""
+        if not self.mcap or self.writer.storage is None:
+            return
+        from rosbags.rosbag2.storage_mcap import PendingChunk
+
+        storage, good, w = self.writer.storage, self._good, self.writer
+        try:
+            storage.bio.close()  # what it still buffers goes (or fails) now: truncated below
+        except OSError:
+            pass
+        storage.bio = open(storage.path, "r+b")  # noqa: SIM115 - the storage closes it
+        storage.bio.truncate(good.offset)
+        storage.bio.seek(good.offset)
+        del storage.chunks[good.chunks :]
+        storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+        for cid in storage.channel_stats:  # in place: message_writer holds these dicts
+            storage.channel_stats[cid] = good.stats.get(cid, 0)
+            w.counts[cid] = good.counts.get(cid, 0)
+        w.min_timestamp, w.max_timestamp = good.start, good.end
+        storage.message_start_time, storage.message_end_time = good.start, good.end
+
+    def close(self, custom_data: dict[str, str]) -> str:
+        """Write ``custom_data``, free the reserve, close (index, metadata.yaml): "" when the bag
+        is valid, else one line saying what is left and how to rebuild it."""
+        for key, value in custom_data.items():
+            self.writer.set_custom_data(key, value)
+        try:
+            self.reserve_path.unlink(missing_ok=True)
+            self.writer.close()
+            return ""
+        except WRITE_ERRORS as exc:
+            try:
+                self.writer.abort()
+            except WRITE_ERRORS:
+                pass
+            return (
+                f"the bag could not be closed ({describe_write_error(exc)}): its index and metadata.yaml "
+                f"are missing; rebuild it with python -m pendulum_ros recover {self.path}"
+            )
+
+    def _close_chunk(self) -> None:
+        storage = self.writer.storage
+        storage.close_chunk()
+        storage.bio.flush()
+        self._good = self._flushed()
+        need = RESERVE_BASE + len(storage.chunks) * (64 + 10 * len(storage.channels))
+        if need > self.reserve_size:
+            self._grow_reserve(CLOSE_RESERVE)
+
+    def _flushed(self) -> _Good:
+        w, storage = self.writer, self.writer.storage
+        storage.bio.flush()
+        return _Good(
+            storage.bio.tell(),
+            len(storage.chunks),
+            w.min_timestamp,
+            w.max_timestamp,
+            dict(storage.channel_stats),
+            dict(w.counts),
+        )
+
+    def _grow_reserve(self, size: int) -> None:
+        with open(self.reserve_path, "ab") as fh:
+            fh.write(b"\0" * size)
+        self.reserve_size += size
 
 
 def full_name(namespace: str, topic: str) -> str:

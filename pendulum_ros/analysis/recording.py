@@ -16,13 +16,18 @@ moves data; msg_docs/recorder.md describes the behaviour).
   wall clock when the message has none). A stamp before the epoch is written as 0.
 - **Flushes**: after a write, the bag is due to be flushed when ``flush_period`` has passed
   since the last flush (the caller passes its steady clock in).
+- **Publishers**: the messages of each (topic, publisher gid); a per-sample topic (``PER_SAMPLE``)
+  that more than one publisher fed within ``CONCURRENT_WINDOW`` is mixed (two graphs in one
+  namespace): :meth:`RecordLedger.concurrent`, and in the bag's metadata per topic.
+- **A write failure** (disk full, read-only, I/O): :meth:`RecordLedger.write_failed` with what
+  the bag still holds after it was closed at its last good chunk; the rest is ``unwritten``.
 """
 
 from __future__ import annotations
 
 import bisect
 import json
-from typing import Callable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 from .. import topics
 from ..cdr import LITTLE_ENDIAN, stamp_ns
@@ -42,6 +47,12 @@ def _recorded_types() -> dict[str, str]:
 RECORDED_TYPES: dict[str, str] = _recorded_types()
 #: Their names.
 RECORDED: list[str] = list(RECORDED_TYPES)
+#: The topics one graph publishes once a sample from one publisher each (not the state topics,
+#: not diagnostics, which every node publishes): a second publisher is a second graph.
+PER_SAMPLE: frozenset[str] = frozenset(t for t in RECORDED if t not in topics.LATCHED and t != topics.DIAGNOSTICS)
+#: Two publishers of one topic whose messages came within this many steady seconds of each
+#: other are concurrent (a publisher restarted after a pause is not)
+CONCURRENT_WINDOW = 1.0
 
 #: joint_states remembered for matching (source time -> stamp): over the maximum, the oldest
 #: ``JS_HISTORY_TRIM`` are forgotten (a message older than what is left gets the oldest stamp left).
@@ -132,9 +143,15 @@ class RecordLedger:
         self.lost_per_topic: dict[str, int] = {}
         self.superseded = 0
         self.per_topic: dict[str, int] = {t: 0 for t in recorded}
+        self.taken: dict[str, int] = {t: 0 for t in recorded}  # messages handed to take (written or not)
         self.t_ns = 0  # stamp of the newest joint_states
         self.samples = 0  # joint_states written
         self._seq: dict[tuple[str, bytes], int] = {}
+        self._pubs: dict[tuple[str, bytes], list] = {}  # (topic, gid) -> [messages, steady time of the last]
+        self.names: dict[bytes, str] = {}  # publisher gid -> its node (the caller looks them up)
+        self.unnamed: list[bytes] = []  # gids seen for the first time, not named yet
+        self.unwritten_per_topic: dict[str, int] = {}  # taken, not in the bag (a write failure)
+        self.write_error = ""  # why the bag stopped before the end of the run ("" when it did not)
         self._last_flush = now
         self._pending: list[tuple[str, int, bytes]] = []
         self._js_src: list[int] = []
@@ -157,8 +174,11 @@ class RecordLedger:
         clock [s], ``wall_ns`` the wall clock [ns]. True when the caller should flush the bag
         now: something was written and ``flush_period`` has passed since the last flush.
         """
+        self.taken[topic] += 1
         if seq:
             self._count_gap(topic, gid, seq)
+        if gid:
+            self._count_publisher(topic, gid, now)
         written = self.received
         if self.wall:
             self._put(topic, source_ns or wall_ns, raw)
@@ -184,23 +204,90 @@ class RecordLedger:
             self._put(topic, self.t_ns, raw)
         self._pending = []
 
+    def publishers(self) -> dict[str, list[tuple[str, int]]]:
+        """Per topic, (node or gid, messages) of each publisher whose messages were taken."""
+        out: dict[str, list[tuple[str, int]]] = {}
+        for (topic, gid), (count, _at) in self._pubs.items():
+            out.setdefault(topic, []).append((self.names.get(gid) or f"gid {gid.hex()}", count))
+        return out
+
+    def unnamed_topics(self) -> set[str]:
+        """The topics of the publishers not named yet (:meth:`name`)."""
+        return {t for (t, gid) in self._pubs if gid in self.unnamed}
+
+    def name(self, gids: Iterable[tuple[bytes, str]]) -> None:
+        """Name publishers: (gid, node) pairs, e.g. from the ROS graph."""
+        for gid, node in gids:
+            self.names.setdefault(gid, node)
+        self.unnamed = [g for g in self.unnamed if g not in self.names]
+
+    def concurrent(self, now: float, window: float = CONCURRENT_WINDOW) -> dict[str, int]:
+        """Per-sample topics fed by more than one publisher within ``window`` s before ``now``
+        (steady): topic -> how many (two graphs in one namespace mix their messages)."""
+        live: dict[str, int] = {}
+        for (topic, _gid), (_count, at) in self._pubs.items():
+            if topic in PER_SAMPLE and now - at <= window:
+                live[topic] = live.get(topic, 0) + 1
+        return {t: n for t, n in live.items() if n > 1}
+
+    def mixed(self) -> dict[str, int]:
+        """Per-sample topics whose messages came from more than one publisher in all: topic -> how many."""
+        per = {t: len(p) for t, p in self.publishers().items() if t in PER_SAMPLE}
+        return {t: n for t, n in per.items() if n > 1}
+
+    def write_failed(self, in_bag: dict[str, int], error: str) -> None:
+        """The bag stopped at its last good chunk, holding ``in_bag`` messages per topic, because
+        of ``error``: what was taken beyond that, or still waits for its sample, is unwritten."""
+        self._pending = []
+        for topic, taken in self.taken.items():
+            missing = taken - in_bag.get(topic, 0)
+            if missing > 0:
+                self.unwritten_per_topic[topic] = missing
+        self.per_topic = {t: in_bag.get(t, 0) for t in self.per_topic}
+        self.received = sum(self.per_topic.values())
+        self.write_error = error
+
+    @property
+    def unwritten(self) -> int:
+        return sum(self.unwritten_per_topic.values())
+
     def custom_data(self) -> dict[str, str]:
         """The counts for the bag's metadata (``custom_data``)."""
-        return {
+        data = {
             "pendulum_ros.received": str(self.received),
             "pendulum_ros.lost": str(self.lost),
             "pendulum_ros.lost_per_topic": json.dumps(self.lost_per_topic),
             "pendulum_ros.superseded": str(self.superseded),
             "pendulum_ros.per_topic": json.dumps(self.per_topic),
+            "pendulum_ros.publishers_per_topic": json.dumps({t: len(p) for t, p in self.publishers().items()}),
+            "pendulum_ros.publishers": json.dumps(self.publishers()),
         }
+        if self.write_error:
+            data["pendulum_ros.write_error"] = self.write_error
+            data["pendulum_ros.unwritten_per_topic"] = json.dumps(self.unwritten_per_topic)
+        return data
 
     def closing_message(self, path: object) -> str:
-        """The log line when the bag at ``path`` is closed (a warning when ``lost``)."""
+        """The log line when the bag at ``path`` is closed (a warning when ``lost`` or mixed)."""
+        mixed = self.mixed()
         return (
             f"closed {path}: {self.received} messages written, {self.lost} lost"
             + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
             + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
+            + (f"; MIXED: {describe_publishers(mixed, self.publishers())}" if mixed else "")
         )
+
+    def failure_message(self, path: object, end_ns: int, duration_ns: int, closed: str) -> str:
+        """The ERROR line of a write failure, once the bag was closed at its last good chunk
+        (its newest message at ``end_ns``, ``duration_ns`` after its first; ``closed``: "" when
+        it was closed valid, else why not)."""
+        kept = (
+            f"the bag is closed valid with {self.received} messages, {duration_ns / 1e9:.3f} s "
+            f"(up to rig time {end_ns / 1e9:.3f} s)"
+            if not closed
+            else closed
+        )
+        return f"recording {path} failed: {self.write_error}; {kept}; {self.unwritten} messages taken were not written"
 
     def _count_gap(self, topic: str, gid: bytes, seq: int) -> None:
         key = (topic, gid)
@@ -214,6 +301,16 @@ class RecordLedger:
                 self.lost += seq - last - 1
                 self.lost_per_topic[topic] = self.lost_per_topic.get(topic, 0) + seq - last - 1
         self._seq[key] = seq
+
+    def _count_publisher(self, topic: str, gid: bytes, now: float) -> None:
+        tally = self._pubs.get((topic, gid))
+        if tally is None:
+            self._pubs[(topic, gid)] = [1, now]
+            if gid not in self.names and gid not in self.unnamed:
+                self.unnamed.append(gid)
+        else:
+            tally[0] += 1
+            tally[1] = now
 
     def _sample(self, raw: bytes, src: int) -> None:
         """A joint_states: written at its own stamp, remembered, and the waiting messages
@@ -245,3 +342,82 @@ class RecordLedger:
         self.write(topic, t if t >= 0 else 0, raw)
         self.received += 1
         self.per_topic[topic] += 1
+
+
+def describe_publishers(counts: dict[str, int], publishers: dict[str, list[tuple[str, int]]]) -> str:
+    """``joint_states from 2 publishers (/driver 3201, /driver 397)``, for each topic of ``counts``."""
+    return "; ".join(
+        f"{t} from {n} publishers ({', '.join(f'{name} {k}' for name, k in publishers.get(t, []))})"
+        for t, n in counts.items()
+    )
+
+
+#: Steady seconds between two warnings while recording (losses, mixed publishers)
+WARNING_PERIOD = 1.0
+
+
+class RecorderAlerts:
+    """What the recorder says while recording, at most once every ``period`` steady seconds:
+    new losses, and a per-sample topic that a further publisher feeds concurrently."""
+
+    def __init__(self, period: float = WARNING_PERIOD) -> None:
+        self.period = period
+        self.lost = 0  # losses at the last warning
+        self.mixed: dict[str, int] = {}  # concurrent publishers per topic at the last warning
+        self.at = -float("inf")
+
+    def due(self, ledger: RecordLedger, path: object, now: float) -> list[str]:
+        """The warnings to log now (none most of the time)."""
+        if now - self.at < self.period:
+            return []
+        lines = []
+        mixed = {t: n for t, n in ledger.concurrent(now).items() if n > self.mixed.get(t, 1)}
+        if mixed:
+            self.mixed.update(mixed)
+            lines.append(
+                f"recording {path}: {describe_publishers(mixed, ledger.publishers())}: two graphs in one "
+                "namespace? the bag mixes their messages"
+            )
+        if ledger.lost > self.lost:
+            self.lost = ledger.lost
+            lines.append(f"recording {path}: {ledger.lost} messages lost so far ({ledger.lost_per_topic})")
+        if lines:
+            self.at = now
+        return lines
+
+
+def recorder_status(ledger: RecordLedger, failure: str) -> tuple[int, str]:
+    """The recorder's diagnostics level and message: ERROR after a write failure, WARN for mixed
+    publishers or losses, else OK."""
+    if failure:
+        return 2, failure
+    mixed = ledger.mixed()
+    if mixed:
+        return 1, describe_publishers(mixed, ledger.publishers())
+    return (1, f"{ledger.lost} messages lost") if ledger.lost else (0, "recording")
+
+
+def close_recording(
+    ledger: RecordLedger, bag: Any, path: object, error: BaseException | None = None
+) -> tuple[str, str]:
+    """Close ``bag`` (a :class:`~pendulum_ros.analysis.bag.RecordingBag`) with the ledger's counts;
+    after a write ``error`` first back to its last flushed chunk. (failure, line): the failure
+    ("" when the bag is complete and valid) and the line to log (an ERROR when failed)."""
+    from .bag import WRITE_ERRORS, describe_write_error
+
+    if error is None:
+        try:
+            ledger.drain()
+        except WRITE_ERRORS as exc:
+            error = exc
+    if error is not None:
+        bag.fail()
+        ledger.write_failed(bag.counts(), describe_write_error(error))
+        first, last = bag.time_range
+        failure = ledger.failure_message(path, last, last - first, bag.close(ledger.custom_data()))
+        return failure, failure
+    closed = bag.close(ledger.custom_data())
+    if closed:
+        failure = f"recording {path} failed at its close: {closed}"
+        return failure, failure
+    return "", ledger.closing_message(path)

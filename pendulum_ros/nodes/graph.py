@@ -29,14 +29,14 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable, Sequence
 
 from rclpy.node import Node
 
+from ..analysis.bag import start_problem
 from .common import run_process
 from .parameters import COMPOSITION, declare
-from .recorder_process import RecorderProcess
+from .recorder_process import RecorderProcess, RecorderRefused
 
 NodeFactory = Callable[[], Node]
 
@@ -52,6 +52,7 @@ class Composition:
     standalone: bool = False
     record: str = ""
     record_in_process: bool = False
+    on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
 
     @property
     def recorder_process(self) -> bool:
@@ -110,29 +111,37 @@ class Graph:
         self.ros_args = list(ros_args)
         self.nodes: dict[str, Node] = {}
         self.recorder: RecorderProcess | None = None
-        self.failure = ""
+        self.composition = Composition()
+        self.failure = ""  # why the run stopped early
+        self.record_failure = ""  # why the recording stopped early (the run too, unless on_record_failure:=continue)
         self._drain_deadline: float | None = None
         self._drain_given_up = False
 
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
         recorder process, start it first and create the driver once it is discovered."""
-        comp = read_composition()
+        self.composition = comp = read_composition()
         if comp.recorder_process:
-            if Path(comp.record).exists():  # the recorder would refuse; say it before anything runs
-                raise ValueError(f"{comp.record}: exists already; refusing to overwrite a recording")
+            # what the recorder would refuse (exists, read-only), said before anything runs; its
+            # free-space minimum (min_free_mb) is its own: it refuses in one line, before the driver
+            problem = start_problem(comp.record, 0.0)
+            if problem:
+                raise ValueError(problem)
             self.recorder = RecorderProcess(self.ros_args, comp.record)
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
-                self.recorder.wait_discovered(self.nodes["supervisor"])
+                try:
+                    self.recorder.wait_discovered(self.nodes["supervisor"])
+                except RecorderRefused:
+                    self.nodes.clear()  # no run: no reports on the way out
+                    raise
             node = make()
             built.append(node)
             self.nodes[role] = node
 
     def finished(self) -> bool:
-        if self.recorder is not None and self.recorder.exited() is not None and not self.failure:
-            self.failure = f"the recorder exited with status {self.recorder.exited()} during the run"
-            print(f"error: {self.failure}", file=sys.stderr)
+        if not self.record_failure:
+            self._react_to_record_failure()
         if self.failure:
             return True
         sup, drv = self.nodes.get("supervisor"), self.nodes.get("driver")
@@ -141,12 +150,36 @@ class Graph:
         done = bool(sup is not None and sup.finished)
         return done and self._recorder_caught_up(drv)
 
+    def _record_failed(self) -> str:
+        """Why this graph's recording stopped during the run ("" while it goes on): its recorder
+        process exited, or the in-process recorder failed to write."""
+        if self.recorder is not None and self.recorder.exited() is not None:
+            return f"the recorder exited with status {self.recorder.exited()} during the run"
+        in_process = self.nodes.get("recorder")
+        return "the recorder failed during the run (its ERROR line)" if getattr(in_process, "failure", "") else ""
+
+    def _react_to_record_failure(self) -> None:
+        """``on_record_failure``: stop (the run ends now; on the way out the driver stops the
+        motor and the supervisor sends u = 0) or continue unrecorded; one line either way."""
+        why = self._record_failed()
+        if not why:
+            return
+        self.record_failure = why
+        if self.composition.on_record_failure == "continue":
+            print(f"warning: {why}: the run goes on unrecorded (on_record_failure:=continue)", file=sys.stderr)
+            gate = getattr(self.nodes.get("driver"), "record_gate", None)
+            if gate is not None:  # a lockstep driver waits for that recorder no more
+                gate.gate.gave_up = True
+            return
+        self.failure = why
+        print(f"error: {why}: the run stops, u = 0 (on_record_failure:=stop)", file=sys.stderr)
+
     def _recorder_caught_up(self, drv: Node | None) -> bool:
         """At the end of a run: True once the recorder (this graph's process, or any other that
         reports progress in the namespace, gate or none) has written the run's last sample, at
         most ``DRAIN_LIMIT`` s; a recorder still behind then is named with how far it got."""
         gate = getattr(drv, "record_gate", None)
-        if gate is None or self._drain_given_up or gate.drained():
+        if gate is None or self._drain_given_up or self.record_failure or gate.drained():
             return True
         now = time.monotonic()
         if self._drain_deadline is None:
@@ -174,16 +207,22 @@ class Graph:
 
 def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None = None) -> int:
     """Run the supervisor's graph in this process (exit 0 at the end of the run, 2 on bad input,
-    1 when its recorder process failed)."""
+    also a bag its recorder refused to start, 1 when the recording failed during the run)."""
     args = list(sys.argv[1:] if argv is None else argv)
     graph = Graph(driver, args)
+    rc = 1
     try:
         rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor")
+    except RecorderRefused as exc:  # it said why in one line; nothing ran
+        rc = exc.status
     except RuntimeError as exc:  # the recorder process did not come up
         print(f"error: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        recorder_rc = graph.recorder.stop() if graph.recorder is not None else 0
+        # a status the graph has reported already (or the recorder's own refusal) is not repeated
+        quiet = bool(graph.record_failure) or rc != 0
+        recorder_rc = graph.recorder.stop(quiet=quiet) if graph.recorder is not None else 0
     if rc:
         return rc
-    return recorder_rc if recorder_rc > 0 else (1 if recorder_rc or graph.failure else 0)
+    failed = recorder_rc or graph.failure or graph.record_failure
+    return recorder_rc if recorder_rc > 0 else (1 if failed else 0)

@@ -130,6 +130,12 @@ COMPOSITION = (
         False,
         "with record: run the recorder in the graph's process (shares the loop's GIL) instead of its own",
     ),
+    Param(
+        "on_record_failure",
+        "stop",
+        "with record, when the recording fails during the run: stop (the run ends, u = 0) or continue unrecorded",
+        choices=("stop", "continue"),
+    ),
 )
 
 

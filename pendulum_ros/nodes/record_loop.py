@@ -12,8 +12,10 @@ parameter services; a message it happens to take goes through the same callback)
 
 SIGINT / SIGTERM: the loop keeps taking until no message arrived for ``QUIET`` s (at most
 ``DRAIN_LIMIT`` s), so what the graph published before it ended is in the bag, then the node
-closes the bag. A process that has not ended ``HARD_DEADLINE`` s after the signal is ended by
-SIGALRM (a hung rmw call must not leave a recorder behind; the bag is then ``recover``-able).
+closes the bag. A write error (disk full, read-only, I/O) ends the loop at once: the node has
+closed the bag at its last flushed chunk and logged one ERROR line; the process exits 1.
+A process that has not ended ``HARD_DEADLINE`` s after the signal is ended by SIGALRM (a hung
+rmw call must not leave a recorder behind; the bag is then ``recover``-able).
 """
 
 from __future__ import annotations
@@ -78,8 +80,8 @@ class TakeLoop:
         return taken
 
     def run(self, stop: Callable[[], bool]) -> None:
-        """Record until ``stop()``."""
-        while not stop() and rclpy.ok():
+        """Record until ``stop()`` or a write failure."""
+        while not stop() and rclpy.ok() and not self.node.failure:
             if self.round(WAIT_PERIOD):
                 time.sleep(BATCH_PERIOD)
 
@@ -87,7 +89,7 @@ class TakeLoop:
         """Keep taking until nothing arrived for ``quiet`` s (at most ``limit`` s)."""
         end = time.monotonic() + limit
         still = time.monotonic()
-        while rclpy.ok() and time.monotonic() < end:
+        while rclpy.ok() and time.monotonic() < end and not self.node.failure:
             if self.round(0.02):
                 still = time.monotonic()
             elif time.monotonic() - still >= quiet:
@@ -96,7 +98,8 @@ class TakeLoop:
 
 def run_recorder(make: Callable[[], Node], argv: Sequence[str] | None = None) -> int:
     """``python -m pendulum_ros recorder`` (``make``: the RecorderNode): exit 0 after a clean
-    close, 2 on bad input."""
+    close, 2 on bad input (a bag that cannot be started: exists, read-only, too little space),
+    1 after a write failure (one ERROR line, the bag closed at its last good chunk)."""
     if not init_ros(list(sys.argv[1:] if argv is None else argv)):
         return 2
     stopped = [False]
@@ -123,7 +126,7 @@ def run_recorder(make: Callable[[], Node], argv: Sequence[str] | None = None) ->
         except KeyboardInterrupt:
             pass
         loop.drain()
-        return 0
+        return 1 if node.finish() else 0
     finally:
         if node is not None:
             node.destroy_node()

@@ -27,8 +27,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from .. import topics
-from ..analysis.bag import flush_chunk, message_writer, new_writer
-from ..analysis.recording import PROGRESS, RECORDED, RECORDED_TYPES, ProgressReport, RecordLedger
+from ..analysis.bag import MIN_FREE_MB, WRITE_ERRORS, RecordingBag
+from ..analysis.recording import (
+    PROGRESS,
+    RECORDED,
+    RECORDED_TYPES,
+    ProgressReport,
+    RecorderAlerts,
+    RecordLedger,
+    close_recording,
+    recorder_status,
+)
 from .common import PUBLISH_DEPTH, Health, create_timer
 from .parameters import Param, declare
 
@@ -49,8 +58,6 @@ RECORD_STATE_QOS = QoSProfile(
 PROGRESS_HEARTBEAT_TIMER = 0.05
 #: The recorder's progress (``recording.PROGRESS``): only the newest value matters
 PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-#: Steady seconds between two loss warnings while recording
-LOST_WARNING_PERIOD = 1.0
 
 
 def _unknown_topics(wanted: Sequence[str]) -> str:
@@ -64,6 +71,9 @@ PARAMS = (
     Param("stamp_source", "rig", "rig (joint_states stamps) or wall"),
     Param("flush_period", 1.0, "close and flush an MCAP chunk this often", unit="wall s", low=0.05, high=60.0),
     Param("topics", [""], "topics to record (relative names); empty: all of the graph's", check=_unknown_topics),
+    Param(
+        "min_free_mb", MIN_FREE_MB, "free space the bag's file system needs at the start", unit="MB", low=0.0, high=1e6
+    ),
 )
 
 
@@ -76,11 +86,12 @@ class RecorderConfig:
     stamp_source: str  # rig | wall
     flush_period: float  # between two flushed MCAP chunks [wall s]
     topics: tuple[str, ...]  # relative names; all of RECORDED when none was given
+    min_free_mb: float = MIN_FREE_MB  # free space needed at the start [MB]
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> RecorderConfig:
         wanted = tuple(t for t in v["topics"] if t) or tuple(RECORDED)
-        return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted)
+        return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted, v["min_free_mb"])
 
 
 def _offered_qos(latched: bool):
@@ -122,15 +133,22 @@ def _message_info(info) -> tuple[int, int, bytes]:
         )
 
 
+def _diagnostic_values(node: RecorderNode) -> dict:
+    led = node.ledger
+    values = {"received": led.received, "lost": led.lost, "superseded": led.superseded, "bag": str(node.path)}
+    return {**values, "error": node.failure} if node.failure else values
+
+
 #: How long every reader must have been matched before the recorder reports ready [s]
 MATCH_SETTLE = 0.3
 
 
 class RecorderNode(Node):
-    """The ``recorder`` node: subscriptions, the bag writer and the progress report around the
+    """The ``recorder`` node: subscriptions, the bag and the progress report around the
     ledger. In its own process :func:`pendulum_ros.nodes.record_loop.run_recorder` takes the
     messages from the subscriptions (:meth:`take`, :meth:`after_batch`); in the composed process
-    (``record_in_process:=true``) an executor calls the subscriptions' callbacks."""
+    (``record_in_process:=true``) an executor calls the subscriptions' callbacks. A write error
+    closes the bag at its last flushed chunk and sets :attr:`failure` (one ERROR line)."""
 
     #: its callbacks take MessageInfo (sequence numbers): run_nodes spins it apart (see common.py)
     needs_message_info = True
@@ -139,22 +157,18 @@ class RecorderNode(Node):
         super().__init__("recorder", **kwargs)
         self.config = cfg = RecorderConfig.from_values(declare(self, PARAMS))
         self.path = cfg.record
-        self.ledger = RecordLedger(cfg.topics, self._write, cfg.stamp_source, cfg.flush_period, time.monotonic())
-        self._writes: dict[str, object] = {}
+        self.failure = ""  # why the recording stopped before the end ("" while it goes on)
+        # BagError (a ValueError): exists, unknown storage, too little space, cannot be created
+        self.bag = RecordingBag(cfg.record, cfg.storage, cfg.min_free_mb)
+        self.ledger = RecordLedger(cfg.topics, self.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic())
         self.subscriptions_by_topic: dict[str, object] = {}
-        self.writer = new_writer(cfg.record, cfg.storage)  # BagError (a ValueError) if it exists or storage is unknown
-        self.writer.open()
         self._subscribe(cfg.topics)
         self.report = ProgressReport()
         self._matched_since: float | None = None
         self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS)
-        self._flush_due, self._warned_lost, self._warned_at = False, 0, -float("inf")
-        led = self.ledger
+        self._flush_due, self.alerts = False, RecorderAlerts()
         self.health = Health(
-            self,
-            None,
-            lambda: {"received": led.received, "lost": led.lost, "superseded": led.superseded, "bag": str(self.path)},
-            lambda: (1, f"{led.lost} messages lost") if led.lost else (0, "recording"),
+            self, None, lambda: _diagnostic_values(self), lambda: recorder_status(self.ledger, self.failure)
         )
         create_timer(self, PROGRESS_HEARTBEAT_TIMER, lambda: self.after_batch(time.monotonic()))
         self.get_logger().info(
@@ -175,10 +189,8 @@ class RecorderNode(Node):
         for topic in names:
             msgtype = RECORDED_TYPES[topic]
             latched = topic in topics.LATCHED
-            conn = self.writer.add_connection(
-                f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=[_offered_qos(latched)]
-            )
-            self._writes[topic] = message_writer(self.writer, conn)
+            qos = [_offered_qos(latched)]
+            self.bag.add_topic(topic, f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=qos)
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 _msg_class(msgtype),
                 topic,
@@ -194,18 +206,29 @@ class RecorderNode(Node):
         self.after_batch(now)
 
     def take(self, topic: str, raw: bytes, info, now: float, wall_ns: int) -> None:
-        """One message taken from ``topic``'s subscription with its MessageInfo."""
+        """One message taken from ``topic``'s subscription with its MessageInfo (none after a failure)."""
+        if self.failure:
+            return
         src, seq, gid = _message_info(info)
-        if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
-            self._flush_due = True
+        try:
+            if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
+                self._flush_due = True
+        except WRITE_ERRORS as exc:
+            self._fail(exc)
 
     def after_batch(self, now: float) -> None:
         """After some messages (or none: the heartbeat timer): flush when due, report progress,
-        warn of new losses (at most once a second)."""
+        warn of new losses and of mixed publishers (each at most once a second)."""
         led = self.ledger
+        if self.failure:
+            return
         if self._flush_due:
             self._flush_due = False
-            flush_chunk(self.writer)
+            try:
+                self.bag.flush()
+            except WRITE_ERRORS as exc:
+                self._fail(exc)
+                return
         rep = self.report
         if not rep.ready:
             rep.ready = self._all_matched(now)
@@ -213,9 +236,16 @@ class RecorderNode(Node):
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
             self.progress_pub.publish(msg)
-        if led.lost > self._warned_lost and now - self._warned_at >= LOST_WARNING_PERIOD:
-            self._warned_lost, self._warned_at = led.lost, now
-            self.get_logger().warning(f"recording {self.path}: {led.lost} messages lost so far ({led.lost_per_topic})")
+        if led.unnamed:
+            self._name_publishers()
+        for line in self.alerts.due(led, self.path, now):
+            self.get_logger().warning(line)
+
+    def _name_publishers(self) -> None:
+        """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
+        for topic in self.ledger.unnamed_topics():
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+            self.ledger.name((bytes(i.endpoint_gid), f"{i.node_namespace.rstrip('/')}/{i.node_name}") for i in infos)
 
     def _all_matched(self, now: float) -> bool:
         """Ready (a gated driver may then start) once joint_states and every other recorded topic
@@ -233,19 +263,29 @@ class RecorderNode(Node):
             self._matched_since = now
         return now - self._matched_since >= MATCH_SETTLE
 
-    def _write(self, topic: str, t_ns: int, raw: bytes) -> None:
-        self._writes[topic](t_ns, raw)
+    def _fail(self, exc: BaseException) -> None:
+        """A write error: the bag back to its last flushed chunk and closed, one ERROR line,
+        diagnostics at ERROR at once; nothing more is taken."""
+        self.finish(exc)
+        self.health.publish()
+
+    def finish(self, error: BaseException | None = None) -> str:
+        """The end of the recording (or a write ``error``): the bag closed, one line logged;
+        the failure ("" when the bag is complete and valid)."""
+        bag = getattr(self, "bag", None)
+        if bag is None:  # closed already, or never opened
+            return self.failure
+        if self.ledger.unnamed:
+            self._name_publishers()
+        self.bag = None
+        self.failure, line = close_recording(self.ledger, bag, self.path, error)
+        led = self.ledger
+        log = self.get_logger()
+        (log.error if self.failure else log.warning if led.lost or led.mixed() else log.info)(line)
+        return self.failure
 
     def destroy_node(self) -> None:
-        writer = getattr(self, "writer", None)
-        if writer is not None:
-            self.ledger.drain()
-            for key, value in self.ledger.custom_data().items():
-                writer.set_custom_data(key, value)
-            writer.close()
-            self.writer = None
-            log = self.get_logger().warning if self.ledger.lost else self.get_logger().info
-            log(self.ledger.closing_message(self.path))
+        self.finish()
         super().destroy_node()
 
 

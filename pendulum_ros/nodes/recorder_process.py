@@ -47,6 +47,19 @@ def _lower_priority() -> None:  # pragma: no cover - runs in the child between f
         pass
 
 
+#: The recorder's exit status when it refuses its bag at the start (exists, read-only, too little
+#: space, a bad parameter): it has said why in one line
+REFUSED = 2
+
+
+class RecorderRefused(RuntimeError):
+    """The recorder refused to start (its one line is on stderr); ``status``: its exit status."""
+
+    def __init__(self, status: int) -> None:
+        super().__init__(f"the recorder exited with status {status} before the run")
+        self.status = status
+
+
 class RecorderProcess:
     """``python -m pendulum_ros recorder`` beside the composed graph."""
 
@@ -76,6 +89,8 @@ class RecorderProcess:
         ns = node.get_namespace()
         while time.monotonic() < end:
             if self.exited() is not None:
+                if self.p.returncode == REFUSED:
+                    raise RecorderRefused(REFUSED)
                 raise RuntimeError(f"the recorder exited with status {self.p.returncode} before the run")
             infos = node.get_subscriptions_info_by_topic(node.resolve_topic_name(topics.JOINT_STATES))
             if any(i.node_name == "recorder" and i.node_namespace == ns for i in infos):
@@ -83,8 +98,9 @@ class RecorderProcess:
             time.sleep(0.02)
         raise RuntimeError(f"the recorder did not appear within {timeout:g} s")
 
-    def stop(self, grace: float = STOP_GRACE, say: Callable[[str], None] | None = None) -> int:
-        """SIGINT (it drains and closes the bag), SIGKILL after ``grace`` s; its exit status."""
+    def stop(self, grace: float = STOP_GRACE, say: Callable[[str], None] | None = None, quiet: bool = False) -> int:
+        """SIGINT (it drains and closes the bag), SIGKILL after ``grace`` s; its exit status
+        (said unless 0 or ``quiet``: the caller reported it already)."""
         say = say or (lambda text: print(text, file=sys.stderr))
         if self.p.poll() is None:
             self.p.send_signal(signal.SIGINT)
@@ -95,6 +111,6 @@ class RecorderProcess:
                 self.p.kill()
                 self.p.wait(timeout=10)
         rc = self.p.returncode
-        if rc != 0:
+        if rc != 0 and not quiet:
             say(f"error: the recorder exited with status {rc}")
         return rc
