@@ -17,8 +17,9 @@ moves data; msg_docs/recorder.md describes the behaviour).
 - **Flushes**: after a write, the bag is due to be flushed when ``flush_period`` has passed
   since the last flush (the caller passes its steady clock in).
 - **Publishers**: the messages of each (topic, publisher gid); a per-sample topic (``PER_SAMPLE``)
-  that more than one publisher fed within ``CONCURRENT_WINDOW`` is mixed (two graphs in one
-  namespace): :meth:`RecordLedger.concurrent`, and in the bag's metadata per topic.
+  on which a new publisher appears while another sent within ``CONCURRENT_WINDOW`` is mixed
+  (two graphs in one namespace): :meth:`RecordLedger.mixed`, and in the bag's metadata per topic.
+  A publisher that replaced a silent one (a restarted driver) is not.
 - **A write failure** (disk full, read-only, I/O): :meth:`RecordLedger.write_failed` with what
   the bag still holds after it was closed at its last good chunk; the rest is ``unwritten``.
 """
@@ -148,6 +149,8 @@ class RecordLedger:
         self.samples = 0  # joint_states written
         self._seq: dict[tuple[str, bytes], int] = {}
         self._pubs: dict[tuple[str, bytes], list] = {}  # (topic, gid) -> [messages, steady time of the last]
+        self._overlap: dict[str, int] = {}  # per-sample topic -> most publishers seen feeding it at once
+        self.window = CONCURRENT_WINDOW
         self.names: dict[bytes, str] = {}  # publisher gid -> its node (the caller looks them up)
         self.unnamed: list[bytes] = []  # gids seen for the first time, not named yet
         self.unwritten_per_topic: dict[str, int] = {}  # taken, not in the bag (a write failure)
@@ -221,19 +224,10 @@ class RecordLedger:
             self.names.setdefault(gid, node)
         self.unnamed = [g for g in self.unnamed if g not in self.names]
 
-    def concurrent(self, now: float, window: float = CONCURRENT_WINDOW) -> dict[str, int]:
-        """Per-sample topics fed by more than one publisher within ``window`` s before ``now``
-        (steady): topic -> how many (two graphs in one namespace mix their messages)."""
-        live: dict[str, int] = {}
-        for (topic, _gid), (_count, at) in self._pubs.items():
-            if topic in PER_SAMPLE and now - at <= window:
-                live[topic] = live.get(topic, 0) + 1
-        return {t: n for t, n in live.items() if n > 1}
-
     def mixed(self) -> dict[str, int]:
-        """Per-sample topics whose messages came from more than one publisher in all: topic -> how many."""
-        per = {t: len(p) for t, p in self.publishers().items() if t in PER_SAMPLE}
-        return {t: n for t, n in per.items() if n > 1}
+        """Per-sample topics that more than one publisher fed concurrently (a new one appeared
+        while another had sent within ``CONCURRENT_WINDOW``): topic -> the most at once."""
+        return dict(self._overlap)
 
     def write_failed(self, in_bag: dict[str, int], error: str) -> None:
         """The bag stopped at its last good chunk, holding ``in_bag`` messages per topic, because
@@ -305,6 +299,10 @@ class RecordLedger:
     def _count_publisher(self, topic: str, gid: bytes, now: float) -> None:
         tally = self._pubs.get((topic, gid))
         if tally is None:
+            if topic in PER_SAMPLE:
+                live = 1 + sum(1 for (t, _g), (_n, at) in self._pubs.items() if t == topic and now - at <= self.window)
+                if live > 1:
+                    self._overlap[topic] = max(live, self._overlap.get(topic, 0))
             self._pubs[(topic, gid)] = [1, now]
             if gid not in self.names and gid not in self.unnamed:
                 self.unnamed.append(gid)
@@ -371,7 +369,7 @@ class RecorderAlerts:
         if now - self.at < self.period:
             return []
         lines = []
-        mixed = {t: n for t, n in ledger.concurrent(now).items() if n > self.mixed.get(t, 1)}
+        mixed = {t: n for t, n in ledger.mixed().items() if n > self.mixed.get(t, 1)}
         if mixed:
             self.mixed.update(mixed)
             lines.append(
