@@ -161,8 +161,8 @@ RESERVE_FILE = ".pendulum_ros_close_reserve"
 #: fit (summary estimate: ``RESERVE_BASE`` plus an MCAP chunk index per closed chunk)
 CLOSE_RESERVE = 1 << 20
 RESERVE_BASE = 256 << 10
-#: The default free space a recording needs at its start [MB]: about 80 s of a linear run at
-#: 1 kHz (msg_docs/recorder.md)
+#: The default free space a recording needs at its start [MB]: about a minute of a linear run at
+#: 1 kHz (its bag grew 0.95 MB per second of run here; msg_docs/recorder.md)
 MIN_FREE_MB = 64.0
 
 

@@ -9,10 +9,13 @@ With ``record:=DIR`` a recorder records the run: by default in a process of its 
 (:mod:`~pendulum_ros.nodes.recorder_process`: same ROS arguments, lower priority), started
 before the nodes and discovered before the driver is created, and stopped (SIGINT, SIGKILL
 after a grace) once the graph has ended and its last messages were acknowledged; its exit
-status is the graph's when the graph itself succeeded. A lockstep driver then waits for it
-(``record_gate``, recorder_gate.py), so the graph never outruns its recorder. With
-``record_in_process:=true`` the recorder is the first node of this process instead (on a
-side executor; it shares the loop's GIL).
+status is the graph's when the graph itself succeeded. A recording that fails during the run
+(the recorder process exits, or the in-process recorder cannot write) stops the run
+(``on_record_failure:=stop``, the default: the driver stops the motor, the supervisor sends
+u = 0, exit 1) or lets it go on unrecorded (``continue``; exit 1 at the end all the same).
+A lockstep driver waits for its recorder (``record_gate``, recorder_gate.py), so the graph
+never outruns its recorder. With ``record_in_process:=true`` the recorder is the first node
+of this process instead (on a side executor; it shares the loop's GIL).
 The choice comes from the supervisor's own parameters, read by rclpy from the same
 arguments (``-p``, ``--params-file``, node-scoped or ``/**`` sections alike): a short-lived
 node named ``supervisor`` reads ``standalone`` and ``record`` before the graph is built.

@@ -9,8 +9,12 @@ sequence numbers (a gap is a message DDS did not deliver) and reported in the
 log and in the bag's metadata (``custom_data``). MCAP chunks are closed and
 flushed every ``flush_period`` seconds, so a killed recorder loses at most that
 much (``python -m pendulum_ros recover BAG`` rebuilds such a bag). Refuses to
-overwrite a bag; closes it when the node is destroyed (end of run, Ctrl-C,
-SIGTERM). The rules per message are the ROS-free
+overwrite a bag, or to start one on a read-only file system or with less than
+``min_free_mb`` free; closes it when the node is destroyed (end of run, Ctrl-C,
+SIGTERM). A write error (disk full, I/O) closes the bag valid at its last flushed
+chunk (``analysis.bag.RecordingBag``), logs one ERROR line and sets ``failure``.
+Publishers are counted per topic; a per-sample topic fed by two at once is warned
+of (two graphs in one namespace) and shown in the bag's metadata. The rules per message are the ROS-free
 ``pendulum_ros.analysis.recording.RecordLedger``; this node converts and writes.
 """
 
