@@ -329,8 +329,10 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
             time.sleep(2.0)
             alive = {name: p.p.poll() is None for name, p in procs.items()}
             rejected = [
-                obs.diag_value("/driver", f"rejected_{why}") for why in ("nonfinite", "range", "stale", "malformed")
+                obs.diag_value("/driver", f"rejected_{why}")
+                for why in ("nonfinite", "range", "stale", "malformed", "foreign")
             ]
+            estop_reason = obs.diag_value("/driver", "estop_reason") or ""
         for name, p in procs.items():
             if name != "recorder":
                 p.stop()
@@ -341,12 +343,15 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
     assert len(u) > 500
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 1.0
     assert np.max(np.abs(u)) > 0.0  # the driver did apply the graph's commands
+    # the fuzzer is a second publisher on the driver's input: none of its commands was applied
+    # (the values it sent all differ from what the graph's commands can be), the e-stop names it
+    assert int(rejected[4]) > 0 and "/command_stamped" in estop_reason, (rejected, estop_reason)
     total = sum(sent.values())
     figure(
         f"fuzz: {total} messages on {len(sent)} topics ({', '.join(f'{t} {n}' for t, n in sent.items())}); "
         f"all {len(alive)} processes alive; {len(u)} applied u finite, max |u| {np.max(np.abs(u)):.3f}; "
-        f"driver rejected {rejected[0]} non-finite, {rejected[1]} out-of-range, {rejected[2]} stale and "
-        f"{rejected[3]} malformed commands"
+        f"driver rejected {rejected[0]} non-finite, {rejected[1]} out-of-range, {rejected[2]} stale, "
+        f"{rejected[3]} malformed and {rejected[4]} foreign commands; e-stop: {estop_reason}"
     )
 
 

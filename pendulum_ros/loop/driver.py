@@ -81,6 +81,7 @@ class SafetyCounters:
     rejected_range: int = 0
     rejected_stale: int = 0
     rejected_malformed: int = 0
+    rejected_foreign: int = 0  # not from the one verified commander (loop.inputs)
     watchdog_trips: int = 0
     watchdog_samples: int = 0
     estops: int = 0
@@ -156,6 +157,11 @@ class DriverSafety:
         """A command message that holds no single u (counted, never applied)."""
         self.counters.commands += 1
         self.counters.rejected_malformed += 1
+
+    def foreign(self) -> None:
+        """A command while the input is not its one verified commander's alone (counted, never applied)."""
+        self.counters.commands += 1
+        self.counters.rejected_foreign += 1
 
     def estop(self, reason: str, counted: bool = True) -> None:
         """Latch the e-stop (u = 0 until :meth:`reset`); the first reason is kept.
@@ -630,6 +636,7 @@ def diagnostic_values(rig: GuardedRig, status: str, lockstep_timeouts: int, read
         "rejected_range": c.rejected_range,
         "rejected_stale": c.rejected_stale,
         "rejected_malformed": c.rejected_malformed,
+        "rejected_foreign": c.rejected_foreign,
         "watchdog_trips": c.watchdog_trips,
         "lockstep_timeouts": lockstep_timeouts,
         "backend_errors": rig.backend_errors,
@@ -646,7 +653,7 @@ def report_text(rig: GuardedRig, lockstep_timeouts: int, status: str) -> str:
     return (
         f"driver: {rig.k} samples, {lockstep_timeouts} lockstep timeouts, "
         f"commands rejected: {c.rejected_nonfinite} non-finite, {c.rejected_range} out of range, "
-        f"{c.rejected_stale} stale, {c.rejected_malformed} malformed; "
+        f"{c.rejected_stale} stale, {c.rejected_malformed} malformed, {c.rejected_foreign} foreign; "
         f"{c.watchdog_trips} watchdog trips, {c.estops} e-stops, {rig.backend_errors} backend errors"
         + (f", backend: {backend}" if backend else "")
         + (f"; status {status}" if status != "ok" else "")

@@ -35,6 +35,7 @@ from .conversions import (
     float_from,
     string_from,
 )
+from .exclusive import ExclusiveSubscription, report_only
 from .outputs import OnDemand
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
@@ -74,9 +75,10 @@ class ControllerNode(Node):
         self.layout_in, self.layout_out = estimate_layout(self.rig.joints), command_layout(self.joint[0])
         self.pub = OnDemand(self, Float64, f"{name}/command", PUBLISH_QOS)  # convenience
         self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
-        self.sub_est = self.create_subscription(
-            JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, raw=True
-        )
+        # from the estimator alone: another publisher is logged as an ERROR (the supervisor faults on it)
+        self.sub_est = ExclusiveSubscription(
+            self, JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, "estimator", flow=report_only
+        ).sub
         self.health = Health(
             self,
             self.rig.sample_period,

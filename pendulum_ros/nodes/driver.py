@@ -72,6 +72,7 @@ from .conversions import (
     to_ns,
     truth_layout,
 )
+from .exclusive import ExclusiveSubscription
 from .outputs import OnDemand
 from .parameters import Param, declare, watch
 from .recorder_gate import DriverRecorderGate
@@ -79,6 +80,14 @@ from .rig_parameters import declare_rig
 
 #: Declared first: the default of ``require_homing`` depends on it.
 BACKEND = Param("backend", "sim", "rig I/O backend", choices=BACKENDS)
+
+
+COMMANDER = Param(
+    "commander",
+    "supervisor",
+    "the one node in this namespace whose command_stamped is applied; any other publisher on it "
+    "latches the e-stop (msg_docs/graph.md, exclusive inputs)",
+)
 
 
 def _at_least_one(value: Any) -> str:
@@ -139,6 +148,7 @@ def driver_params(rig: RigParams, backend: str) -> tuple[Param, ...]:
             high=100,
         ),
         Param("duration", 0.0, "stop after this much rig time; 0: run until stopped", "s", 0.0, 1e6),
+        COMMANDER,
     )
 
 
@@ -162,6 +172,7 @@ class DriverConfig:
     seed: int  #: sim: noise seed
     start_readers: int  #: lockstep: joint_states readers to wait for before sample 0
     duration: float  #: run length in rig time [s]; 0: until stopped
+    commander: str  #: the node (in this namespace) whose commands alone are applied
 
     def __post_init__(self) -> None:
         if self.lockstep and self.backend != "sim":
@@ -235,6 +246,37 @@ def _trigger(request: Callable[[], tuple[bool, str]], then: Callable[[], None]) 
     return serve
 
 
+def _command_input(node: DriverNode) -> ExclusiveSubscription:
+    """``command_stamped`` from the commander alone: any other publisher on it latches the
+    e-stop, with a reason naming it, before any of its commands is applied (``loop.inputs``)."""
+
+    def violation(reason: str) -> None:
+        node.safety.estop(reason)
+        node._update_status()
+
+    return ExclusiveSubscription(
+        node,
+        JointState,
+        topics.COMMAND_STAMPED,
+        node._on_command,
+        SAMPLE_QOS,
+        expected=node.config.commander,
+        on_violation=violation,
+        on_unused=node.safety.foreign,
+        flow=lambda: node.safety.latched,  # e-stopped: u = 0 whatever it says, lockstep keeps stepping
+    )
+
+
+def _reset_then(node: DriverNode) -> Callable[[], tuple[bool, str]]:
+    """driver/reset: the command input is looked at afresh, then the e-stop clears (travel permitting)."""
+
+    def request() -> tuple[bool, str]:
+        node.cmd_in.reset()
+        return node.io.reset()
+
+    return request
+
+
 class DriverOutputs:
     """The driver's publishers: one sample out (``joint_states``; ``sim/ground_truth`` and, in
     lockstep, ``clock`` while someone subscribes), serialized by fixed layouts, and
@@ -303,10 +345,8 @@ class DriverNode(Node):
     def _make_interface(self) -> None:
         self.out = DriverOutputs(self, list(self.rig.joints), self.config.lockstep)
         self.cmd_layout = command_layout(self.rig.joints[0])  # its input serialized (raw), parsed by this layout
-        self.sub_cmd = self.create_subscription(
-            JointState, topics.COMMAND_STAMPED, self._on_command, SAMPLE_QOS, raw=True
-        )
-        for name, request in (("estop", self.io.estop), ("reset", self.io.reset), ("home", self.io.home)):
+        self.cmd_in = _command_input(self)
+        for name, request in (("estop", self.io.estop), ("reset", _reset_then(self)), ("home", self.io.home)):
             self.create_service(Trigger, f"driver/{name}", _trigger(request, then=self._update_status))
         self.health = Health(
             self,
@@ -381,7 +421,7 @@ class DriverNode(Node):
         if (  # the graph can answer (see the module docstring)
             self.out.js.get_subscription_count() >= self.config.start_readers
             and self.count_publishers(topics.STATE_ESTIMATE) > 0
-            and self.sub_cmd.get_publisher_count() > 0
+            and self.cmd_in.ready()
         ):
             self._ready = True
             self.record_gate.publish_or_hold()
@@ -389,6 +429,7 @@ class DriverNode(Node):
                 self.probe.on_start()
 
     def _lockstep_watchdog(self) -> None:
+        self.cmd_in.poll()
         timeout, now = self.config.lockstep_timeout, time.monotonic()
         if not self.io.available(now) or not self.ledger.timed_out(now, timeout):
             return
@@ -401,6 +442,7 @@ class DriverNode(Node):
     def _realtime_tick(self) -> None:
         if self.finished or (self.probe is not None and not self.probe.allow_tick()):
             return
+        self.cmd_in.poll()  # a second publisher on the command input e-stops before its first message
         if not self.io.available(time.monotonic()):  # a failed backend: reconnecting
             return
         # wall clock too: after a freeze of this process the held command is stale however few ticks ran

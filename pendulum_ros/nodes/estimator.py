@@ -24,6 +24,7 @@ from ..loop.estimators import StateEstimator
 from ..params import ESTIMATOR_KINDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, estimate_layout, measurement_from, measurement_layout, t_from_ns
+from .exclusive import ExclusiveSubscription, report_only
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -71,7 +72,18 @@ class EstimatorNode(Node):
         # serialized both ways, by the loop's fixed layouts (conversions)
         self.layout_in, self.layout_out = measurement_layout(self.names), estimate_layout(self.names)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS, raw=True)
+        # from the driver alone: another publisher is logged as an ERROR (the supervisor faults on it)
+        dt = self.rig.sample_period
+        self.js_in = ExclusiveSubscription(
+            self,
+            JointState,
+            topics.JOINT_STATES,
+            self._on_joint_states,
+            SAMPLE_QOS,
+            "driver",
+            sample_period=dt,
+            flow=report_only,
+        )
         self.health = Health(
             self,
             self.rig.sample_period,
@@ -86,6 +98,8 @@ class EstimatorNode(Node):
             stamp, p, phi, u = measurement_from(raw, self.layout_in)
             if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > self.rig.input_limit + 1e-9:
                 raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
+            if not self.js_in.in_order(stamp):
+                raise BadMessage(f"stamp {stamp * 1e-9:.9g} s does not follow the driver's samples")
         except BadMessage as exc:
             self.bad(topics.JOINT_STATES, exc)
             return

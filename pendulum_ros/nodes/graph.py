@@ -8,7 +8,8 @@ or, with ``standalone:=true``, the supervisor alone against nodes started as sep
 With ``record:=DIR`` a recorder records the run: by default in a process of its own
 (:mod:`~pendulum_ros.nodes.recorder_process`: same ROS arguments, lower priority), started
 before the nodes and discovered before the driver is created, and stopped (SIGINT, SIGKILL
-after a grace) once the graph has ended and its last messages were acknowledged; its exit
+after a grace) once the graph has ended, before the graph's publishers go (so it drains all
+they sent, the closing u = 0 too); its exit
 status is the graph's when the graph itself succeeded. A lockstep driver then waits for it
 (``record_gate``, recorder_gate.py), so the graph never outruns its recorder. With
 ``record_in_process:=true`` the recorder is the first node of this process instead (on a
@@ -113,6 +114,7 @@ class Graph:
         self.failure = ""
         self._drain_deadline: float | None = None
         self._drain_given_up = False
+        self.recorder_rc: int | None = None  # once on_exit stopped the recorder process
 
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
@@ -170,6 +172,11 @@ class Graph:
         if sup is not None:
             print(sup.report())
             sup.zero_command()
+        if self.recorder is not None:
+            # while this process's publishers still exist: the recorder drains what they sent
+            # (the last answers, the u = 0 just sent) before they go; once they are destroyed,
+            # what a loaded recorder had not fetched would be lost without a sequence gap to count
+            self.recorder_rc = self.recorder.stop()
 
 
 def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None = None) -> int:
@@ -183,7 +190,9 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
         print(f"error: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        recorder_rc = graph.recorder.stop() if graph.recorder is not None else 0
+        recorder_rc = graph.recorder_rc
+        if recorder_rc is None:
+            recorder_rc = graph.recorder.stop() if graph.recorder is not None else 0
     if rc:
         return rc
     return recorder_rc if recorder_rc > 0 else (1 if recorder_rc or graph.failure else 0)

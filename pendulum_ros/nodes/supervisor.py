@@ -45,7 +45,7 @@ from std_srvs.srv import Trigger
 
 from .. import topics
 from ..loop.supervision import WATCH_PERIOD, ModeRepeat, SupervisorConfig, SupervisorLoop, parse_steps
-from ..loop.supervisor import CONTROLLERS
+from ..loop.supervisor import CONTROLLERS, Mode
 from ..loop.swingup import INTERCEPTIONS, LAWS
 from ..params import RigParams
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer
@@ -61,6 +61,7 @@ from .conversions import (
     measurement_layout,
     t_from_ns,
 )
+from .exclusive import ExclusiveSubscription
 from .outputs import OnDemand
 from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
@@ -184,6 +185,30 @@ class SupervisorOutputs:
             self.mode_pub.publish(encode_string(text))
 
 
+def _exclusive_inputs(node: SupervisorNode) -> dict[str, ExclusiveSubscription]:
+    """Every per-sample input, serialized (conversions parses it), from its one publisher only, the
+    node of that role in this namespace: any other publisher faults the supervisor with a reason
+    naming it (``loop.inputs``)."""
+    inputs = {f"{n}/command_stamped": (f"{n}_controller", partial(node._on_controller, n)) for n in CONTROLLERS}
+    inputs[topics.STATE_ESTIMATE] = ("estimator", node._on_estimate)
+    inputs[topics.JOINT_STATES] = ("driver", node._on_joint_states)
+    dt = node.rig.sample_period
+    return {
+        topic: ExclusiveSubscription(
+            node,
+            JointState,
+            topic,
+            cb,
+            SAMPLE_QOS,
+            expected,
+            on_violation=node._health_fault,
+            sample_period=dt,
+            flow=node.faulted,  # in FAULT it answers u = 0 whatever the input says
+        )
+        for topic, (expected, cb) in inputs.items()
+    }
+
+
 class SupervisorNode(Node):
     """The supervisor node: converts, calls :class:`~pendulum_ros.loop.supervision.SupervisorLoop`, publishes."""
 
@@ -196,17 +221,13 @@ class SupervisorNode(Node):
         self.core, self.answers, self.liveness = self.loop.core, self.loop.answers, self.loop.liveness
         self.bad, self.out = BadMessages(self), SupervisorOutputs(self, self.rig.joints[0])
         self.layouts = {"js": measurement_layout(self.rig.joints), "est": estimate_layout(self.rig.joints)}
-        sub = self.create_subscription  # every per-sample input serialized (conversions parses it)
-        self.inputs = {
-            n: sub(JointState, f"{n}/command_stamped", partial(self._on_controller, n), SAMPLE_QOS, raw=True)
-            for n in CONTROLLERS
-        }
-        self.inputs["state_estimate"] = sub(JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, raw=True)
-        sub(JointState, topics.JOINT_STATES, self._on_joint_states, SAMPLE_QOS, raw=True)
-        sub(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
+        self.exclusive = _exclusive_inputs(self)
+        self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
+        self.inputs["state_estimate"] = self.exclusive[topics.STATE_ESTIMATE].sub
+        self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
-        self.create_service(Trigger, "rearm", partial(self._srv, self.loop.request_rearm, "re-armed; idle"))
+        self.create_service(Trigger, "rearm", partial(self._srv, self._rearm, "re-armed; idle"))
         create_timer(self, WATCH_PERIOD, self._watchdog)
         self.health = Health(self, self.rig.sample_period, self._diag_values, self.loop.level, self.rig.system)
         self._publish_mode(force=True)
@@ -214,6 +235,9 @@ class SupervisorNode(Node):
     @property
     def finished(self) -> bool:
         return self.loop.finished
+
+    def faulted(self) -> bool:
+        return self.core.mode == Mode.FAULT
 
     def _apply(self, changes: Mapping[str, Any]) -> None:
         """Post-set: accepted runtime changes take effect."""
@@ -229,6 +253,14 @@ class SupervisorNode(Node):
         resp.message = f"{refused or text}; mode {self.core.mode.value}"
         self._publish_mode(force=True)
         return resp
+
+    def _rearm(self, t: float) -> str | None:
+        """An operator's re-arm: the inputs are looked at afresh (a second publisher still there faults again)."""
+        refused = self.loop.request_rearm(t)
+        if not refused:
+            for sub in self.exclusive.values():
+                sub.reset()
+        return refused
 
     def _health_fault(self, reason: str | None) -> None:
         if reason is not None and self.loop.health_fault(reason):
@@ -251,6 +283,8 @@ class SupervisorNode(Node):
             self._health_fault(f"driver {msg.data}")
 
     def _watchdog(self) -> None:
+        for sub in self.exclusive.values():
+            sub.poll()
         now = time.monotonic()
         if self.answers.overdue(now):
             self._try_finish(force=True)
@@ -269,6 +303,8 @@ class SupervisorNode(Node):
     def _on_estimate(self, raw: bytes) -> None:
         try:
             stamp, x, _u = estimate_from(raw, self.layouts["est"])
+            if not self.exclusive[topics.STATE_ESTIMATE].in_order(stamp):
+                raise BadMessage(f"stamp {stamp * 1e-9:.9g} s does not follow the samples")
         except BadMessage as exc:
             self.bad("state_estimate", exc)
             return

@@ -1,0 +1,112 @@
+"""A subscription that takes messages from its one publisher only (the rule: ``loop.inputs``).
+
+:class:`ExclusiveSubscription` hands a message on only while
+:class:`~pendulum_ros.loop.inputs.ExclusiveInput` says the input has exactly one, verified
+publisher. Per message it asks rclpy for the matched-publisher count (~1 us); the graph's list
+of publishers on the topic (node names, gids; ~0.1 ms) only when that count changed. The
+owner's timer or tick calls :meth:`poll` too, so a publisher that appears while no message
+flows is judged before its first message. A violation is logged once as an ERROR and handed
+to ``on_violation`` (the driver latches its e-stop, the supervisor faults); after the
+operator's reset / re-arm, :meth:`reset` looks afresh. While the input is not verified, its
+messages still reach the owner when ``flow()`` says the owner is latched safe (the driver
+e-stopped, the supervisor in FAULT: u = 0 whatever the message says), so a lockstep graph
+keeps its pace instead of waiting for answers that never come; the estimator and the
+controllers only report (the supervisor faults on the same crowding, and the sample-stamp
+rule keeps a stranger's clock out). No ``MessageInfo`` is needed, so it
+runs on the EventsExecutor with raw (serialized) messages like every other input.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from rclpy.node import Node
+
+from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_name
+
+#: The node name the graph gives a publisher whose node it has not heard of yet
+UNKNOWN = "_NODE_NAME_UNKNOWN_"
+
+
+def _name(namespace: str, name: str) -> str:
+    return "" if name == UNKNOWN else full_node_name(namespace, name)
+
+
+def report_only() -> bool:
+    """``flow`` of an input whose owner only reports a violation (the estimator, the controllers)."""
+    return True
+
+
+class ExclusiveSubscription:
+    """``callback(raw)`` for the messages of the one publisher on ``topic``."""
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: type,
+        topic: str,
+        callback: Callable[[bytes], None],
+        qos,
+        expected: str = "",
+        on_violation: Callable[[str], None] | None = None,
+        on_unused: Callable[[], None] | None = None,
+        sample_period: float = 0.0,
+        flow: Callable[[], bool] | None = None,
+    ) -> None:
+        self.node, self.callback, self.on_violation, self.on_unused = node, callback, on_violation, on_unused
+        self.flow = flow
+        full = node.resolve_topic_name(topic)
+        self.input = ExclusiveInput(full, full_node_name(node.get_namespace(), expected) if expected else "")
+        self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True)
+        self.reported = ""
+        self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None
+        self._stamped_by: Publisher | None = None
+
+    def in_order(self, stamp_ns: int) -> bool:
+        """Whether a sample's stamp advances as its publisher's sample clock does (``SampleStamps``;
+        a new publisher starts afresh); False: the caller refuses the sample and counts it."""
+        if self.stamps is None:
+            return True
+        if self.input.publisher is not self._stamped_by:
+            self._stamped_by = self.input.publisher
+            self.stamps.restart()
+        return self.stamps.take(stamp_ns)
+
+    def _take(self, raw: bytes) -> None:
+        if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
+            self.callback(raw)
+            return
+        if self.on_unused is not None:
+            self.on_unused()
+        self._report()
+        if self.flow is not None and self.flow():
+            self.callback(raw)  # the owner is latched safe (u = 0): the loop keeps its pace
+
+    def publishers(self) -> list[Publisher]:
+        """The graph's publishers on the topic now."""
+        infos = self.node.get_publishers_info_by_topic(self.input.topic)
+        return [Publisher(_name(e.node_namespace, e.node_name), bytes(e.endpoint_gid)) for e in infos]
+
+    def poll(self) -> None:
+        """A tick of the owner: a changed publisher count is judged now, not at the next message."""
+        self.input.poll(self.sub.get_publisher_count(), self.publishers, time.monotonic())
+        self._report()
+
+    def ready(self) -> bool:
+        """Whether the one expected publisher is verified and alone (lockstep: sample 0 may go out)."""
+        self.poll()
+        return self.input.verified
+
+    def _report(self) -> None:
+        reason = self.input.violation
+        if reason and reason != self.reported:
+            self.reported = reason
+            self.node.get_logger().error(reason)
+            if self.on_violation is not None:
+                self.on_violation(reason)
+
+    def reset(self) -> None:
+        """After the operator's reset: a violation still there is found (and reported) again."""
+        self.input.reset()
+        self.reported = ""
