@@ -8,7 +8,8 @@ or, with ``standalone:=true``, the supervisor alone against nodes started as sep
 With ``record:=DIR`` a recorder records the run: by default in a process of its own
 (:mod:`~pendulum_ros.nodes.recorder_process`: same ROS arguments, lower priority), started
 before the nodes and discovered before the driver is created, and stopped (SIGINT, SIGKILL
-after a grace) once the graph has ended and its last messages were acknowledged; its exit
+after a grace) once the graph has ended, before the graph's publishers go (so it drains all
+they sent, the closing u = 0 too); its exit
 status is the graph's when the graph itself succeeded. A recording that fails during the run
 (the recorder process exits, or the in-process recorder cannot write) stops the run
 (``on_record_failure:=stop``, the default: the driver stops the motor, the supervisor sends
@@ -119,6 +120,7 @@ class Graph:
         self.record_failure = ""  # why the recording stopped early (the run too, unless on_record_failure:=continue)
         self._drain_deadline: float | None = None
         self._drain_given_up = False
+        self.recorder_rc: int | None = None  # once on_exit stopped the recorder process
 
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
@@ -206,6 +208,11 @@ class Graph:
         if sup is not None:
             print(sup.report())
             sup.zero_command()
+        if self.recorder is not None:
+            # while this process's publishers still exist: the recorder drains what they sent
+            # (the last answers, the u = 0 just sent) before they go; once they are destroyed,
+            # what a loaded recorder had not fetched would be lost without a sequence gap to count
+            self.recorder_rc = self.recorder.stop(quiet=bool(self.record_failure))
 
 
 def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None = None) -> int:
@@ -222,9 +229,11 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
         print(f"error: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        # a status the graph has reported already (or the recorder's own refusal) is not repeated
-        quiet = bool(graph.record_failure) or rc != 0
-        recorder_rc = graph.recorder.stop(quiet=quiet) if graph.recorder is not None else 0
+        recorder_rc = graph.recorder_rc
+        if recorder_rc is None:
+            # a status the graph has reported already (or the recorder's own refusal) is not repeated
+            quiet = bool(graph.record_failure) or rc != 0
+            recorder_rc = graph.recorder.stop(quiet=quiet) if graph.recorder is not None else 0
     if rc:
         return rc
     failed = recorder_rc or graph.failure or graph.record_failure
