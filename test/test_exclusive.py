@@ -45,7 +45,7 @@ def test_a_second_publisher_on_the_command_input_is_never_applied_and_latches_th
     held = bag["/joint_states"].fields["effort"][:, 0]
     assert not np.any(np.isclose(held, ROGUE_U)), "a foreign command was applied"
     statuses = list(bag["/driver/status"].fields["data"])
-    estop = next(s for s in statuses if s.startswith("estop"))
+    estop = [s for s in statuses if s.startswith("estop")][-1]  # named once the graph knows the node
     assert "/command_stamped" in estop and "/test_observer" in estop and "/supervisor" in estop, estop
     assert np.all(held[-50:] == 0.0), "u = 0 at the rig after the e-stop"
     assert estop.split("estop: ", 1)[1] in out  # one ERROR line names it in the log too
@@ -99,7 +99,8 @@ def test_spoofed_stamps_on_joint_states_never_become_the_supervisors_clock(tmp_p
                 m = JointState(name=["arm", "pendulum"], position=[0.0, 3.14], velocity=[0.0, 0.0], effort=[0.0, 0.0])
                 m.header.stamp.sec = sec
                 pub.publish(m)
-        assert graph.wait(timeout=120) == 0, graph.output()
+            # the observer stays (sample 0 waited for its reader; its publisher is seen by every tick)
+            assert graph.wait(timeout=120) == 0, graph.output()
         out = graph.output()
     clock = [float(line.split("t=")[1].split(":")[0]) for line in out.splitlines() if "[supervisor]: t=" in line]
     assert clock and max(clock) <= 4.0 + 1e-9, clock  # the supervisor's rig clock stayed the driver's

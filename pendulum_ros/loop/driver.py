@@ -172,6 +172,12 @@ class DriverSafety:
             self.estop_reason = reason
             self.counters.estops += 1 if counted else 0
 
+    def refine(self, reason: str) -> None:
+        """A latched e-stop's reason replaced by a more precise one for the same cause (a second
+        publisher the graph has named since); not a new e-stop."""
+        if self.estop_reason:
+            self.estop_reason = reason
+
     def reset(self) -> tuple[bool, str]:
         """Clear the e-stop if the rig is inside its travel range again."""
         if not self.estop_reason:

@@ -41,6 +41,9 @@ def full_node_name(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}" if name else ""
 
 
+#: How a reason names a publisher the graph has no node name for yet (a later reason names it)
+UNNAMED = "(a node the graph does not name yet)"
+
 #: Wall seconds between two graph look-ups while the input is not verified (a sole publisher the
 #: graph does not name yet, or more than one)
 LOOKUP_PERIOD = 0.01
@@ -106,7 +109,7 @@ class ExclusiveInput:
         return reason
 
     def _crowded(self, publishers: Sequence[Publisher]) -> str:
-        names = sorted(p.node or "(a node the graph does not name yet)" for p in publishers)
+        names = sorted(p.node or UNNAMED for p in publishers)
         same = self.expected or names[0]
         if all(n == same for n in names):
             return f"a second graph in the same namespace: {len(names)} nodes named {same} publish {self.topic}"

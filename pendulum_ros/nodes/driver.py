@@ -59,6 +59,7 @@ from ..loop.driver import (
     status_level,
     status_text,
 )
+from ..loop.inputs import UNNAMED
 from ..params import RigParams
 from ..rig_io.backends import BACKENDS, make_backend
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, Health, create_timer, run_node
@@ -251,6 +252,8 @@ def _command_input(node: DriverNode) -> ExclusiveSubscription:
     e-stop, with a reason naming it, before any of its commands is applied (``loop.inputs``)."""
 
     def violation(reason: str) -> None:
+        if UNNAMED in node.safety.estop_reason and reason.split(":")[0] == node.safety.estop_reason.split(":")[0]:
+            node.safety.refine(reason)  # the graph has named the second publisher since
         node.safety.estop(reason)
         node._update_status()
 

@@ -208,7 +208,7 @@ class Graph:
         if sup is not None:
             print(sup.report())
             sup.zero_command()
-        if self.recorder is not None:
+        if self.recorder is not None and sup is not None:  # the graph ran (not refused while built)
             # while this process's publishers still exist: the recorder drains what they sent
             # (the last answers, the u = 0 just sent) before they go; once they are destroyed,
             # what a loaded recorder had not fetched would be lost without a sequence gap to count
