@@ -20,6 +20,23 @@ import yaml
 SYSTEMS = ("linear", "rotary")
 #: The positive scalars at the top level of the rig YAML.
 SCALARS = ("sample_period", "input_limit", "travel_limit")
+#: Plausible sample periods [s]: 0.1 ms (a composed sample takes 0.1-0.4 ms to cross the graph
+#: here, so a faster loop cannot be served) to 0.1 s (about 6 samples per period of the
+#: pendulum's 10.8 rad/s natural frequency: slower than that no catch or balance is possible).
+SAMPLE_PERIOD_RANGE = (1e-4, 0.1)
+#: Upper bounds of ``travel_limit`` either side of the start: 10 m of rail (ten times the
+#: packaged 1 m, so only a unit slip or a typo is caught) and two turns of the arm (twice the
+#: packaged turn: an arm wired to its base winds its cable up beyond that). A larger value is
+#: not a rig but a switched-off travel e-stop.
+TRAVEL_LIMIT_MAX = {"linear": 10.0, "rotary": 4 * math.pi}
+#: Range of the LQ input weights R and of the eigenvalues of the weight and covariance matrices:
+#: the Riccati solvers stay well conditioned for Q/R ratios within 1e12, and no thesis weight is
+#: outside [1e-7, 60].
+WEIGHT_RANGE = (1e-6, 1e6)
+#: Smallest eigenvalue of ``estimator.kalman_R``, a measurement variance [m^2 or rad^2]: the packaged
+#: ones are 1e-7 and 1e-6, the quantization of a 2e-5 m count alone is 3e-11; at 1e-15 the
+#: Kalman gain's Riccati equation had no solution here (LinAlgError).
+MIN_MEASUREMENT_VARIANCE = 1e-12
 #: Names of the swing-up laws of chapter 3 (``loop.swingup.LAWS`` is this tuple; it lives here
 #: because the loader checks ``supervisor.reswing_law`` against it and the core imports params).
 SWINGUP_LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine")
@@ -352,7 +369,33 @@ def _top_level(r: _Reader, params: Mapping[str, Any]) -> dict[str, Any]:
     vals: dict[str, Any] = {"joints": (joints[0], joints[1])}
     for key in SCALARS:
         vals[key] = _positive(r, r.number(r.get(params, key, ""), key), key)
+    low, high = SAMPLE_PERIOD_RANGE
+    if not low <= vals["sample_period"] <= high:
+        raise r.fail("sample_period", f"must be in [{low:g}, {high:g}] s, got {vals['sample_period']}")
+    if vals["input_limit"] > 1:
+        raise r.fail("input_limit", f"must be in (0, 1] (u is the normalized voltage), got {vals['input_limit']}")
+    system = params["system"]  # checked by _system before
+    most = TRAVEL_LIMIT_MAX[system]
+    if vals["travel_limit"] > most:
+        unit = "m" if system == "linear" else "rad"
+        raise r.fail("travel_limit", f"must be <= {most:g} {unit} for the {system} rig, got {vals['travel_limit']}")
     return vals
+
+
+def _weight(r: _Reader, value: float, key: str) -> float:
+    """A scalar weight in :data:`WEIGHT_RANGE`."""
+    low, high = WEIGHT_RANGE
+    if not low <= value <= high:
+        raise r.fail(key, f"must be in [{low:g}, {high:g}], got {value}")
+    return value
+
+
+def _bounded(r: _Reader, M: np.ndarray, key: str) -> np.ndarray:
+    """A weight or covariance matrix whose largest eigenvalue is within :data:`WEIGHT_RANGE`."""
+    top = float(np.max(np.abs(np.linalg.eigvalsh(M))))
+    if top > WEIGHT_RANGE[1]:
+        raise r.fail(key, f"eigenvalues must be <= {WEIGHT_RANGE[1]:g}, got {top:g}")
+    return M
 
 
 def _encoder(r: _Reader, enc: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
@@ -382,17 +425,20 @@ def _design_model(r: _Reader, dm: Mapping[str, Any], done: Mapping[str, Any]) ->
 
 def _lqr(r: _Reader, lq: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
     def weight(key: str) -> np.ndarray:
-        return r.psd(r.matrix(r.get(lq, key, "lqr."), "lqr." + key, 5), "lqr." + key)
+        return _bounded(r, r.psd(r.matrix(r.get(lq, key, "lqr."), "lqr." + key, 5), "lqr." + key), "lqr." + key)
 
     def positive(key: str) -> float:
         return _positive(r, r.number_at(lq, "lqr.", key), "lqr." + key)
 
+    def input_weight(key: str) -> float:
+        return _weight(r, positive(key), "lqr." + key)
+
     return {
         "lqr": LqrParams(
             Q=weight("Q"),
-            R=positive("R"),
+            R=input_weight("R"),
             conservative_Q=weight("conservative_Q"),
-            conservative_R=positive("conservative_R"),
+            conservative_R=input_weight("conservative_R"),
             reference_rate_limit=positive("reference_rate_limit"),
         )
     }
@@ -410,8 +456,12 @@ def _estimator(r: _Reader, es: Mapping[str, Any], done: Mapping[str, Any]) -> di
     if max(poles) >= 0:
         raise r.fail("estimator.place_poles", f"must all be < 0 (a stable observer), got {list(poles)}")
     Q = r.psd(r.matrix(r.get(es, "kalman_Q", "estimator."), "estimator.kalman_Q", 4), "estimator.kalman_Q")
+    Q = _bounded(r, Q, "estimator.kalman_Q")
     R = r.matrix(r.get(es, "kalman_R", "estimator."), "estimator.kalman_R", 2)
-    R = r.psd(R, "estimator.kalman_R", definite=True)
+    R = _bounded(r, r.psd(R, "estimator.kalman_R", definite=True), "estimator.kalman_R")
+    if np.linalg.eigvalsh(R).min() < MIN_MEASUREMENT_VARIANCE:
+        low = np.linalg.eigvalsh(R).min()
+        raise r.fail("estimator.kalman_R", f"smallest eigenvalue must be >= {MIN_MEASUREMENT_VARIANCE:g}, got {low:g}")
     return {"estimator": EstimatorParams(kind=kind, place_poles=poles, kalman_Q=Q, kalman_R=R)}
 
 

@@ -18,16 +18,37 @@ from typing import Sequence
 
 from ..perf.benchmarks import RECORDED_RUNS
 from ..perf.harness import GROUPS, PERIODS, run
+from .common import number, parse
+
+
+def _seconds(what: str):
+    return number(what, 0.0, 3600.0, low_open=True)
+
+
+def _count(what: str):
+    return number(what, 1, 10_000, integer=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pendulum_ros bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--duration", type=float, default=30.0, help="real-time measurement window per figure [s]")
     p.add_argument(
-        "--lockstep-duration", type=float, default=20.0, help="rig time of the lockstep / core experiment [s]"
+        "--duration", type=_seconds("--duration"), default=30.0, help="real-time measurement window per figure [s]"
     )
-    p.add_argument("--warmup", type=float, default=2.0, help="answered real-time samples before each window [s]")
-    p.add_argument("--runs", type=int, default=1, help="repeat everything this many times; the table shows medians")
+    p.add_argument(
+        "--lockstep-duration",
+        type=_seconds("--lockstep-duration"),
+        default=20.0,
+        help="rig time of the lockstep / core experiment [s]",
+    )
+    p.add_argument(
+        "--warmup",
+        type=number("--warmup", 0.0, 3600.0),
+        default=2.0,
+        help="answered real-time samples before each window [s]",
+    )
+    p.add_argument(
+        "--runs", type=_count("--runs"), default=1, help="repeat everything this many times; the table shows medians"
+    )
     p.add_argument("--rigs", default="linear,rotary", help="comma-separated rigs")
     p.add_argument(
         "--only",
@@ -37,12 +58,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
     p.add_argument(
         "--recorded-runs",
-        type=int,
+        type=_count("--recorded-runs"),
         default=RECORDED_RUNS,
         help=f"recorded real-time linear runs as users start them (default {RECORDED_RUNS}, the issue's target)",
     )
     p.add_argument(
-        "--recorded-duration", type=float, default=12.0, help="duration of each recorded run [s of rig time]"
+        "--recorded-duration",
+        type=_seconds("--recorded-duration"),
+        default=12.0,
+        help="duration of each recorded run [s of rig time]",
     )
     p.add_argument(
         "--quick",
@@ -50,9 +74,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run, one recorded run of 4 s",
     )
     p.add_argument(
-        "--domain", type=int, default=None, help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)"
+        "--domain",
+        type=number("--domain", 0, 232, integer=True),
+        default=None,
+        help="ROS domain of the processes (default: $ROS_DOMAIN_ID or 0)",
     )
-    p.add_argument("--startup-timeout", type=float, default=90.0, help="wall seconds a process may take to come up")
+    p.add_argument(
+        "--startup-timeout",
+        type=_seconds("--startup-timeout"),
+        default=90.0,
+        help="wall seconds a process may take to come up",
+    )
     p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
     return p
 
@@ -60,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
 def options(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str], set[str]] | str:
     """The parsed options with ``--quick`` and the domain default applied, the rigs and the
     measurements; or the error message."""
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     if args.quick:
         args.duration, args.lockstep_duration, args.warmup, args.runs = 2.0, 2.0, 0.5, 1
         args.recorded_runs, args.recorded_duration = 1, 4.0

@@ -20,7 +20,7 @@ from typing import Sequence
 from ..analysis.bag import summarize_bag
 from ..loop.lqr import lqr_design
 from ..params import SYSTEMS, load_system
-from .common import parse, run_tool
+from .common import number, parse, run_tool
 
 STEPS = {"linear": 0.05, "rotary": 0.5}
 
@@ -64,7 +64,12 @@ def run_graph(system: str, bag: Path, duration: float, deadline: float) -> tuple
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pendulum_ros demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/demo", help="folder for the bags (a new sub-folder per run)")
-    parser.add_argument("--duration", type=float, default=10.0, help="rig seconds per run")
+    parser.add_argument(
+        "--duration",
+        type=number("--duration", 5.0, 3600.0),
+        default=10.0,
+        help="rig seconds per run, in [5, 3600] (the step comes at 4 s)",
+    )
     args = parse(parser, argv)
 
     def body() -> int:

@@ -26,6 +26,17 @@ from .supervisor import CONTROLLED, CONTROLLERS, Mode, Supervisor
 #: each worth at most 2 periods, so a stall of the supervisor's own process (descheduled on a
 #: loaded machine, with the driver's samples queued behind it) is not taken for a silent driver.
 WATCH_PERIOD = 0.005
+#: The share of the travel limit a position reference may ask for: |r| <= REFERENCE_SHARE *
+#: travel_limit. The rest is room for the step response: in ``simulate`` a step to half the
+#: travel overshoots to 0.71 m of the linear rig's 1 m (LQ; 0.61 m with the dynamic controller)
+#: and to 4.03 rad of the rotary rig's 6.28 rad, inside the driver's e-stop band (latched at
+#: 0.9 x travel_limit by default, with the coasting distance on top).
+REFERENCE_SHARE = 0.5
+#: ``controller_timeout`` may not be shorter than this many sample periods: an answer takes
+#: 0.1-0.4 ms to come back in the composed graph here, and a shorter wait turns every sample
+#: into a late answer. (The real-time default, 0.8 periods, leaves the rest of the period for
+#: the command to reach the driver before its next sample, so the floor is not one period.)
+MIN_TIMEOUT_SAMPLES = 0.5
 
 
 class ControllerAnswers:
@@ -203,6 +214,31 @@ class LivenessMonitor:
         return reason
 
 
+def reference_limit(rig: RigParams) -> float:
+    """The largest |reference| the supervisor accepts [m or rad]: :data:`REFERENCE_SHARE` of the travel."""
+    return REFERENCE_SHARE * rig.travel_limit
+
+
+def reference_reason(value: float, rig: RigParams) -> str:
+    """Why ``value`` is not a usable position reference on ``rig`` ("" when it is)."""
+    lim = reference_limit(rig)
+    if isinstance(value, (int, float)) and math.isfinite(value) and abs(value) <= lim:
+        return ""
+    unit = "m" if rig.system == "linear" else "rad"
+    return (
+        f"must be a finite reference within +-{lim:g} {unit} ({REFERENCE_SHARE:g} x travel_limit "
+        f"{rig.travel_limit:g} {unit}), got {value!r}"
+    )
+
+
+def timeout_reason(value: float, rig: RigParams) -> str:
+    """Why ``value`` is not a usable ``controller_timeout`` on ``rig`` ("" when it is)."""
+    low = MIN_TIMEOUT_SAMPLES * rig.sample_period
+    if isinstance(value, (int, float)) and math.isfinite(value) and value >= low - 1e-15:
+        return ""
+    return f"must be at least {MIN_TIMEOUT_SAMPLES:g} sample periods ({low:g} s), got {value!r}"
+
+
 def parse_steps(items: Sequence[str]) -> list[tuple[float, float]]:
     """["VALUE@T", ...] -> [(T, VALUE)] sorted by T; ValueError naming the bad item."""
     steps = []
@@ -277,6 +313,17 @@ class SupervisorConfig:
     stale_samples: int = 3
     driver_timeout: float = 30.0
 
+    def problem(self, rig: RigParams) -> str:
+        """The first rule of ``rig`` this config breaks, worded "parameter 'NAME': ..." ("" if none):
+        a reference beyond :func:`reference_limit`, a ``controller_timeout`` under
+        :data:`MIN_TIMEOUT_SAMPLES` periods, a step at a negative or non-finite time."""
+        checks = [("reference", reference_reason(self.reference, rig))]
+        for t, value in self.reference_steps:
+            why = reference_reason(value, rig) or ("" if math.isfinite(t) and t >= 0 else f"T must be >= 0, got {t!r}")
+            checks.append(("reference_steps", why and f"{value!r}@{t!r}: {why}"))
+        checks.append(("controller_timeout", timeout_reason(self.controller_timeout, rig)))
+        return next((f"parameter '{name}': {why}" for name, why in checks if why), "")
+
 
 class SupervisorLoop:
     """The supervisor node's flow per sample: the mode machine, the controllers' answers, the
@@ -290,6 +337,9 @@ class SupervisorLoop:
     """
 
     def __init__(self, rig: RigParams, cfg: SupervisorConfig, watch_period: float = WATCH_PERIOD) -> None:
+        problem = cfg.problem(rig)
+        if problem:
+            raise ValueError(problem)
         period = rig.sample_period
         self.core = Supervisor(rig, cfg.swingup_law, cfg.interception, active=cfg.active_controller)
         self.answers = ControllerAnswers(period, cfg.stale_samples, cfg.lockstep)

@@ -7,6 +7,7 @@ import sys
 import time
 from typing import Callable, Sequence
 
+import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -213,10 +214,59 @@ class _SideExecutor:
         self.thread.join(timeout=5.0)
 
 
-def init_ros(args: Sequence[str] | None) -> bool:
+def parameter_error(exc: Exception) -> str:
+    """One line naming the parameter of rclpy's exception at declare (wrong type, refused value)."""
+    import re
+
+    text = " ".join(str(exc).split())
+    typed = re.match(r"Trying to set parameter '(.+?)' to '(.*)' of type '(\w+)', expecting type '(\w+)'", text)
+    if typed:
+        name, value, got, want = typed.groups()
+        return f"parameter '{name}': must be of type {want.lower()}, got {got.lower()} {value}"
+    valued = re.match(r"Invalid parameter value \((.*)\) for parameter\. Reason: (.*): (\S+)$", text)
+    if valued:
+        value, reason, name = valued.groups()
+        return f"parameter '{name}': {reason} (got {value})"
+    return f"parameter error: {text}"
+
+
+def setup_error(exc: Exception) -> str:
+    """The one line of a failure while the nodes are built: a bad configuration or parameter,
+    or a design that has no solution for it (LinAlgError)."""
+    from rclpy.exceptions import ParameterException
+
+    if isinstance(exc, ParameterException):
+        return parameter_error(exc)
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, (ConfigError, ValueError)) and not isinstance(exc, np.linalg.LinAlgError):
+        return text
+    return f"numerical failure ({type(exc).__name__}): {text}"
+
+
+def _setup_errors() -> tuple[type[Exception], ...]:
+    """What :func:`run_process` turns into one line and exit 2 when the nodes are built."""
+    from rclpy.exceptions import ParameterException
+
+    return (ConfigError, ValueError, ParameterException, np.linalg.LinAlgError, ArithmeticError)
+
+
+def _print_help_if_asked(args: Sequence[str] | None, name: str | None) -> bool:
+    """``node_help.print_help_if_asked``. Looked up by name at run time, like ``__main__``'s
+    executables: node_help reads the Param tables of the node modules, which import this one."""
+    import importlib
+
+    return importlib.import_module(f"{__package__}.node_help").print_help_if_asked(args, name)
+
+
+def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
     """rclpy.init with our own SIGINT/SIGTERM handling (the context stays up until the command
-    is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file."""
+    is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file.
+    ``-h``/``--help`` before ``--ros-args`` prints the parameters of the node ``name`` (default:
+    the executable's) and exits 0 (SystemExit) before anything of ROS is created."""
     from rclpy.signals import SignalHandlerOptions
+
+    if _print_help_if_asked(args, name):
+        raise SystemExit(0)
 
     try:
         rclpy.init(
@@ -325,10 +375,14 @@ def run_process(
 
     ``realtime`` (:func:`read_realtime`, before ``build``): the loop thread's SCHED_FIFO
     priority, CPUs and memory locking, applied by :func:`spin`.
-    Exits 0 at the end of the run, 2 on a bad configuration: a ConfigError or ValueError from
-    ``build`` (or a bad real-time parameter) is one line on stderr, and the nodes built so far
-    are destroyed before anything is published per sample.
+    Exits 0 at the end of the run (and after ``--help``: the parameters of the node ``realtime``
+    names, nothing of ROS created), 2 on a bad configuration: a ConfigError, ValueError, rclpy
+    ParameterException (a ``-p`` of the wrong type or out of its range) or LinAlgError (no
+    design for these parameters) from ``build`` (or a bad real-time parameter) is one line on
+    stderr, and the nodes built so far are destroyed before anything is published per sample.
     """
+    if _print_help_if_asked(args, realtime if isinstance(realtime, str) else None):
+        return 0
     if not init_ros(args):
         return 2
     nodes: list[Node] = []
@@ -343,8 +397,8 @@ def run_process(
         try:
             config = read_realtime(realtime)
             build(nodes)
-        except (ConfigError, ValueError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
+        except _setup_errors() as exc:
+            print(f"error: {setup_error(exc)}", file=sys.stderr)
             return 2
         spin(nodes, lambda: stopped[0], until, config)
         return 0

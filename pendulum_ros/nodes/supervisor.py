@@ -44,7 +44,17 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..loop.supervision import WATCH_PERIOD, ModeRepeat, SupervisorConfig, SupervisorLoop, parse_steps
+from ..loop.supervision import (
+    MIN_TIMEOUT_SAMPLES,
+    REFERENCE_SHARE,
+    WATCH_PERIOD,
+    ModeRepeat,
+    SupervisorConfig,
+    SupervisorLoop,
+    parse_steps,
+    reference_limit,
+    reference_reason,
+)
 from ..loop.supervisor import CONTROLLERS
 from ..loop.swingup import INTERCEPTIONS, LAWS
 from ..params import RigParams
@@ -91,8 +101,6 @@ PARAMS = (
         writable=True,
         check=_one_of(CONTROLLERS),
     ),
-    Param("reference", 0.0, "cart / arm position reference", unit="m or rad", low=-1e3, high=1e3, writable=True),
-    Param("reference_steps", [""], "scripted reference steps VALUE@T (T in rig seconds from the start)"),
     Param("autostart", True, "start the swing-up by itself"),
     Param("duration", 0.0, "end the run after this much rig time; 0: run until Ctrl-C", unit="s", low=0.0, high=1e6),
     *COMPOSITION,
@@ -101,16 +109,48 @@ PARAMS = (
 )
 
 
-def timing_params(lockstep: bool, sample_period: float) -> tuple[Param, ...]:
-    """The rows whose defaults depend on ``lockstep``: generous there, so a machine that stalls a
-    process for a while does not change the run."""
+def _steps_reason(rig: RigParams) -> Callable[[Any], str]:
+    """The check of ``reference_steps``: each VALUE@T parses, T >= 0, VALUE within the reference limit."""
+
+    def reason(items: Any) -> str:
+        try:
+            steps = parse_steps([s for s in items if s])
+        except ValueError as exc:
+            return str(exc).removeprefix("parameter 'reference_steps': ")
+        return SupervisorConfig(reference_steps=tuple(steps)).problem(rig).removeprefix("parameter 'reference_steps': ")
+
+    return reason
+
+
+def timing_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
+    """The rows whose ranges depend on the rig (the reference within REFERENCE_SHARE of the
+    travel, ``controller_timeout`` at least MIN_TIMEOUT_SAMPLES periods) and whose defaults depend
+    on ``lockstep``: generous there, so a machine that stalls a process for a while does not
+    change the run."""
+    sample_period, lim = rig.sample_period, reference_limit(rig)
     return (
+        Param(
+            "reference",
+            0.0,
+            f"cart / arm position reference, within {REFERENCE_SHARE:g} x travel_limit",
+            unit="m or rad",
+            low=-lim,
+            high=lim,
+            writable=True,
+            check=lambda v: reference_reason(v, rig),
+        ),
+        Param(
+            "reference_steps",
+            [""],
+            "scripted reference steps VALUE@T (T in rig seconds from the start; VALUE as for reference)",
+            check=_steps_reason(rig),
+        ),
         Param(
             "controller_timeout",
             5.0 if lockstep else 0.8 * sample_period,
-            "wall time to wait for the active controller's answer to a sample",
+            f"wall time to wait for the active controller's answer to a sample (>= {MIN_TIMEOUT_SAMPLES:g} periods)",
             unit="s",
-            low=0.0,
+            low=MIN_TIMEOUT_SAMPLES * sample_period,
             high=60.0,
             writable=True,
         ),
@@ -136,7 +176,7 @@ def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any
     """Declare every parameter on ``node`` (ValueError if one is bad); runtime changes of the
     writable ones are checked on set and passed to ``apply`` after."""
     values = declare(node, PARAMS)
-    rows = PARAMS + timing_params(values["lockstep"], rig.sample_period)
+    rows = PARAMS + timing_params(values["lockstep"], rig)
     values |= declare(node, rows[len(PARAMS) :])
     values["reference_steps"] = tuple(parse_steps([s for s in values["reference_steps"] if s]))
     watch(node, [p for p in rows if p.writable], apply)
