@@ -105,6 +105,16 @@ BAD = [
     ("interception.soft_inner", 0.6, "must be < soft_outer"),
     ("encoder.angle_per_count", 0, "must not be 0"),
     ("joints", ["cart"], "two joint names"),
+    # plausible ranges (params.SAMPLE_PERIOD_RANGE, TRAVEL_LIMIT_MAX, WEIGHT_RANGE)
+    ("sample_period", 1e6, "must be in [0.0001, 0.1] s"),
+    ("sample_period", 1e-5, "must be in [0.0001, 0.1] s"),
+    ("input_limit", 1e9, "must be in (0, 1]"),
+    ("travel_limit", 1e300, "must be <= 10 m"),
+    ("lqr.R", 1e300, "must be in [1e-06, 1e+06]"),
+    ("lqr.conservative_R", 1e-7, "must be in [1e-06, 1e+06]"),
+    ("lqr.Q", [1, 6, 1, 4, 2e6], "eigenvalues must be <= 1e+06"),
+    ("estimator.kalman_Q", [1, 0.001, 2e6, 0.001], "eigenvalues must be <= 1e+06"),
+    ("estimator.kalman_R", [1e-13, 1e-7], "smallest eigenvalue must be >= 1e-12"),
 ]
 
 
@@ -197,3 +207,19 @@ def test_the_one_file_reader_names_line_and_column(tmp_path) -> None:
         read_parameter_file(path)
     good = read_parameter_file(default_config("linear"))
     assert good == _document("linear")["/**"]["ros__parameters"]
+
+
+def test_the_rotary_travel_limit_may_be_two_turns_and_no_more(tmp_path) -> None:
+    doc = _set(_document("rotary"), "travel_limit", 4 * math.pi)
+    assert load_rig(_write(tmp_path, doc)).travel_limit == 4 * math.pi
+    with pytest.raises(ConfigError, match=r"key 'travel_limit': must be <= 12.5664 rad for the rotary rig"):
+        load_rig(_write(tmp_path, _set(_document("rotary"), "travel_limit", 4 * math.pi + 0.01)))
+
+
+def test_the_packaged_rigs_are_inside_every_plausible_range(rig) -> None:
+    from pendulum_ros.params import SAMPLE_PERIOD_RANGE, TRAVEL_LIMIT_MAX, WEIGHT_RANGE
+
+    assert SAMPLE_PERIOD_RANGE[0] <= rig.sample_period <= SAMPLE_PERIOD_RANGE[1]
+    assert rig.travel_limit <= TRAVEL_LIMIT_MAX[rig.system] and rig.input_limit <= 1
+    for R in (rig.lqr.R, rig.lqr.conservative_R):
+        assert WEIGHT_RANGE[0] <= R <= WEIGHT_RANGE[1]

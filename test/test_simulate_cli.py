@@ -72,7 +72,13 @@ def test_simulate_refuses_to_overwrite(tmp_path) -> None:
         (["--sine-frequency", "high"], "--sine-frequency"),
     ],
 )
-def test_bad_arguments_are_one_clear_error(args, words) -> None:
-    res = run_module("simulate", "--system", "linear", *args)
-    assert res.returncode == 2
-    assert words in res.stderr
+def test_bad_arguments_are_one_clear_error(args, words, capsys) -> None:
+    from pendulum_ros.cli.simulate import main
+
+    try:
+        rc = main(["--system", "linear", *args])
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert words in err and len(err.strip().splitlines()) == 1, err
