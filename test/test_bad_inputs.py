@@ -344,3 +344,23 @@ def test_help_as_a_process_exits_0_at_once() -> None:
     )
     assert res.returncode == 0 and res.stderr == "", res.stderr
     assert "controller_timeout" in res.stdout and "supervisor:" not in res.stdout.splitlines()[-1]
+
+
+CORE = [
+    ({"reference": 0.51}, "parameter 'reference'"),
+    ({"reference_steps": ((3.0, 50.0),)}, "parameter 'reference_steps': 50.0@3.0"),
+    ({"reference_steps": ((-1.0, 0.1),)}, "parameter 'reference_steps'"),
+    ({"controller_timeout": 0.0}, "parameter 'controller_timeout': must be at least 0.5 sample periods"),
+]
+
+
+@pytest.mark.parametrize("fields,words", CORE, ids=[str(f) for f, _w in CORE])
+def test_the_core_supervisor_loop_refuses_a_config_beyond_the_rig(linear_rig, fields, words) -> None:
+    from pendulum_ros.loop.supervision import SupervisorConfig, SupervisorLoop
+
+    with pytest.raises(ValueError) as err:
+        SupervisorLoop(linear_rig, SupervisorConfig(**fields))
+    assert str(err.value).startswith(words) and "\n" not in str(err.value)
+    TALLY["refused"] += 1
+    # the limits themselves are accepted
+    SupervisorLoop(linear_rig, SupervisorConfig(reference=-0.5, reference_steps=((0.0, 0.5),), controller_timeout=5e-4))
