@@ -22,11 +22,13 @@ from .common import number, parse
 
 
 def _seconds(what: str):
-    return number(what, 0.0, 3600.0, low_open=True)
+    """A finite number of seconds; > 0 is a rule of :func:`options` (one message for all)."""
+    return number(what, high=3600.0)
 
 
 def _count(what: str):
-    return number(what, 1, 10_000, integer=True)
+    """An integer; >= 1 is a rule of :func:`options`."""
+    return number(what, high=10_000, integer=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--startup-timeout",
-        type=_seconds("--startup-timeout"),
+        type=number("--startup-timeout", 0.0, 3600.0, low_open=True),
         default=90.0,
         help="wall seconds a process may take to come up",
     )

@@ -30,11 +30,11 @@ RIG_NOTE = (
 
 
 def _supervisor() -> Variants:
-    from .supervisor import PARAMS, timing_params
+    from .supervisor import PARAMS, rig_dependent_params
 
     rigs = [load_system(system) for system in SYSTEMS]
     return [
-        (f"{rig.system} {'lockstep' if lockstep else 'real-time'}", (*PARAMS, *timing_params(lockstep, rig)))
+        (f"{rig.system} {'lockstep' if lockstep else 'real-time'}", (*PARAMS, *rig_dependent_params(lockstep, rig)))
         for lockstep in (False, True)
         for rig in rigs
     ]

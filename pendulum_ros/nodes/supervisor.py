@@ -122,7 +122,7 @@ def _steps_reason(rig: RigParams) -> Callable[[Any], str]:
     return reason
 
 
-def timing_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
+def rig_dependent_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
     """The rows whose ranges depend on the rig (the reference within REFERENCE_SHARE of the
     travel, ``controller_timeout`` at least MIN_TIMEOUT_SAMPLES periods) and whose defaults depend
     on ``lockstep``: generous there, so a machine that stalls a process for a while does not
@@ -176,7 +176,7 @@ def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any
     """Declare every parameter on ``node`` (ValueError if one is bad); runtime changes of the
     writable ones are checked on set and passed to ``apply`` after."""
     values = declare(node, PARAMS)
-    rows = PARAMS + timing_params(values["lockstep"], rig)
+    rows = PARAMS + rig_dependent_params(values["lockstep"], rig)
     values |= declare(node, rows[len(PARAMS) :])
     values["reference_steps"] = tuple(parse_steps([s for s in values["reference_steps"] if s]))
     watch(node, [p for p in rows if p.writable], apply)
