@@ -42,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument(
         "--amplitude",
-        type=number("--amplitude", 0.0, 0.5),
+        type=number("--amplitude", 0.0),  # at most half the input limit: default_plan, per rig
         default=None,
         help="input amplitude, at most half the input limit (default: a safe one per rig)",
     )
@@ -57,8 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rig = load_from_args(args)
         try:
             plan = default_plan(rig, args.kind, args.duration, args.amplitude)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+        except ValueError as exc:  # "amplitude must be ...": the option's name, as every other refusal
+            print(f"error: {'--' if str(exc).startswith('amplitude') else ''}{exc}", file=sys.stderr)
             return 2
         if plan.duration < rig.sample_period:
             print(f"error: --duration must be at least one sample period ({rig.sample_period:g} s)", file=sys.stderr)
