@@ -252,7 +252,7 @@ def _command_input(node: DriverNode) -> ExclusiveSubscription:
     e-stop, with a reason naming it, before any of its commands is applied (``loop.inputs``)."""
 
     def violation(reason: str) -> None:
-        if UNNAMED in node.safety.estop_reason and reason.split(":")[0] == node.safety.estop_reason.split(":")[0]:
+        if UNNAMED in node.safety.estop_reason and topics.COMMAND_STAMPED in node.safety.estop_reason:
             node.safety.refine(reason)  # the graph has named the second publisher since
         node.safety.estop(reason)
         node._update_status()
