@@ -92,7 +92,7 @@ def test_parser_resyncs_after_garbage_and_counts_garbled() -> None:
 
 def test_parser_rejects_a_wrong_length_without_waiting_for_it() -> None:
     bad = bytearray(link.encode_command(1, 0.5))
-    bad[5] = 200  # LEN of a COMMAND must be 2
+    bad[link.LEN_OFFSET] = 200  # LEN of a COMMAND must be 2
     parser = link.FrameParser()
     frames = parser.feed(bytes(bad) + link.encode_ping(2))
     assert [f.seq for f in frames] == [2]
@@ -215,7 +215,7 @@ def test_corrupted_replies_are_garbled_and_retried(bridge: BridgeEmulator) -> No
         for k in range(5):
             m = backend.sample(-0.3)
             assert (m.position, m.angle) == _step(ref, -0.3), k
-        bridge.send_garbage(b"\x00\xff\xaa\x55\x81junk")
+        bridge.send_garbage(b"\x00\xff" + link.SYNC + b"\x81junkjunk")  # a STATE header with a wrong LEN
         m = backend.sample(0.0)
         assert (m.position, m.angle) == _step(ref, 0.0)
         c = backend.counters()

@@ -40,7 +40,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         with bridge:
             print(f"bridge_emulator: {rig.system} rig on {bridge.link} -> {bridge.device}", flush=True)
             stop.wait()
-        print(f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips", flush=True)
+        moved = "never u != 0" if bridge.first_move is None else f"first u != 0 at monotonic {bridge.first_move:.6f} s"
+        print(
+            f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips, "
+            f"{bridge.foreign_frames} foreign frames ignored; {moved}",
+            flush=True,
+        )
         return 0
 
     return run_tool(body)

@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
 from ..params import RigParams
-from ..rig_io.base import Backend, BackendError, Measurement
+from ..rig_io.base import Backend, BackendError, ForeignWriter, Measurement
 from .saturation import saturate
 
 
@@ -467,6 +467,8 @@ class GuardedRig:
     """The backend behind :class:`DriverSafety`: the driver's side of the rig, no ROS.
 
     Every failure of the backend latches the e-stop with u = 0 and never raises: a
+    :class:`~pendulum_ros.rig_io.base.ForeignWriter` (someone else writes on the rig's link)
+    with its reason, the rig staying connected; any other
     :class:`~pendulum_ros.rig_io.base.BackendError` also marks the rig disconnected until
     :meth:`try_reconnect` succeeds (then the e-stop stays latched until a reset); any other
     exception is followed by a best-effort ``sample(0)``. ``on_failure`` runs after each
@@ -492,6 +494,7 @@ class GuardedRig:
         self.meas: Measurement | None = None
         self.connected = True
         self.backend_errors = 0
+        self.foreign_writers = 0  # ForeignWriter reports of the backend
         self.throttle = ReconnectThrottle()
 
     def guard(self, fn: Callable[..., Any], *args: Any) -> bool:
@@ -499,6 +502,11 @@ class GuardedRig:
         try:
             fn(*args)
             return True
+        except ForeignWriter as exc:  # the link still works: stay connected, its u = 0 frames keep it ours
+            self.foreign_writers += 1
+            self.safety.estop(str(exc))
+            if math.log10(self.foreign_writers).is_integer():  # the 1st, 10th, 100th...: never per sample
+                self.log.error(f"{exc} ({self.foreign_writers} times); u = 0, e-stop latched")
         except BackendError as exc:
             self.backend_errors += 1
             self.connected = False

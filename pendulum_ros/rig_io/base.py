@@ -11,7 +11,9 @@ methods; the sim backend is the default.
 Failures: ``sample`` and ``initial`` raise ``BackendError`` when the rig cannot
 be reached (unplugged cable, no reply); the driver then holds u = 0, latches an
 e-stop and calls ``reconnect()`` (True once the rig answers again) until it
-succeeds. ``counters()`` returns the backend's health figures (frames sent,
+succeeds. ``ForeignWriter`` (a ``BackendError``) says that someone else writes on the rig's
+link while the backend still holds it: the driver latches the e-stop with that reason and
+stays connected (its u = 0 frames keep the link). ``counters()`` returns the backend's health figures (frames sent,
 lost, garbled, reconnects...) for the driver's diagnostics.
 
 ``measurement_lag`` (class attribute) is how many samples the measurement that
@@ -30,6 +32,14 @@ import numpy as np
 
 class BackendError(RuntimeError):
     """The rig's I/O failed (unplugged, no reply, garbled beyond recovery)."""
+
+
+class ForeignWriter(BackendError):
+    """Another writer on the rig's link (frames the backend did not send or ask for); the link
+    itself still works. The message starts with "foreign writer on the link"."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(f"foreign writer on the link: {detail}")
 
 
 @dataclass

@@ -12,12 +12,18 @@ previous steps; then the ``RigSimulator`` is stepped one sample period with u_k
 (the hold that the next COMMAND ends), so the model is at x(t_{k+1}) when the
 reply has been sent. ``SerialBackend.sample(u_k)`` therefore returns y(t_k),
 one sample behind ``RigSimulator.step(u_k)``. PING replies with the current
-counts and steps nothing. A frame that repeats the previous frame's type and
-seq is a retry: the latched reply is sent again and nothing is applied twice.
+counts and steps nothing. A frame that repeats the previous frame byte for byte
+is a retry: the latched reply is sent again and nothing is applied twice.
+Sessions (protocol 2) follow ``serial_link.BridgeSession`` as firmware must:
+OPEN starts the host's session (u = 0) unless another is live (a frame of it
+within ``watchdog`` s), CLOSE ends it, unplugging drops it; a frame that is not
+of the session, out of sequence or a refused OPEN is ignored (no reply, nothing
+applied, counted in ``foreign_frames``) and sets FOREIGN in the next STATE.
 The bridge's watchdog (a firmware requirement) sets u = 0 and the WATCHDOG
-status bit when no COMMAND came for ``watchdog`` wall seconds; in the emulator,
-where the model only advances on a COMMAND, it shows as ``applied_u`` and the
-status bit.
+status bit when no new COMMAND of the session (a retry does not count) came for
+``watchdog`` wall seconds;
+in the emulator, where the model only advances on a COMMAND, it shows as
+``applied_u`` and the status bit.
 
 Run alone: ``python -m pendulum_ros bridge_emulator --system rotary --link /tmp/ttyRIG``
 (:mod:`pendulum_ros.cli.bridge_emulator`).
@@ -48,7 +54,8 @@ class BridgeEmulator:
     initial_angle : initial pendulum angle [rad]; the counters read it (zero is hanging down)
     noise : add the YAML's encoder noise before counting
     seed : noise seed
-    watchdog : wall seconds without a COMMAND after which u = 0 [s]
+    watchdog : wall seconds without a COMMAND after which u = 0 [s]; a session without a frame
+        for as long may be replaced by another host's OPEN
     """
 
     def __init__(
@@ -72,11 +79,14 @@ class BridgeEmulator:
         #: (wall time, u) of every COMMAND applied, the latest 100,000: what the motor got
         self.history: deque[tuple[float, float]] = deque(maxlen=100_000)
         self.watchdog_trips = 0
+        #: monotonic time [s] of the first COMMAND applied with u != 0 (None: the motor never moved)
+        self.first_move: float | None = None
+        self.session = link.BridgeSession(self.watchdog)
         self.device = ""
         self._k = (rig.encoder.position_per_count, rig.encoder.angle_per_count)
         self._offset = [0, 0]
         self._status = link.STATUS_RESET
-        self._last: tuple[int, int, bytes] | None = None
+        self._reply = b""  # the latched reply to the latest admitted frame
         self._watchdog_deadline: float | None = None
         self._parser = link.FrameParser()
         self._drop = 0
@@ -151,6 +161,11 @@ class BridgeEmulator:
         with self._lock:
             self._reset()
 
+    @property
+    def foreign_frames(self) -> int:
+        """Valid frames ignored: not of the session, out of sequence, refused OPENs."""
+        return self.session.foreign
+
     # ------------------------------------------------------------------ firmware
 
     def counts(self) -> tuple[int, int]:
@@ -162,25 +177,42 @@ class BridgeEmulator:
         raw = self.counts()
         self._offset = [self._offset[0] + raw[0], self._offset[1] + raw[1]]
         self._status = link.STATUS_RESET
-        self._last = None
+        self.session.drop()
         self._watchdog_deadline = None
+        self._stop_motor()
+
+    def _stop_motor(self) -> None:
         self.applied_u = 0.0
         self.sim.last_u = 0.0
 
     def _handle(self, frame: link.Frame) -> None:
-        if frame.type == link.COMMAND:
-            self._watchdog_deadline = time.monotonic() + self.watchdog
-        if self._last is not None and self._last[:2] == (frame.type, frame.seq):
-            self._send(self._last[2])
+        now = time.monotonic()
+        verdict = self.session.admit(frame, now)
+        if verdict == link.FOREIGN:
+            self._status |= link.STATUS_FOREIGN
             return
-        if frame.type not in (link.COMMAND, link.ZERO, link.PING):
-            return  # a STATE sent to the bridge: not for us
-        latched = self.counts()  # COMMAND: y(t_k), the end of the previous hold; PING: now
-        if frame.type == link.COMMAND:
+        if frame.type == link.COMMAND and verdict == link.APPLY:  # a retry does not feed the watchdog
+            self._watchdog_deadline = now + self.watchdog
+        if verdict == link.RETRY:
+            self._send(self._reply)
+            return
+        if verdict == link.UNOPENED:  # no session: say so, apply nothing
+            self._send(link.encode_state(frame.seq, *self.counts(), self._status))
+            self._status = 0
+            return
+        latched = self.counts()  # COMMAND: y(t_k), the end of the previous hold; others: now
+        if frame.type in (link.OPEN, link.CLOSE):
+            self._stop_motor()
+            self._watchdog_deadline = None
+            if frame.type == link.OPEN:
+                self._status &= link.STATUS_RESET  # the previous session's news are not this one's
+        elif frame.type == link.COMMAND:
             self.sim.step(link.decode_command(frame.payload))  # the hold of u_k, up to t_{k+1}
             self.applied_u = self.sim.last_u
             self.commands += 1
-            self.history.append((time.monotonic(), self.applied_u))
+            self.history.append((now, self.applied_u))
+            if self.applied_u != 0.0 and self.first_move is None:
+                self.first_move = now
         elif frame.type == link.ZERO:
             mask = link.decode_zero(frame.payload)
             pos, ang = latched
@@ -189,10 +221,9 @@ class BridgeEmulator:
             if mask & link.ZERO_ANGLE:
                 self._offset[1] += ang
             latched = self.counts()
-        reply = link.encode_state(frame.seq, *latched, self._status)
+        self._reply = link.encode_state(frame.seq, *latched, self._status, session=frame.session)
         self._status = 0
-        self._last = (frame.type, frame.seq, reply)
-        self._send(reply)
+        self._send(self._reply)
 
     def _send(self, reply: bytes) -> None:
         if self._drop:
@@ -277,6 +308,7 @@ class BridgeEmulator:
             return
         if self.link.is_symlink() and os.readlink(self.link) == self.device:
             self.link.unlink()
+        self.session.drop()  # the host's port went with the link (USB CDC: DTR drops)
         os.close(self._master)
         os.close(self._slave)
         self._master = self._slave = -1

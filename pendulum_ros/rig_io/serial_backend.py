@@ -10,10 +10,21 @@ millisecond plus the link's latency (``measurement_lag = 1``; the sim backend's
 is 0). Counts are converted with the rig's encoder constants exactly like
 ``sim.quantize`` (position = counts * position_per_count, angle = counts *
 angle_per_count).
+
+The link is exclusive (protocol 2): the port is opened with ``flock`` and
+``TIOCEXCL`` (a second open() fails with EBUSY, except for root), and every
+frame carries this backend's random session nonce, agreed with the bridge by an
+OPEN at connect; the bridge applies nothing else. Any valid frame this backend
+did not ask for (a reply to a request it did not send, a STATE of another
+session, a host frame coming back) and a STATE with the bridge's FOREIGN bit
+raise ``ForeignWriter``: the driver latches the e-stop with that reason.
+
 A reply that does not come within ``timeout`` is counted ``lost``, a damaged
 one ``garbled``; either way the same frame (same seq) is sent again, which the
-bridge answers without applying it twice. ``max_failures`` consecutive failures,
-or an I/O error (unplugged cable), raise ``BackendError``. Spec: msg_docs/serial.md.
+bridge answers without applying it twice. A request fails (``BackendError``)
+once ``max_failures`` tries went unanswered and ``patience`` seconds passed
+since it was first sent; so does an I/O error (unplugged cable). Spec:
+msg_docs/serial.md.
 
 The port is driven with termios/os directly (Linux/POSIX): one non-blocking fd,
 poll() with the remaining deadline, no extra dependency.
@@ -21,6 +32,7 @@ poll() with the remaining deadline, no extra dependency.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import math
 import os
@@ -30,9 +42,14 @@ import time
 
 from ..params import RigParams
 from . import serial_link as link
-from .base import BackendError, Measurement
+from .base import BackendError, ForeignWriter, Measurement
 
 DEFAULT_BAUD = 1_000_000
+#: Wall seconds a request is retried before it fails. Giving up sooner would stop the motor no
+#: sooner: a retry does not feed the bridge's watchdog (msg_docs/serial.md, obligation 2), which
+#: sets u = 0 at most 100 ms after the last new COMMAND however long the host retries; and a
+#: loaded host stalls a reply for more than 100 ms now and then (measured: msg_docs/serial.md).
+PATIENCE = 0.5
 _POLL_DEAD = select.POLLHUP | select.POLLERR | select.POLLNVAL
 
 
@@ -70,8 +87,9 @@ class SerialBackend:
     rig : the rig (sample period and encoder constants)
     device : tty path, e.g. ``/dev/ttyACM0`` or the emulator's link
     baud : line rate [bit/s]; must be a termios speed (ignored by USB-CDC and ptys)
-    timeout : wait for one reply [s]; default one sample period + 2 ms
-    max_failures : consecutive lost/garbled replies of one request before ``BackendError``
+    timeout : wait for one reply [s] before the request is sent again; default one sample period + 2 ms
+    max_failures : unanswered tries of one request before ``BackendError`` (and ``patience`` passed)
+    patience : wall time a request is retried before ``BackendError`` (and ``max_failures`` tries) [s]
 
     The port is opened by ``initial()`` (or ``reconnect()``), not here.
     """
@@ -88,6 +106,7 @@ class SerialBackend:
         timeout: float | None = None,
         *,
         max_failures: int = 3,
+        patience: float = PATIENCE,
     ) -> None:
         if not device:
             raise ValueError("the serial backend needs a device path")
@@ -98,11 +117,16 @@ class SerialBackend:
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout}")
         if max_failures < 1:
             raise ValueError(f"max_failures must be >= 1, got {max_failures}")
+        if not (math.isfinite(patience) and patience >= 0):
+            raise ValueError(f"patience must be a number of seconds >= 0, got {patience}")
         self.rig = rig
         self.device = device
         self.baud = int(baud)
         self.timeout = timeout
         self.max_failures = int(max_failures)
+        self.patience = float(patience)
+        self.session = link.new_session()  # this backend's nonce, kept across reconnects
+        self._judge = link.ReplyJudge(self.session)
         self._k_position = rig.encoder.position_per_count
         self._k_angle = rig.encoder.angle_per_count
         self._fd = -1
@@ -118,13 +142,14 @@ class SerialBackend:
         self.bridge_watchdog_trips = 0
         self.bridge_resets = 0
         self.bridge_rx_errors = 0
+        self.foreign = 0
 
     # ------------------------------------------------------------------ Backend
 
     def initial(self) -> Measurement:
-        """Open the port if needed and report the counts now, without moving the rig (PING)."""
+        """Open the link if needed (OPEN: u = 0) and report the counts now, without moving the rig (PING)."""
         if self._fd < 0:
-            self._open()
+            return self._measurement(self._connect())
         return self._measurement(self._request(link.PING))
 
     def sample(self, u: float) -> Measurement:
@@ -147,13 +172,11 @@ class SerialBackend:
         return None
 
     def reconnect(self) -> bool:
-        """Close and reopen ``device``; True when the bridge answers a PING."""
+        """Close and reopen ``device``; True when the bridge accepts the session again (OPEN)."""
         self._close_fd()
         try:
-            self._open()
-            self._request(link.PING)
+            self._connect()
         except BackendError:
-            self._close_fd()
             return False
         self.reconnects += 1
         return True
@@ -171,26 +194,45 @@ class SerialBackend:
             "bridge_watchdog_trips": self.bridge_watchdog_trips,
             "bridge_resets": self.bridge_resets,
             "bridge_rx_errors": self.bridge_rx_errors,
+            "foreign": self.foreign,
         }
 
     def close(self) -> None:
-        """Send u = 0 (best effort, one try) and close the port."""
-        if self._fd >= 0:
+        """Send u = 0 and CLOSE the session (best effort, one try each) and close the port."""
+        for frame_type, payload in ((link.COMMAND, link.command_payload(0.0)), (link.CLOSE, b"")):
+            if self._fd < 0:
+                break
             try:
-                self._request(link.COMMAND, link.command_payload(0.0), tries=1)
+                self._request(frame_type, payload, tries=1)
             except BackendError:
                 pass
         self._close_fd()
 
     # ------------------------------------------------------------------ I/O
 
+    def _connect(self) -> link.State:
+        """Open the port and agree the session with the bridge (OPEN); its STATE. Anything foreign
+        meanwhile is a plain ``BackendError``: without a session the link is not ours."""
+        self._open()
+        try:
+            return self._request(link.OPEN)
+        except BackendError as exc:
+            self._close_fd()
+            if isinstance(exc, ForeignWriter):
+                raise BackendError(str(exc)) from exc
+            raise BackendError(
+                f"{exc}: OPEN not answered (another host's session is live, or no protocol-{link.VERSION} bridge)"
+            ) from exc
+
     def _open(self) -> None:
         try:
             fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
-            raise BackendError(f"cannot open serial device {self.device}: {exc.strerror}") from exc
+            why = "held exclusively by another process (TIOCEXCL)" if exc.errno == errno.EBUSY else exc.strerror
+            raise BackendError(f"cannot open serial device {self.device}: {why}") from exc
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # one driver per rig
+            fcntl.ioctl(fd, termios.TIOCEXCL)  # no second open() either, except by root
             _configure(fd, self.baud)
         except OSError as exc:
             os.close(fd)
@@ -203,30 +245,52 @@ class SerialBackend:
     def _close_fd(self) -> None:
         if self._fd >= 0:
             self._poll.unregister(self._fd)
+            try:  # the flag outlives this fd while another is open (a pty's other side holds one)
+                fcntl.ioctl(self._fd, termios.TIOCNXCL)
+            except OSError:
+                pass
             os.close(self._fd)
             self._fd = -1
 
     def _request(self, frame_type: int, payload: bytes = b"", tries: int | None = None) -> link.State:
-        """Send one request (a new seq), resend it on a lost/garbled reply; the STATE reply."""
-        tries = self.max_failures if tries is None else tries
+        """Send one request (a new seq), resend it on a lost/garbled reply until ``tries`` were
+        unanswered and ``patience`` passed; the STATE reply (``ForeignWriter`` if it says the
+        bridge ignored another writer's frames)."""
+        tries, patience = (self.max_failures, self.patience) if tries is None else (tries, 0.0)
         if self._fd < 0:
             raise BackendError(f"serial device {self.device} is not open")
         self._seq = (self._seq + 1) % link.SEQ_MODULO
-        frame = link.encode(frame_type, self._seq, payload)
         try:
-            for attempt in range(tries):
-                if attempt:
-                    self.retries += 1
-                self._write(frame)
-                state = self._await_reply(self._seq)
-                if state is not None:
-                    return state
+            self._drain()  # a STATE here before the request went out was asked for by someone else
         except OSError as exc:
             self._close_fd()
             raise BackendError(f"serial device {self.device} failed: {exc.strerror or exc}") from exc
-        raise BackendError(
-            f"no valid reply from the serial bridge on {self.device} to {tries} tries of {self.timeout * 1e3:.1f} ms"
-        )
+        self._judge.sent(self._seq)
+        frame = link.encode(frame_type, self._seq, payload, self.session)
+        start = time.monotonic()
+        give_up = start + patience
+        attempt = 0
+        try:
+            while attempt < tries or time.monotonic() < give_up:
+                if attempt:
+                    self.retries += 1
+                attempt += 1
+                self._write(frame)
+                state = self._await_reply(self._seq)
+                if state is not None:
+                    break
+            else:
+                raise BackendError(
+                    f"no valid reply from the serial bridge on {self.device} to {attempt} tries of "
+                    f"{self.timeout * 1e3:.1f} ms ({(time.monotonic() - start) * 1e3:.0f} ms)"
+                )
+        except OSError as exc:
+            self._close_fd()
+            raise BackendError(f"serial device {self.device} failed: {exc.strerror or exc}") from exc
+        if state.status & link.STATUS_FOREIGN:
+            self.foreign += 1
+            raise ForeignWriter(f"the bridge on {self.device} ignored frames that were not of this driver's session")
+        return state
 
     def _write(self, frame: bytes) -> None:
         view = memoryview(frame)
@@ -238,6 +302,20 @@ class SerialBackend:
                     raise OSError("write timed out") from None
         self.frames_sent += 1
 
+    def _drain(self) -> None:
+        """Judge what came in since the last reply, before the next request goes out: late copies
+        (stale) or foreign frames (``ForeignWriter``)."""
+        while self._poll.poll(0):
+            data = os.read(self._fd, 4096)
+            if not data:
+                return
+            for frame in self._parser.feed(data):
+                verdict, why = self._judge.judge(frame, None)
+                if verdict == link.FOREIGN:
+                    self.foreign += 1
+                    raise ForeignWriter(f"{why} on {self.device}")
+                self.stale += 1
+
     def _await_reply(self, seq: int) -> link.State | None:
         """The STATE with ``seq`` if it comes within the timeout; None if lost (counted) or garbled."""
         parser = self._parser
@@ -245,11 +323,11 @@ class SerialBackend:
         deadline = time.monotonic() + self.timeout
         while True:
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                self.lost += 1
-                return None
-            events = self._poll.poll(remaining * 1e3)
+            events = self._poll.poll(max(0.0, remaining) * 1e3)  # past the deadline: one last look
             if not events:
+                if remaining <= 0:
+                    self.lost += 1
+                    return None
                 continue
             data = os.read(self._fd, 4096)
             if not data:
@@ -257,8 +335,16 @@ class SerialBackend:
                     raise OSError("device hung up (unplugged?)")
                 continue
             for frame in parser.feed(data):
-                if frame.type == link.STATE and frame.seq == seq:
+                verdict, why = self._judge.judge(frame, seq)
+                if verdict == link.REPLY:
                     return self._accept(link.decode_state(frame.payload))
+                if verdict == link.NOTICE:
+                    if self._accept(link.decode_state(frame.payload)).status & link.STATUS_RESET:
+                        why = "restarted: encoder counts began again at 0"
+                    raise BackendError(f"serial bridge on {self.device}: {why}")
+                if verdict == link.FOREIGN:
+                    self.foreign += 1
+                    raise ForeignWriter(f"{why} on {self.device}")
                 self.stale += 1
             if parser.garbled != garbled:
                 return None
