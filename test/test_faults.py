@@ -181,6 +181,8 @@ def test_unplugged_serial_bridge_stops_reconnects_and_waits_for_rearm(tmp_path, 
             "driver_timeout:=1.0",
             "-p",
             "stale_samples:=40",
+            "-p",
+            "autostart:=true",  # hardware's default is false (test_hardware_sequence.py runs the operator's way)
         )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance through the serial bridge")

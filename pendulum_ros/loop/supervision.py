@@ -260,6 +260,7 @@ class SupervisorConfig:
     swingup_law : the first swing-up law (chapter 3); interception : ``"hard"`` or ``"soft"`` (3.3)
     active_controller : ``"lqr"`` or ``"dynamic"``; reference : base reference [m or rad]
     reference_steps : ``(T [s], VALUE)`` sorted; autostart : swing up at the first sample
+        (the node's default: :meth:`autostart_default` of its ``backend``)
     duration : end of the run [s of rig time], 0: none; lockstep : the driver runs in lockstep
     controller_timeout : wait for an answer [s, wall]; stale_samples : samples until gone
     driver_timeout : driver silence that is a fault [s of the supervisor's run time]
@@ -276,6 +277,12 @@ class SupervisorConfig:
     controller_timeout: float = 5.0
     stale_samples: int = 3
     driver_timeout: float = 30.0
+
+    @staticmethod
+    def autostart_default(backend: str) -> bool:
+        """In simulation the swing-up starts by itself; on hardware never: the rig moves only
+        after an operator's ``start``."""
+        return backend == "sim"
 
 
 class SupervisorLoop:

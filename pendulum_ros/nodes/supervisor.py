@@ -48,6 +48,7 @@ from ..loop.supervision import WATCH_PERIOD, ModeRepeat, SupervisorConfig, Super
 from ..loop.supervisor import CONTROLLERS
 from ..loop.swingup import INTERCEPTIONS, LAWS
 from ..params import RigParams
+from ..rig_io.backends import BACKENDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer
 from .conversions import (
     BadMessage,
@@ -93,7 +94,7 @@ PARAMS = (
     ),
     Param("reference", 0.0, "cart / arm position reference", unit="m or rad", low=-1e3, high=1e3, writable=True),
     Param("reference_steps", [""], "scripted reference steps VALUE@T (T in rig seconds from the start)"),
-    Param("autostart", True, "start the swing-up by itself"),
+    Param("backend", "sim", "the driver's backend: sim autostarts by default, hardware does not", choices=BACKENDS),
     Param("duration", 0.0, "end the run after this much rig time; 0: run until Ctrl-C", unit="s", low=0.0, high=1e6),
     *COMPOSITION,
     *REALTIME,
@@ -136,7 +137,10 @@ def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any
     """Declare every parameter on ``node`` (ValueError if one is bad); runtime changes of the
     writable ones are checked on set and passed to ``apply`` after."""
     values = declare(node, PARAMS)
-    rows = PARAMS + timing_params(values["lockstep"], rig.sample_period)
+    autostart = Param(
+        "autostart", SupervisorConfig.autostart_default(values["backend"]), "start the swing-up by itself"
+    )
+    rows = PARAMS + timing_params(values["lockstep"], rig.sample_period) + (autostart,)
     values |= declare(node, rows[len(PARAMS) :])
     values["reference_steps"] = tuple(parse_steps([s for s in values["reference_steps"] if s]))
     watch(node, [p for p in rows if p.writable], apply)
