@@ -99,6 +99,24 @@ def test_parser_rejects_a_wrong_length_without_waiting_for_it() -> None:
     assert parser.garbled == 1
 
 
+def test_the_documented_frames_are_the_encoders_bytes() -> None:
+    """msg_docs/serial.md's table of example frames, row by row, against serial_link."""
+    s = 0x89ABCDEF
+    rows = {
+        "OPEN seq 0x0001": link.encode_open(1, s),
+        "COMMAND seq 0x1234": link.encode_command(0x1234, 0.5, s),
+        "STATE seq 0x1234": link.encode_state(0x1234, 1000, -2, link.STATUS_WATCHDOG, s),
+        "ZERO seq 0x1235": link.encode_zero(0x1235, link.ZERO_POSITION, s),
+        "PING seq 0x0001": link.encode_ping(1, s),
+        "CLOSE seq 0x0002": link.encode_close(2, s),
+        "STATE of session 0": link.encode_state(7, 0, 0, link.STATUS_RESET),
+    }
+    doc = (REPO / "msg_docs" / "serial.md").read_text()
+    for label, frame in rows.items():
+        line = next(x for x in doc.splitlines() if x.startswith(f"| {label}"))
+        assert line.split("`")[-2] == " ".join(f"{b:02X}" for b in frame), label
+
+
 @pytest.mark.parametrize("u", [math.nan, math.inf, -math.inf, 1.0000001, -1.5, 2.0])
 def test_encoder_refuses_bad_u(u: float) -> None:
     with pytest.raises(ValueError):
@@ -317,6 +335,9 @@ def test_bad_arguments_are_refused(rotary_rig) -> None:
         SerialBackend(rotary_rig, "/dev/null", timeout=0.0)
     with pytest.raises(ValueError):
         SerialBackend(rotary_rig, "")
+    for patience in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError):
+            SerialBackend(rotary_rig, "/dev/null", patience=patience)
 
 
 @pytest.mark.timeout(30)
