@@ -81,7 +81,7 @@ class DriverLoop:
 def _forge(device: Path, n: int, period: float, session: int, seq0: int = 1) -> int:
     """A writer that ignores the driver's lock: ``n`` CRC-valid COMMANDs u = +1 (every 100th an
     OPEN of its own session), one per ``period`` s; the frames written."""
-    fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # root: TIOCEXCL does not stop it
+    fd = os.open(device, os.O_RDWR | os.O_NOCTTY)  # root: TIOCEXCL does not stop it; blocking writes
     try:
         t_next = time.monotonic()
         for i in range(n):
