@@ -24,7 +24,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_rig_arguments(parser)
     parser.add_argument("--link", required=True, help="symlink path the driver opens, e.g. /tmp/ttyRIG")
     parser.add_argument("--initial-angle", type=float, default=0.0, help="initial pendulum angle [rad]")
-    parser.add_argument("--watchdog", type=float, default=0.1, help="u = 0 after this many seconds without a command")
+    parser.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.1,
+        help="u = 0 after this many seconds without a new command; a session silent as long may be replaced",
+    )
     parser.add_argument("--noise", action="store_true", help="add the YAML's encoder noise")
     parser.add_argument("--seed", type=int, default=0, help="noise seed")
     args = parse(parser, argv)
