@@ -131,7 +131,8 @@ def test_forged_frames_move_nothing_and_the_driver_names_the_writer(tmp_path: Pa
     assert any("foreign writer on the link" in line for line in lines.lines), lines.lines
     figure(
         f"forged frames: {written} CRC-valid COMMAND/OPEN frames (u = +1, a guessed session) in 1 s: "
-        f"arm {theta0:+.4f} -> {theta1:+.4f} rad (before the fix: -0.03 -> 125.5 rad), 0 applied, "
+        f"arm {theta0:+.4f} -> {theta1:+.4f} rad (protocol 1: 0 -> 152 rad re-run here, the finding's -0.03 -> 125.5), "
+        f"0 applied, "
         f"{ignored} ignored by the bridge; a running driver e-stopped "
         f"{(t_estop - t_forge) * 1e3:.0f} ms after the writer started: '{reason}'"
     )
