@@ -24,7 +24,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_rig_arguments(parser)
     parser.add_argument("--link", required=True, help="symlink path the driver opens, e.g. /tmp/ttyRIG")
     parser.add_argument("--initial-angle", type=float, default=0.0, help="initial pendulum angle [rad]")
-    parser.add_argument("--watchdog", type=float, default=0.1, help="u = 0 after this many seconds without a command")
+    parser.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.1,
+        help="u = 0 after this many seconds without a new command; a session silent as long may be replaced",
+    )
     parser.add_argument("--noise", action="store_true", help="add the YAML's encoder noise")
     parser.add_argument("--seed", type=int, default=0, help="noise seed")
     args = parse(parser, argv)
@@ -40,7 +45,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         with bridge:
             print(f"bridge_emulator: {rig.system} rig on {bridge.link} -> {bridge.device}", flush=True)
             stop.wait()
-        print(f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips", flush=True)
+        moved = "never u != 0" if bridge.first_move is None else f"first u != 0 at monotonic {bridge.first_move:.6f} s"
+        print(
+            f"bridge_emulator: {bridge.commands} commands, {bridge.watchdog_trips} watchdog trips, "
+            f"{bridge.foreign_frames} foreign frames ignored; {moved}",
+            flush=True,
+        )
         return 0
 
     return run_tool(body)

@@ -30,13 +30,17 @@ RIG_NOTE = (
 
 
 def _supervisor() -> Variants:
-    from .supervisor import PARAMS, rig_dependent_params
+    from .supervisor import PARAMS, autostart_param, rig_dependent_params
 
     rigs = [load_system(system) for system in SYSTEMS]
     return [
-        (f"{rig.system} {'lockstep' if lockstep else 'real-time'}", (*PARAMS, *rig_dependent_params(lockstep, rig)))
+        (
+            f"{rig.system} {'lockstep' if lockstep else 'real-time'} {backend}",
+            (*PARAMS, *rig_dependent_params(lockstep, rig), autostart_param(backend)),
+        )
         for lockstep in (False, True)
         for rig in rigs
+        for backend in ("sim", "serial")
     ]
 
 

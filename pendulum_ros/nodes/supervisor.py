@@ -58,6 +58,7 @@ from ..loop.supervision import (
 from ..loop.supervisor import CONTROLLERS, Mode
 from ..loop.swingup import INTERCEPTIONS, LAWS
 from ..params import RigParams
+from ..rig_io.backends import BACKENDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, create_timer
 from .conversions import (
     BadMessage,
@@ -102,7 +103,7 @@ PARAMS = (
         writable=True,
         check=_one_of(CONTROLLERS),
     ),
-    Param("autostart", True, "start the swing-up by itself"),
+    Param("backend", "sim", "the driver's backend: sim autostarts by default, hardware does not", choices=BACKENDS),
     Param("duration", 0.0, "end the run after this much rig time; 0: run until Ctrl-C", unit="s", low=0.0, high=1e6),
     *COMPOSITION,
     *REALTIME,
@@ -173,11 +174,16 @@ def rig_dependent_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
     )
 
 
+def autostart_param(backend: str) -> Param:
+    """``autostart``: its default depends on the backend (hardware never moves before ``start``)."""
+    return Param("autostart", SupervisorConfig.autostart_default(backend), "start the swing-up by itself")
+
+
 def declare_config(node: Node, rig: RigParams, apply: Callable[[Mapping[str, Any]], None]) -> SupervisorConfig:
     """Declare every parameter on ``node`` (ValueError if one is bad); runtime changes of the
     writable ones are checked on set and passed to ``apply`` after."""
     values = declare(node, PARAMS)
-    rows = PARAMS + rig_dependent_params(values["lockstep"], rig)
+    rows = PARAMS + rig_dependent_params(values["lockstep"], rig) + (autostart_param(values["backend"]),)
     values |= declare(node, rows[len(PARAMS) :])
     values["reference_steps"] = tuple(parse_steps([s for s in values["reference_steps"] if s]))
     watch(node, [p for p in rows if p.writable], apply)
