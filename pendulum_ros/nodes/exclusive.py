@@ -2,10 +2,12 @@
 
 :class:`ExclusiveSubscription` hands a message on only while
 :class:`~pendulum_ros.loop.inputs.ExclusiveInput` says the input has exactly one, verified
-publisher. Per message it asks rclpy for the matched-publisher count (~1 us); the graph's list
-of publishers on the topic (node names, gids; ~0.1 ms) only when that count changed. The
-owner's timer or tick calls :meth:`poll` too, so a publisher that appears while no message
-flows is judged before its first message. A violation is logged once as an ERROR and handed
+publisher. The subscription's ``matched`` event re-judges the input whenever a publisher comes
+or goes, so a message of a verified input costs one attribute test; an unverified input asks
+rclpy for the matched-publisher count per message (~1 us), and the graph's list of publishers
+on the topic (node names, gids; ~0.1 ms) only when that count changed. The owner's timer or
+tick calls :meth:`poll` too (the count, ~1 us), so a publisher that matched while its event
+is still queued is judged at the next tick. A violation is logged once as an ERROR and handed
 to ``on_violation`` (the driver latches its e-stop, the supervisor faults); after the
 operator's reset / re-arm, :meth:`reset` looks afresh. While the input is not verified, its
 messages still reach the owner when ``flow()`` says the owner is latched safe (the driver
@@ -21,6 +23,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_name
@@ -58,7 +61,8 @@ class ExclusiveSubscription:
         self.flow = flow
         full = node.resolve_topic_name(topic)
         self.input = ExclusiveInput(full, full_node_name(node.get_namespace(), expected) if expected else "")
-        self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True)
+        events = SubscriptionEventCallbacks(matched=self._on_matched)
+        self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True, event_callbacks=events)
         self.reported = ""
         self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None
         self._stamped_by: Publisher | None = None
@@ -74,6 +78,9 @@ class ExclusiveSubscription:
         return self.stamps.take(stamp_ns)
 
     def _take(self, raw: bytes) -> None:
+        if self.input.verified:  # the count has not changed since (the matched event says when)
+            self.callback(raw)
+            return
         if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
             self.callback(raw)
             return
@@ -82,6 +89,11 @@ class ExclusiveSubscription:
         self._report()
         if self.flow is not None and self.flow():
             self.callback(raw)  # the owner is latched safe (u = 0): the loop keeps its pace
+
+    def _on_matched(self, info) -> None:
+        """A publisher matched or left: judged now (the per-message path then costs one test)."""
+        self.input.poll(info.current_count, self.publishers, time.monotonic())
+        self._report()
 
     def publishers(self) -> list[Publisher]:
         """The graph's publishers on the topic now."""
