@@ -7,7 +7,8 @@
 or, with ``standalone:=true``, the supervisor alone against nodes started as separate processes.
 With ``record:=DIR`` a recorder records the run: by default in a process of its own
 (:mod:`~pendulum_ros.nodes.recorder_process`: same ROS arguments, lower priority), started
-before the nodes and discovered before the driver is created, and stopped (SIGINT, SIGKILL
+before the nodes and discovered before the driver is created (and, before the first sample,
+matched to every convenience publisher on the writer's side too), and stopped (SIGINT, SIGKILL
 after a grace) once the graph has ended, before the graph's publishers go (so it drains all
 they sent, the closing u = 0 too); its exit
 status is the graph's when the graph itself succeeded. A recording that fails during the run
@@ -38,12 +39,16 @@ from typing import Callable, Sequence
 from rclpy.node import Node
 
 from ..analysis.bag import start_problem
+from ..analysis.recording import RECORDED
 from .common import run_process
+from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess, RecorderRefused
 
 NodeFactory = Callable[[], Node]
 
+#: Wall seconds the graph waits before the first sample for its recorder to be matched on every convenience topic
+MATCH_LIMIT = 10.0
 #: Wall seconds the graph waits at the end of a run for a recorder (its own or any in the
 #: namespace that reports ``recorder/progress``) to write the last sample
 DRAIN_LIMIT = 10.0
@@ -143,6 +148,12 @@ class Graph:
             node = make()
             built.append(node)
             self.nodes[role] = node
+        if comp.record and not comp.standalone:
+            # before the first sample: every convenience topic the recorder takes has it matched
+            # on the writer's side too (else its first samples would not be published at all)
+            missing = wait_matched(RECORDED, MATCH_LIMIT)
+            if missing:
+                print(f"warning: no recorder matched on {', '.join(missing)} after {MATCH_LIMIT:g} s", file=sys.stderr)
 
     def finished(self) -> bool:
         if not self.record_failure:

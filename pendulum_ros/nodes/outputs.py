@@ -9,7 +9,8 @@ plot, ``ros2 topic echo``, a test's observer), so a graph nobody watches does no
 
 from __future__ import annotations
 
-from typing import Any
+import time
+from typing import Any, Sequence
 
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -24,8 +25,14 @@ class OnDemand:
     as soon as the middleware knows of the reader, however late the event arrives.
     """
 
+    #: Every convenience publisher of this process, in creation order (the graph waits for a
+    #: recorder to be matched to each before the first sample: :func:`wait_matched`)
+    created: list[OnDemand] = []
+
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
         self.matched = 0
+        self.topic = topic
+        OnDemand.created.append(self)
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
         )
@@ -45,3 +52,17 @@ class OnDemand:
 
     def get_subscription_count(self) -> int:
         return self.pub.get_subscription_count()
+
+
+def wait_matched(topics: Sequence[str], timeout: float) -> list[str]:
+    """Until every convenience publisher of this process on one of ``topics`` (relative names)
+    has a matched reader, at most ``timeout`` s (discovery runs on the middleware's threads, no
+    spinning needed); the topics still without one. A recorder matched on its side can still be
+    unknown to a writer under load: the first samples of that topic would not be published."""
+    end = time.monotonic() + timeout
+    waiting = [d for d in OnDemand.created if d.topic in topics]
+    while waiting and time.monotonic() < end:
+        waiting = [d for d in waiting if not d.wanted()]
+        if waiting:
+            time.sleep(0.01)
+    return sorted({d.topic for d in waiting})
