@@ -150,8 +150,9 @@ def graph(tmp_path_factory):
                     os.environ[k] = v
 
 
-def last_mode(capsys) -> str:
-    rc, out, err = run(capsys, topic_tool, "echo", "supervisor/mode", "--count", "2")
+def last_mode(capsys, count: int) -> str:
+    """The supervisor's mode text: the latched one (1) or the next published after it (2)."""
+    rc, out, err = run(capsys, topic_tool, "echo", "supervisor/mode", "--count", str(count))
     assert rc == 0, err
     return [line for line in out.splitlines() if line.startswith("data: ")][-1].removeprefix("data: ")
 
@@ -163,13 +164,13 @@ def test_param_list_get_and_a_runtime_swap(graph, capsys) -> None:
     assert rc == 0 and out.startswith("String value is: "), err
     active = out.split()[-1]
     assert active in ("lqr", "dynamic")  # lqr unless a late answer already made it fall back
-    assert last_mode(capsys).split()[1] == active  # the mode text names the controller in charge
+    assert last_mode(capsys, 1).split()[1] == active  # the mode text names the controller in charge
     other = {"lqr": "dynamic", "dynamic": "lqr"}[active]
     rc, out, err = run(capsys, param_tool, "set", "/supervisor", "active_controller", other)
     assert (rc, out) == (0, "Set parameter successful\n"), err
     rc, out, _ = run(capsys, param_tool, "get", "/supervisor", "active_controller", "--hide-type")
     assert (rc, out) == (0, f"{other}\n")
-    assert last_mode(capsys).split()[1] == other
+    assert last_mode(capsys, 2).split()[1] == other
     rc, out, err = run(capsys, param_tool, "describe", "/supervisor", "system")
     assert rc == 0 and "  Type: string\n" in out and "    Read only: true\n" in out, err
 
@@ -198,10 +199,10 @@ def test_param_set_refusals_are_named_exit_1(graph, capsys) -> None:
 
 def test_a_node_that_does_not_answer_is_exit_2_within_the_timeout(graph, capsys) -> None:
     start = time.monotonic()
-    rc, out, err = run(capsys, param_tool, "get", "/nonexistent", "x", "--timeout", "2")
+    rc, out, err = run(capsys, param_tool, "get", "/nonexistent", "x", "--timeout", "1")
     took = time.monotonic() - start
     assert rc == 2 and out == "" and len(err.splitlines()) == 1 and "/nonexistent" in err, err
-    assert took < 2 + 8, took  # the timeout, plus a context's start and shutdown on a loaded machine
+    assert took < 1 + 8, took  # the timeout, plus a context's start and shutdown on a loaded machine
     rc, out, err = run(capsys, topic_tool, "echo", "/nothing_here", "--once", "--timeout", "1")
     assert rc == 2 and out == "" and err == "error: no publisher on /nothing_here within 1 s\n"
 
