@@ -89,12 +89,15 @@ def test_spoofed_stamps_on_joint_states_never_become_the_supervisors_clock(tmp_p
 
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
-        # sample 0 waits for the observer's joint_states reader too (4): the spoofs meet a running graph
-        args = _graph("graph", 4.0, "-p", "lockstep:=true", "-p", "start_readers:=4", "-p", f"record:={bag_dir}")
+        # sample 0 waits for a 5th joint_states reader, made once the spoofer's publisher is matched
+        # by the estimator, the supervisor and the recorder: a lockstep run lasts a fraction of a
+        # second, and the spoofs must meet it (before or during), not come after its end
+        args = _graph("graph", 4.0, "-p", "lockstep:=true", "-p", "start_readers:=5", "-p", f"record:={bag_dir}")
         graph = g.start("graph", *args)
         with Observer(g.domain) as obs:
             pub = obs.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-            wait_for(lambda: pub.get_subscription_count() >= 3, 60, "the estimator, supervisor and recorder")
+            wait_for(lambda: pub.get_subscription_count() >= 4, 60, "the estimator, supervisor, recorder, observer")
+            obs.node.create_subscription(JointState, "joint_states", lambda _m: None, SAMPLE_QOS)
             for sec in (10**6, 5, -100, 2**31 - 1):
                 m = JointState(name=["arm", "pendulum"], position=[0.0, 3.14], velocity=[0.0, 0.0], effort=[0.0, 0.0])
                 m.header.stamp.sec = sec

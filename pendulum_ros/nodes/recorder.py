@@ -147,6 +147,13 @@ def _diagnostic_values(node: RecorderNode) -> dict:
 MATCH_SETTLE = 0.3
 
 
+def _node_name(info) -> str:
+    """A publisher's node as the graph names it ("(unnamed)" while the graph does not know it)."""
+    if info.node_name == "_NODE_NAME_UNKNOWN_":
+        return "(unnamed)"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
 class RecorderNode(Node):
     """The ``recorder`` node: subscriptions, the bag and the progress report around the
     ledger. In its own process :func:`pendulum_ros.nodes.record_loop.run_recorder` takes the
@@ -249,7 +256,7 @@ class RecorderNode(Node):
         """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
         for topic in self.ledger.unnamed_topics():
             infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-            self.ledger.name((bytes(i.endpoint_gid), f"{i.node_namespace.rstrip('/')}/{i.node_name}") for i in infos)
+            self.ledger.name((bytes(i.endpoint_gid), _node_name(i)) for i in infos)
 
     def _all_matched(self, now: float) -> bool:
         """Ready (a gated driver may then start) once joint_states and every other recorded topic
