@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import yaml
 from graph_helpers import Graph, Observer, wait_for
 
 from pendulum_ros.analysis.bag import read_bag
@@ -110,9 +111,12 @@ def test_spoofed_stamps_on_joint_states_never_become_the_supervisors_clock(tmp_p
     assert "2 publishers on /joint_states" in out, out[-3000:]
     bag = read_bag(bag_dir)
     est = bag["/state_estimate"].fields["stamp"]
-    assert np.all(np.diff(est) > 0) and est.max() <= 4.0 + 1e-9  # the estimator passed none of them on
+    assert len(set(est.tolist())) == len(est) and 0.0 <= est.min() and est.max() <= 4.0 + 1e-9  # none passed on
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    span = meta["duration"]["nanoseconds"] * 1e-9
+    assert span <= 4.0 + 0.1, span  # the bag's time is the driver's (it once ended at 2**31 - 1 s)
     figure(
         f"spoofed stamps: 4 joint_states from another node (1e6 s, 5 s, -100 s, 2**31-1 s); supervisor clock "
-        f"max t = {max(clock):.3f} s, state_estimate stamps increasing, max {est.max():.3f} s; fault named the second "
-        "publisher on /joint_states"
+        f"max t = {max(clock):.3f} s, state_estimate stamps each once, max {est.max():.3f} s; bag duration "
+        f"{span:.3f} s; fault named the second publisher on /joint_states"
     )

@@ -281,3 +281,52 @@ def test_the_fast_mcap_path_writes_the_same_bag_as_rosbags(tmp_path) -> None:
         assert got == (3000, 7, 7 + 2999 * 1000, 3000), fast
         assert info["duration"]["nanoseconds"] == 2999 * 1000
         assert [t["message_count"] for t in info["topics_with_message_count"]] == [1000, 1000, 1000]
+
+
+def test_a_strangers_joint_states_and_spoofed_stamps_never_become_the_bags_clock() -> None:
+    """The probe's spoofs (1e6 s, 5 s, -100 s, 2**31 - 1 s) from a second publisher, around the
+    driver's samples: the bag's time stays the driver's (it once ended at 2**31 - 1 s)."""
+    led, bag = ledger()
+    drv, rogue = b"d" * 16, b"r" * 16
+    src = 100
+    for k in range(3):
+        led.take(topics.JOINT_STATES, js(k * S // 1000), source_ns=src, gid=drv, now=src * 1e-9)
+        src += 1
+    for sec in (10**6, 5, -100, 2**31 - 1):
+        led.take(topics.JOINT_STATES, js(sec * S), source_ns=src, gid=rogue, now=src * 1e-9)
+        src += 1
+    for k in range(3, 6):
+        led.take(topics.JOINT_STATES, js(k * S // 1000), source_ns=src, gid=drv, now=src * 1e-9)
+        src += 1
+    times = bag.times(topics.JOINT_STATES)
+    assert len(times) == 10 and max(times) == 5 * S // 1000, times  # all written, none as the clock
+    assert led.t_ns == 5 * S // 1000
+
+
+def test_a_spoofed_first_stamp_and_a_far_jump_from_the_clock_publisher_are_not_its_time() -> None:
+    led, bag = ledger()
+    drv = b"d" * 16
+    led.take(topics.JOINT_STATES, js((2**31 - 1) * S), source_ns=1, gid=drv, now=0.0)  # a week+ from 0
+    led.take(topics.JOINT_STATES, js(0), source_ns=2, gid=drv, now=0.0)
+    led.take(topics.JOINT_STATES, js(60 * S), source_ns=3, gid=drv, now=0.0)  # 60 s on: from nowhere
+    led.take(topics.JOINT_STATES, js(S // 1000), source_ns=4, gid=drv, now=0.0)
+    assert bag.times(topics.JOINT_STATES) == [0, 0, 0, S // 1000] and led.t_ns == S // 1000
+
+
+def test_a_restarted_driver_takes_over_the_clock_once_the_old_one_is_silent() -> None:
+    led, bag = ledger()
+    old, new = b"o" * 16, b"n" * 16
+    for k in range(100):
+        led.take(topics.JOINT_STATES, js(k * S // 1000), source_ns=k, gid=old, now=k * 1e-3)
+    led.take(topics.JOINT_STATES, js(0), source_ns=200, gid=new, now=5.0)  # old silent for 4.9 s
+    led.take(topics.JOINT_STATES, js(S // 1000), source_ns=201, gid=new, now=5.001)
+    assert led.t_ns == S // 1000 and bag.times(topics.JOINT_STATES)[-2:] == [0, S // 1000]
+
+
+def test_a_recorder_that_joins_a_running_graph_follows_its_clock_from_the_second_sample() -> None:
+    led, bag = ledger()
+    drv = b"d" * 16
+    t0 = 3600 * S  # the graph has run for an hour
+    for k in range(3):
+        led.take(topics.JOINT_STATES, js(t0 + k * S // 1000), source_ns=k + 1, gid=drv, now=0.0)
+    assert bag.times(topics.JOINT_STATES) == [0, t0 + S // 1000, t0 + 2 * S // 1000]

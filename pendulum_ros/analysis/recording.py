@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from typing import Any, Callable, Iterable, Sequence
 
 from .. import topics
@@ -59,6 +60,12 @@ CONCURRENT_WINDOW = 1.0
 #: ``JS_HISTORY_TRIM`` are forgotten (a message older than what is left gets the oldest stamp left).
 JS_HISTORY_MAX = 20_000
 JS_HISTORY_TRIM = 10_000
+#: The bag's clock (:meth:`RecordLedger._is_clock`): a first stamp within this of 0, later ones
+#: at most this far on [ns] (a farther one only when the next goes on from it), and a silent
+#: clock publisher handed over after this [s]
+FIRST_STAMP_MAX = 1 * 10**9
+STAMP_JUMP_MAX = 10 * 10**9
+CLOCK_HANDOVER = 1.0
 #: Messages waiting for a later joint_states: over this, no joint_states is coming, and they
 #: are all written with the current stamp rather than held in memory forever.
 PENDING_MAX = 100_000
@@ -158,6 +165,10 @@ class RecordLedger:
         self._last_flush = now
         self._pending: list[tuple[str, int, bytes]] = []
         self._js_src: list[int] = []
+        self._clock: bytes | None = None  # the joint_states publisher whose stamps are the bag's time
+        self._clock_last: int | None = None
+        self._clock_jump: int | None = None  # a far stamp the next one may confirm
+        self._clock_seen = -math.inf
         self._js_stamp: list[int] = []
 
     def take(
@@ -188,7 +199,10 @@ class RecordLedger:
             if topic == topics.JOINT_STATES and is_sample(raw):
                 self.t_ns, self.samples = stamp_ns(raw), self.samples + 1
         elif topic == topics.JOINT_STATES and is_sample(raw):
-            self._sample(raw, source_ns)
+            if self._is_clock(gid, stamp_ns(raw), now):
+                self._sample(raw, source_ns)
+            else:  # another publisher's, or a stamp from nowhere: at the current sample, not as its clock
+                self._put(topic, self.t_ns, raw)
         elif self._js_src and source_ns < self._js_src[-1]:
             self._put(topic, self._sample_of(source_ns), raw)
         else:
@@ -295,6 +309,34 @@ class RecordLedger:
                 self.lost += seq - last - 1
                 self.lost_per_topic[topic] = self.lost_per_topic.get(topic, 0) + seq - last - 1
         self._seq[key] = seq
+
+    def _is_clock(self, gid: bytes, stamp: int, now: float) -> bool:
+        """Whether a joint_states sample sets the bag's clock: it comes from the clock publisher
+        (the one with the most samples; another takes over only once it has more, or once the
+        clock publisher was silent for ``CLOCK_HANDOVER`` s: a restarted driver) and its stamp
+        advances plausibly (the first within ``FIRST_STAMP_MAX`` of 0, then later and at most
+        ``STAMP_JUMP_MAX`` on; a farther stamp only when the next one goes on from it, as for a
+        recorder that joins a running graph). So a stranger's few joint_states, or a spoofed
+        stamp, never become the bag's time (the bag once ended at 2**31-1 s)."""
+        if not gid:
+            return True
+        count = self._pubs[(topics.JOINT_STATES, gid)][0]
+        clock = self._clock
+        if clock is None or (
+            gid != clock
+            and (count > self._pubs[(topics.JOINT_STATES, clock)][0] or now - self._clock_seen > CLOCK_HANDOVER)
+        ):
+            self._clock, self._clock_last, self._clock_jump = gid, None, None
+        if gid != self._clock:
+            return False
+        last, jump = self._clock_last, self._clock_jump
+        plausible = (0 <= stamp <= FIRST_STAMP_MAX) if last is None else (last < stamp <= last + STAMP_JUMP_MAX)
+        if plausible or (jump is not None and jump < stamp <= jump + STAMP_JUMP_MAX):
+            self._clock_last, self._clock_seen, self._clock_jump = stamp, now, None
+            return True
+        # a far stamp: taken only if the next one goes on from it (a recorder that joined late)
+        self._clock_jump = stamp if stamp > (last or 0) else None
+        return False
 
     def _count_publisher(self, topic: str, gid: bytes, now: float) -> None:
         tally = self._pubs.get((topic, gid))
