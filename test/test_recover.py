@@ -18,8 +18,9 @@ import pytest
 import yaml
 
 from pendulum_ros import topics
-from pendulum_ros.analysis.bag import flush_chunk, message_writer, new_writer, write_run
+from pendulum_ros.analysis.bag import flush_chunk, message_writer, new_writer, offered_qos, write_run
 from pendulum_ros.cli.recover import main
+from pendulum_ros.nodes.common import PUBLISH_DEPTH
 
 CHUNK_PERIOD = 50_000_000  # ns of bag time per chunk (the recorder: flush_period, 1 s wall)
 DAMAGE = 64  # bytes flipped, as in the finding
@@ -30,23 +31,6 @@ COUNTERS = {
     "pendulum_ros.superseded": "0",
     "pendulum_ros.per_topic": json.dumps({"joint_states": 1001}),
 }
-
-
-def _qos(latched: bool):
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-
-    never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
-    return Qos(
-        history=QosHistory.KEEP_LAST,
-        depth=1 if latched else 1000,
-        reliability=QosReliability.RELIABLE,
-        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
-        deadline=never,
-        lifespan=never,
-        liveliness=QosLiveliness.AUTOMATIC,
-        liveliness_lease_duration=never,
-        avoid_ros_namespace_conventions=False,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +61,8 @@ def recorded(source, tmp_path_factory) -> Path:
         for topic, msgtype, t, raw in source:
             if topic not in writes:
                 latched = topic.lstrip("/") in topics.LATCHED
-                conn = w.add_connection(topic, msgtype, typestore=ts, offered_qos_profiles=[_qos(latched)])
+                qos = [offered_qos(latched, PUBLISH_DEPTH)]
+                conn = w.add_connection(topic, msgtype, typestore=ts, offered_qos_profiles=qos)
                 writes[topic] = message_writer(w, conn)
             if t >= next_flush:
                 flush_chunk(w)

@@ -352,6 +352,25 @@ class RecordingBag:
         self.reserve_size += size
 
 
+def offered_qos(latched: bool, depth: int) -> Any:
+    """The QoS a graph publisher offers, as a bag records it (for ``ros2 bag play``): reliable,
+    keep last ``depth``; transient local with depth 1 for the latched state topics."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=1 if latched else depth,
+        reliability=QosReliability.RELIABLE,
+        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+        deadline=never,
+        lifespan=never,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=never,
+        avoid_ros_namespace_conventions=False,
+    )
+
+
 def full_name(namespace: str, topic: str) -> str:
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{topic}"

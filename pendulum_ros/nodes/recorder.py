@@ -31,7 +31,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from .. import topics
-from ..analysis.bag import MIN_FREE_MB, WRITE_ERRORS, RecordingBag
+from ..analysis.bag import MIN_FREE_MB, WRITE_ERRORS, RecordingBag, offered_qos
 from ..analysis.recording import (
     PROGRESS,
     RECORDED,
@@ -96,25 +96,6 @@ class RecorderConfig:
     def from_values(cls, v: Mapping[str, Any]) -> RecorderConfig:
         wanted = tuple(t for t in v["topics"] if t) or tuple(RECORDED)
         return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted, v["min_free_mb"])
-
-
-def _offered_qos(latched: bool):
-    """The QoS the graph's publishers offer (for ``ros2 bag play``): reliable, keep last;
-    transient local for the mode topic."""
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-
-    never = QosTime(sec=0x7FFFFFFF, nsec=0xFFFFFFFF)
-    return Qos(
-        history=QosHistory.KEEP_LAST,
-        depth=1 if latched else PUBLISH_DEPTH,
-        reliability=QosReliability.RELIABLE,
-        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
-        deadline=never,
-        lifespan=never,
-        liveliness=QosLiveliness.AUTOMATIC,
-        liveliness_lease_duration=never,
-        avoid_ros_namespace_conventions=False,
-    )
 
 
 def _msg_class(msgtype: str):
@@ -200,7 +181,7 @@ class RecorderNode(Node):
         for topic in names:
             msgtype = RECORDED_TYPES[topic]
             latched = topic in topics.LATCHED
-            qos = [_offered_qos(latched)]
+            qos = [offered_qos(latched, PUBLISH_DEPTH)]
             self.bag.add_topic(topic, f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=qos)
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 _msg_class(msgtype),
