@@ -32,8 +32,10 @@ from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_nam
 UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
 
-def _name(namespace: str, name: str) -> str:
-    return "" if name == UNKNOWN else full_node_name(namespace, name)
+def node_of(info) -> str:
+    """The fully qualified node of a graph endpoint (``TopicEndpointInfo``); "" while the graph
+    does not know it (rmw's placeholder)."""
+    return "" if info.node_name == UNKNOWN else full_node_name(info.node_namespace, info.node_name)
 
 
 def report_only() -> bool:
@@ -72,8 +74,9 @@ class ExclusiveSubscription:
         a new publisher starts afresh); False: the caller refuses the sample and counts it."""
         if self.stamps is None:
             return True
-        if self.input.publisher is not self._stamped_by:
-            self._stamped_by = self.input.publisher
+        now = self.input.publisher  # None while the input is not verified (crowded, flowing)
+        if now is not None and now != self._stamped_by:  # another publisher, not a re-look at the same one
+            self._stamped_by = now
             self.stamps.restart()
         return self.stamps.take(stamp_ns)
 
@@ -98,7 +101,7 @@ class ExclusiveSubscription:
     def publishers(self) -> list[Publisher]:
         """The graph's publishers on the topic now."""
         infos = self.node.get_publishers_info_by_topic(self.input.topic)
-        return [Publisher(_name(e.node_namespace, e.node_name), bytes(e.endpoint_gid)) for e in infos]
+        return [Publisher(node_of(e), bytes(e.endpoint_gid)) for e in infos]
 
     def poll(self) -> None:
         """A tick of the owner: a changed publisher count is judged now, not at the next message."""

@@ -151,7 +151,7 @@ class Graph:
         if comp.record and not comp.standalone:
             # before the first sample: every convenience topic the recorder takes has it matched
             # on the writer's side too (else its first samples would not be published at all)
-            missing = wait_matched(RECORDED, MATCH_LIMIT)
+            missing = wait_matched(self.nodes.values(), RECORDED, MATCH_LIMIT)
             if missing:
                 print(f"warning: no recorder matched on {', '.join(missing)} after {MATCH_LIMIT:g} s", file=sys.stderr)
 

@@ -10,10 +10,14 @@ plot, ``ros2 topic echo``, a test's observer), so a graph nobody watches does no
 from __future__ import annotations
 
 import time
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
+from weakref import WeakKeyDictionary
 
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
+
+#: Each node's convenience publishers (gone with the node), for :func:`wait_matched`
+_BY_NODE: WeakKeyDictionary[Node, list[OnDemand]] = WeakKeyDictionary()
 
 
 class OnDemand:
@@ -25,14 +29,10 @@ class OnDemand:
     as soon as the middleware knows of the reader, however late the event arrives.
     """
 
-    #: Every convenience publisher of this process, in creation order (the graph waits for a
-    #: recorder to be matched to each before the first sample: :func:`wait_matched`)
-    created: list[OnDemand] = []
-
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
         self.matched = 0
         self.topic = topic
-        OnDemand.created.append(self)
+        _BY_NODE.setdefault(node, []).append(self)  # for wait_matched
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
         )
@@ -54,13 +54,13 @@ class OnDemand:
         return self.pub.get_subscription_count()
 
 
-def wait_matched(topics: Sequence[str], timeout: float) -> list[str]:
-    """Until every convenience publisher of this process on one of ``topics`` (relative names)
-    has a matched reader, at most ``timeout`` s (discovery runs on the middleware's threads, no
+def wait_matched(nodes: Iterable[Node], topics: Sequence[str], timeout: float) -> list[str]:
+    """Until every convenience publisher of ``nodes`` on one of ``topics`` (relative names) has
+    a matched reader, at most ``timeout`` s (discovery runs on the middleware's threads, no
     spinning needed); the topics still without one. A recorder matched on its side can still be
     unknown to a writer under load: the first samples of that topic would not be published."""
     end = time.monotonic() + timeout
-    waiting = [d for d in OnDemand.created if d.topic in topics]
+    waiting = [d for n in nodes for d in _BY_NODE.get(n, ()) if d.topic in topics]
     while waiting and time.monotonic() < end:
         waiting = [d for d in waiting if not d.wanted()]
         if waiting:

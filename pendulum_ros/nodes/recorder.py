@@ -43,6 +43,7 @@ from ..analysis.recording import (
     recorder_status,
 )
 from .common import PUBLISH_DEPTH, Health, create_timer
+from .exclusive import node_of
 from .parameters import Param, declare
 
 #: deep reader queue: bursts are absorbed, not dropped
@@ -126,13 +127,6 @@ def _diagnostic_values(node: RecorderNode) -> dict:
 
 #: How long every reader must have been matched before the recorder reports ready [s]
 MATCH_SETTLE = 0.3
-
-
-def _node_name(info) -> str:
-    """A publisher's node as the graph names it ("(unnamed)" while the graph does not know it)."""
-    if info.node_name == "_NODE_NAME_UNKNOWN_":
-        return "(unnamed)"
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 class RecorderNode(Node):
@@ -237,7 +231,7 @@ class RecorderNode(Node):
         """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
         for topic in self.ledger.unnamed_topics():
             infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-            self.ledger.name((bytes(i.endpoint_gid), _node_name(i)) for i in infos)
+            self.ledger.name((bytes(i.endpoint_gid), node_of(i) or "(unnamed)") for i in infos)
 
     def _all_matched(self, now: float) -> bool:
         """Ready (a gated driver may then start) once joint_states and every other recorded topic
