@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -14,7 +15,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
-from ..params import ConfigError
+from ..params import ConfigError, config_dir
 from ..realtime import RealtimeConfig
 
 #: Per-sample data, subscribers: reliable (lockstep must not lose a sample), shallow.
@@ -258,6 +259,24 @@ def _print_help_if_asked(args: Sequence[str] | None, name: str | None) -> bool:
     return importlib.import_module(f"{__package__}.node_help").print_help_if_asked(args, name)
 
 
+#: The environment variables Fast DDS reads its XML profile file from (the first is the current name)
+PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def middleware_profile() -> str:
+    """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period)
+    for this process, unless the user names a profile file of their own; the file in effect
+    ("" when none). Called before ``rclpy.init``, which creates the process's participant."""
+    for var in PROFILE_VARIABLES:
+        if os.environ.get(var):
+            return os.environ[var]
+    path = config_dir() / "fastdds.xml"
+    if not path.is_file():
+        return ""
+    os.environ[PROFILE_VARIABLES[0]] = str(path)
+    return str(path)
+
+
 def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
     """rclpy.init with our own SIGINT/SIGTERM handling (the context stays up until the command
     is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file.
@@ -268,6 +287,7 @@ def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
     if _print_help_if_asked(args, name):
         raise SystemExit(0)
 
+    middleware_profile()
     try:
         rclpy.init(
             args=["pendulum_ros", *args] if args is not None else sys.argv,
