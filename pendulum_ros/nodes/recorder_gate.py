@@ -10,9 +10,10 @@ the gate is off whatever ``record_gate`` says.
 
 Whatever ``record_gate`` says, the progress of any recorder in the namespace is followed, so
 the composed graph's end waits for that recorder to write the run's last sample (graph.py,
-``DRAIN_LIMIT``): a recorder frozen past the end usually still gets the publishers' histories
-and counts what they no longer held as lost; when it gets nothing more, the graph's warning
-names the samples it misses (msg_docs/recorder.md), where the tail was otherwise lost uncounted.
+``DRAIN_LIMIT``): a recorder frozen past the end still gets the publishers' histories (the
+writers' 50 ms heartbeat, config/fastdds.xml, triggers the repair) and counts what they no
+longer held as lost; when it gets nothing more, the graph's warning names the samples it misses
+(msg_docs/recorder.md), where the tail was otherwise lost uncounted.
 """
 
 from __future__ import annotations
