@@ -21,7 +21,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from ..perf.benchmarks import DONE, END, MEASURE, RESULT, START, LoopTimer
-from .common import PUBLISH_QOS, SAMPLE_QOS, run_node, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, create_timer, run_node, run_nodes
 from .driver import DriverNode
 from .graph import run_graph
 from .parameters import Param, declare
@@ -138,7 +138,7 @@ class PingNode(Node):
         self.timer = LoopTimer(period, values["bench_window"], warmup=values["bench_warmup"], on_phase=_marker)
         self.pub = self.create_publisher(Float64, "bench/ping", PUBLISH_QOS)
         self.create_subscription(Float64, "bench/pong", self._on_pong, SAMPLE_QOS)
-        self.create_timer(period, self._tick)
+        create_timer(self, period, self._tick)  # as the graph times its loop
         self.msg = Float64()
         self.k = 0
         self._perf = time.perf_counter

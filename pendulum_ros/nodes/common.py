@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import sys
@@ -56,7 +57,24 @@ def create_timer(node: Node, period: float, callback: Callable[[], None]):
         from rclpy.clock import Clock, ClockType
 
         _PROCESS_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
-    return node.create_timer(period, callback, clock=_PROCESS_CLOCK)
+    return node.create_timer(period, _known_signature(callback), clock=_PROCESS_CLOCK)
+
+
+#: What ``inspect.signature`` says of a timer callback without arguments
+_NO_ARGUMENTS = inspect.Signature()
+
+
+def _known_signature(callback: Callable[[], None]) -> Callable[[], None]:
+    """``callback`` as a function that carries its signature. The EventsExecutor asks
+    ``inspect.signature`` of a timer's callback on every tick (whether it wants a TimerInfo):
+    13 us for a bound method here, 1.7 us with ``__signature__`` set; at 1 kHz that was 7 % of
+    the composed loop's CPU (py-spy)."""
+
+    def tick() -> None:
+        callback()
+
+    tick.__signature__ = _NO_ARGUMENTS  # type: ignore[attr-defined]
+    return tick
 
 
 class Health:
