@@ -1,0 +1,165 @@
+"""The rig's shape, from the identified coefficients of its YAML, and its URDF.
+
+Neither rig file gives lengths, so the drawing uses the lengths the model implies:
+
+=================  =========================  ==========================================
+quantity           value                      from
+=================  =========================  ==========================================
+pendulum length l  g / omega_n^2              the equivalent simple pendulum (2.12):
+                                              omega_n^2 = m g l_c / J_p, K2 = m l_c / J_p
+                                              (linear), so J_p / (m l_c) = g / omega_n^2
+arm radius r       K2 g / omega_n^2           rotary (2.14): K2 = m l_c r / J_p
+joint limit        +-travel_limit             the YAML (cart [m], arm [rad])
+joint velocity     K / b                      the steady speed of (2.11)/(2.13) at |u| = 1
+joint effort       input_limit                u is the normalized motor voltage
+=================  =========================  ==========================================
+
+Angles follow msg_docs/conventions.md: phi = 0 hanging down, counter-clockwise positive as the
+thesis's figure 2.3 shows the rig, so the bob of a cart-pole is at ``(x + l sin phi, -l cos phi)``
+and the bob of the rotary rig lies ``l sin phi`` along the arm's direction of positive travel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..params import SYSTEMS, RigParams, load_system
+
+#: Standard gravity [m/s^2].
+G = 9.80665
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """Lengths and joint limits of one rig.
+
+    Attributes
+    ----------
+    system : ``"linear"`` or ``"rotary"``
+    joints : (position joint, pendulum joint) names as in ``joint_states``
+    pendulum_length : pivot to the equivalent point mass, g / omega_n^2 [m]
+    arm_radius : rotary: axis to the pendulum pivot, K2 g / omega_n^2 [m]; linear: 0
+    travel_limit : position joint limit either side of the start [m | rad]
+    max_speed : steady speed of the position joint at full input, K / b [m/s | rad/s]
+    input_limit : |u| bound (the joint's "effort" limit, normalized)
+    """
+
+    system: str
+    joints: tuple[str, str]
+    pendulum_length: float
+    arm_radius: float
+    travel_limit: float
+    max_speed: float
+    input_limit: float
+
+    @classmethod
+    def from_rig(cls, rig: RigParams) -> RigGeometry:
+        m = rig.model
+        length = G / (m.omega_n * m.omega_n)
+        return cls(
+            system=rig.system,
+            joints=rig.joints,
+            pendulum_length=length,
+            arm_radius=m.K2 * length if rig.system == "rotary" else 0.0,
+            travel_limit=rig.travel_limit,
+            max_speed=m.K / m.b,
+            input_limit=rig.input_limit,
+        )
+
+    def bob(self, p: float, phi: float) -> tuple[float, float, float]:
+        """Pendulum bob (x, y, z) [m] for position p and angle phi; pivot axis at the origin, z up."""
+        s, c = math.sin(phi), math.cos(phi)
+        if self.system == "linear":
+            return p + self.pendulum_length * s, 0.0, -self.pendulum_length * c
+        r, ct, st = self.arm_radius, math.cos(p), math.sin(p)
+        tang = self.pendulum_length * s
+        return r * ct - tang * st, r * st + tang * ct, -self.pendulum_length * c
+
+
+def _f(x: float) -> str:
+    return f"{x:.9g}"
+
+
+def _material(name: str, rgba: str) -> str:
+    return f'  <material name="{name}"><color rgba="{rgba}"/></material>\n'
+
+
+def _link(name: str, geometry: str, xyz: str, material: str, rpy: str = "0 0 0") -> str:
+    return (
+        f'  <link name="{name}">\n    <visual>\n      <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+        f"      <geometry>{geometry}</geometry>\n"
+        f'      <material name="{material}"/>\n    </visual>\n  </link>\n'
+    )
+
+
+def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str, limit: str = "") -> str:
+    return (
+        f'  <joint name="{name}" type="{kind}">\n    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+        f'    <origin xyz="{xyz}" rpy="0 0 0"/>\n    <axis xyz="{axis}"/>\n{limit}  </joint>\n'
+    )
+
+
+def _limit(g: RigGeometry) -> str:
+    t = _f(g.travel_limit)
+    return f'    <limit lower="-{t}" upper="{t}" effort="{_f(g.input_limit)}" velocity="{_f(g.max_speed)}"/>\n'
+
+
+def urdf(rig: RigParams) -> str:
+    """A plain URDF of the rig: joint names from ``rig.joints``, limits and lengths from its coefficients.
+
+    The base frame sits on the position joint's axis at the start position (cart: on the rail at
+    x = 0; rotary: the arm's axis at the pendulum pivot's height). The pendulum joint is continuous
+    (phi counts turns); its link hangs along -z at phi = 0.
+    """
+    g = RigGeometry.from_rig(rig)
+    pos, pend = g.joints
+    ell = _f(g.pendulum_length)
+    rod = f'<cylinder radius="0.004" length="{ell}"/>'
+    head = (
+        '<?xml version="1.0"?>\n'
+        f"<!-- Generated by pendulum_ros.plant.geometry.urdf from {Path(rig.source).name}; do not edit:\n"
+        f"     python scripts/write_urdf.py rewrites it (test/test_urdf.py checks it is current).\n"
+        f"     pendulum length g/omega_n^2 = {ell} m; joint limits from travel_limit. -->\n"
+        f'<robot name="pendulum_{g.system}">\n'
+        + _material("frame", "0.35 0.35 0.4 1")
+        + _material("carrier", "0.2 0.45 0.8 1")
+        + _material("pendulum", "0.85 0.3 0.1 1")
+    )
+    pend_link = _link(f"{pend}_link", rod, f"0 0 -{_f(g.pendulum_length / 2)}", "pendulum")
+    if g.system == "linear":
+        rail = f'<box size="{_f(2 * g.travel_limit + 0.1)} 0.02 0.02"/>'
+        body = (
+            _link("base_link", rail, "0 0.03 0", "frame")
+            + _link(f"{pos}_link", '<box size="0.1 0.04 0.05"/>', "0 0 0", "carrier")
+            + _joint(pos, "prismatic", "base_link", f"{pos}_link", "0 0 0", "1 0 0", _limit(g))
+            + pend_link
+            + _joint(pend, "continuous", f"{pos}_link", f"{pend}_link", "0 -0.03 0", "0 -1 0")
+        )
+    else:
+        r = _f(g.arm_radius)
+        arm = f'<cylinder radius="0.006" length="{r}"/>'
+        body = (
+            _link("base_link", '<cylinder radius="0.04" length="0.15"/>', "0 0 -0.085", "frame")
+            + _link(f"{pos}_link", arm, f"{_f(g.arm_radius / 2)} 0 0", "carrier", rpy=f"0 {_f(math.pi / 2)} 0")
+            + _joint(pos, "revolute", "base_link", f"{pos}_link", "0 0 0", "0 0 1", _limit(g))
+            + pend_link
+            + _joint(pend, "continuous", f"{pos}_link", f"{pend}_link", f"{r} 0 0", "1 0 0")
+        )
+    return head + body + "</robot>\n"
+
+
+def write_urdf(folder: str | Path, configs: dict[str, str | Path] | None = None) -> list[Path]:
+    """Write ``<system>.urdf`` for each packaged rig (or the given rig files) into ``folder``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for system in SYSTEMS:
+        path = folder / f"{system}.urdf"
+        path.write_text(urdf(load_system(system, (configs or {}).get(system))))
+        written.append(path)
+    return written
+
+
+__all__ = ["G", "RigGeometry", "urdf", "write_urdf"]
