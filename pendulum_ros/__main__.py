@@ -13,6 +13,7 @@ EXECUTABLES: dict[str, str] = {
     "experiment": "pendulum_ros.cli.experiment",
     "identify": "pendulum_ros.cli.identify",
     "plot": "pendulum_ros.cli.plot",
+    "animate": "pendulum_ros.cli.animate",
     "recover": "pendulum_ros.cli.recover",
     "supervisor": "pendulum_ros.nodes.graph:run_graph",
     "driver": "pendulum_ros.nodes.driver",
