@@ -143,7 +143,8 @@ def test_overview_linear_upright_at_minus_pi_zoom_bands_grid_legends(fakes, plt)
     assert np.allclose(zl, plots.wrapped_trace(raw.x[:, 3]), equal_nan=True)
     balance = raw.t >= CATCH
     assert np.allclose(zl[balance], raw.x[balance, 3] + math.pi)  # -π is the upright: 0 in the zoom
-    assert zoom.get_ylim() == pytest.approx((-0.13, 0.13), abs=1e-3)  # 1.3 x the 0.1 rad wobble
+    wobble = np.max(np.abs(raw.x[raw.t >= BALANCE, 3] + math.pi))
+    assert 0.04 < wobble < 0.06 and zoom.get_ylim() == pytest.approx((-1.3 * wobble, 1.3 * wobble), rel=0.02)
     for ax in (angle, zoom, position, control):
         assert [b[2] for b in _bands(ax)] == ["swingup", "catch", "balance"]
         (s0, s1, _), (c0, c1, _), (b0, b1, _) = _bands(ax)

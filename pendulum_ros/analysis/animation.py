@@ -81,7 +81,7 @@ class RigAnimation:
         linear = geometry.system == "linear"
         self.fig = self.plt.figure(figsize=(7.2, 4.6) if linear else (7.2, 5.0), dpi=dpi)
         grid = self.fig.add_gridspec(
-            2, 2, height_ratios=(2.6, 1.0), hspace=0.4, wspace=0.25, top=0.8, bottom=0.1, left=0.08, right=0.97
+            2, 2, height_ratios=(2.6, 1.0), hspace=0.55, wspace=0.25, top=0.8, bottom=0.1, left=0.08, right=0.97
         )
         if linear:
             self.ax_rig = self.fig.add_subplot(grid[0, :])

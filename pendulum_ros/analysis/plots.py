@@ -23,7 +23,9 @@ from .. import topics
 from .bag import BagError, read_bag
 
 MODE_COLORS = {"swingup": "#fde2b3", "catch": "#c6e2ff", "balance": "#d4f4d0", "fallen": "#f7c6c6", "fault": "#e0a0a0"}
-#: Modes whose samples set the balance zoom's range.
+#: Modes whose samples set the balance zoom's range (the catch starts up to π/6 away: not a zoom).
+ZOOM_MODES = ("balance",)
+#: Where the balance figure starts: the first of these modes.
 BALANCE_MODES = ("catch", "balance")
 UPRIGHT_LABEL = "upright (φ = ±π)"
 ANGLE_WRAPPED = "φ − π wrapped [rad] (0 = upright)"
@@ -127,8 +129,8 @@ def upright_guides(ax, phi: np.ndarray) -> list[float]:
 
 
 def balance_limit(run: RunData) -> float:
-    """Half-range of the balance zoom: the largest |φ − π| in catch/balance (×1.3), at least 0.01 rad."""
-    mask = run.in_modes(BALANCE_MODES)
+    """Half-range of the balance zoom: the largest |φ − π| in balance (×1.3), at least 0.01 rad."""
+    mask = run.in_modes(ZOOM_MODES)
     if not mask.any():
         return math.pi
     return float(min(math.pi, max(0.01, 1.3 * np.max(np.abs(wrapped_upright(run.phi[mask]))))))
