@@ -22,6 +22,7 @@ EXECUTABLES: dict[str, str] = {
     "recorder": "pendulum_ros.nodes.recorder",
     "bridge_emulator": "pendulum_ros.cli.bridge_emulator",
     "trigger": "pendulum_ros.nodes.trigger",
+    "visualizer": "pendulum_ros.nodes.visualizer",
     "param": "pendulum_ros.nodes.param_tool",
     "topic": "pendulum_ros.nodes.topic_tool",
     "bench": "pendulum_ros.cli.bench",

@@ -62,6 +62,8 @@ class Composition:
     record: str = ""
     record_in_process: bool = False
     on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
+    visualize: bool = False  # a visualizer process beside the graph (msg_docs/visualizer.md)
+    visualize_port: int = 8765
 
     @property
     def recorder_process(self) -> bool:
@@ -120,6 +122,7 @@ class Graph:
         self.ros_args = list(ros_args)
         self.nodes: dict[str, Node] = {}
         self.recorder: RecorderProcess | None = None
+        self.visualizer = None  # VisualizerProcess with visualize:=true
         self.composition = Composition()
         self.failure = ""  # why the run stopped early
         self.record_failure = ""  # why the recording stopped early (the run too, unless on_record_failure:=continue)
@@ -138,6 +141,10 @@ class Graph:
             if problem:
                 raise ValueError(problem)
             self.recorder = RecorderProcess(self.ros_args, comp.record)
+        if comp.visualize and not comp.standalone:
+            from .visualizer import VisualizerProcess
+
+            self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
                 try:
@@ -212,6 +219,8 @@ class Graph:
         return True
 
     def on_exit(self) -> None:
+        if self.visualizer is not None:
+            self.visualizer.stop()
         drv, sup = self.nodes.get("driver"), self.nodes.get("supervisor")
         if drv is not None:
             drv.stop_motor()

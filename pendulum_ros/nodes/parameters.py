@@ -136,6 +136,8 @@ COMPOSITION = (
         "with record, when the recording fails during the run: stop (the run ends, u = 0) or continue unrecorded",
         choices=("stop", "continue"),
     ),
+    Param("visualize", False, "serve the run to Foxglove from a visualizer process (msg_docs/visualizer.md)"),
+    Param("visualize_port", 8765, "with visualize: the port of its Foxglove WebSocket server", low=0, high=65535),
 )
 
 

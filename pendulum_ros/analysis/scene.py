@@ -1,0 +1,181 @@
+"""The live view's scene of a rig and the plot values of each topic (ROS-free, no Foxglove).
+
+Frames (right-handed, z up, metres)::
+
+    world ── cart (linear: translated along x by p)  ── pendulum (rotated about y by -phi)
+    world ── arm  (rotary: rotated about z by theta) ── pendulum (at the arm's tip, rotated about x by phi)
+
+In its own frame the pendulum hangs along -z, so phi = 0 hangs down and phi = pi stands up;
+seen from -y (linear) or from the arm's tip (rotary), positive phi turns it counter-clockwise,
+as in the thesis. The rig YAML gives no lengths: the pendulum is drawn with the length of
+the equivalent simple pendulum, l = g / omega_n^2 (``model.omega_n``), the rail as
+2 x ``travel_limit`` and the rotary arm as long as the pendulum (drawn, not measured).
+
+:class:`Throttle` decides when a topic that arrives at the loop's rate is shown again
+(30 Hz by default): the visualizer keeps the newest message and decodes only that one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..loop.supervisor import Mode
+from ..params import RigParams
+
+#: Gravity used for the drawn pendulum length l = g / omega_n^2 [m/s^2]
+GRAVITY = 9.81
+#: The supervisor's modes in the mode machine's order; a mode's number is its index (-1: unknown)
+MODES: tuple[str, ...] = tuple(m.value for m in Mode)
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # x, y, z, w
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """What the scene draws of one rig [m]."""
+
+    system: str  # linear | rotary
+    joint: str  # the position joint: cart [m] or arm [rad]
+    pendulum_length: float  # g / omega_n^2
+    rail_length: float  # linear: 2 x travel_limit
+    arm_length: float  # rotary: drawn as long as the pendulum
+
+
+def rig_geometry(rig: RigParams) -> RigGeometry:
+    """The drawn geometry of ``rig`` (its YAML): see the module docstring."""
+    length = GRAVITY / rig.model.omega_n**2
+    return RigGeometry(
+        system=rig.system,
+        joint=rig.joints[0],
+        pendulum_length=length,
+        rail_length=2.0 * rig.travel_limit if rig.system == "linear" else 0.0,
+        arm_length=length if rig.system == "rotary" else 0.0,
+    )
+
+
+@dataclass(frozen=True)
+class Transform:
+    """``child`` in ``parent``: translation [m], rotation (x, y, z, w)."""
+
+    parent: str
+    child: str
+    translation: Vec3
+    rotation: Quat
+
+
+def _about(axis: Vec3, angle: float) -> Quat:
+    s = math.sin(0.5 * angle)
+    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * angle))
+
+
+def rig_transforms(geom: RigGeometry, p: float, phi: float) -> tuple[Transform, Transform]:
+    """world -> cart/arm -> pendulum for the position ``p`` (m or rad) and angle ``phi`` [rad]."""
+    if geom.system == "linear":
+        base = Transform("world", geom.joint, (p, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        pend = Transform(geom.joint, "pendulum", (0.0, 0.0, 0.0), _about((0.0, 1.0, 0.0), -phi))
+    else:
+        base = Transform("world", geom.joint, (0.0, 0.0, 0.0), _about((0.0, 0.0, 1.0), p))
+        pend = Transform(geom.joint, "pendulum", (geom.arm_length, 0.0, 0.0), _about((1.0, 0.0, 0.0), phi))
+    return base, pend
+
+
+def pendulum_tip(geom: RigGeometry, p: float, phi: float) -> Vec3:
+    """Where the pendulum's tip is in the world frame (closed form of :func:`rig_transforms`)."""
+    L = geom.pendulum_length
+    if geom.system == "linear":
+        return (p + L * math.sin(phi), 0.0, -L * math.cos(phi))
+    r, s = geom.arm_length, L * math.sin(phi)
+    return (r * math.cos(p) - s * math.sin(p), r * math.sin(p) + s * math.cos(p), -L * math.cos(phi))
+
+
+@dataclass(frozen=True)
+class Shape:
+    """One primitive of the scene, fixed in ``frame``: kind cube | cylinder (axis z) | sphere."""
+
+    name: str
+    kind: str
+    frame: str
+    center: Vec3
+    size: Vec3
+    rgba: tuple[float, float, float, float]
+    rotation: Quat = (0.0, 0.0, 0.0, 1.0)
+
+
+_GREY, _BLUE, _RED = (0.6, 0.6, 0.6, 1.0), (0.2, 0.4, 0.8, 1.0), (0.85, 0.2, 0.2, 1.0)
+
+
+def rig_shapes(geom: RigGeometry) -> tuple[Shape, ...]:
+    """The rail (or the arm's hub) and the cart (or arm), the pendulum's rod and bob."""
+    L = geom.pendulum_length
+    rod, bob = 0.08 * L, 0.25 * L
+    if geom.system == "linear":
+        base = (
+            Shape("rail", "cube", "world", (0.0, 0.0, 0.0), (geom.rail_length, 0.2 * L, 0.1 * L), _GREY),
+            Shape("cart", "cube", geom.joint, (0.0, 0.0, 0.0), (0.6 * L, 0.5 * L, 0.3 * L), _BLUE),
+        )
+    else:
+        r = geom.arm_length
+        y_axis_to_x = _about((0.0, 1.0, 0.0), 0.5 * math.pi)
+        base = (
+            Shape("hub", "cylinder", "world", (0.0, 0.0, -0.5 * L), (0.3 * L, 0.3 * L, L), _GREY),
+            Shape("arm", "cylinder", geom.joint, (0.5 * r, 0.0, 0.0), (rod * 1.5, rod * 1.5, r), _BLUE, y_axis_to_x),
+        )
+    return base + (
+        Shape("rod", "cylinder", "pendulum", (0.0, 0.0, -0.5 * L), (rod, rod, L), _RED),
+        Shape("bob", "sphere", "pendulum", (0.0, 0.0, -L), (bob, bob, bob), _RED),
+    )
+
+
+def mode_number(mode: str) -> int:
+    """The mode's index in :data:`MODES` (idle 0 ... fault 5); -1 for a text that is no mode."""
+    return MODES.index(mode) if mode in MODES else -1
+
+
+def mode_values(text: str) -> dict[str, object]:
+    """The ``mode`` plot channel from a ``supervisor/mode`` text, ``"<mode> <active controller>"``
+    (a fault carries its reason in parentheses between them): mode, its number, controller, text."""
+    words = text.split()
+    mode = words[0] if words else ""
+    controller = words[-1] if len(words) > 1 and not words[-1].endswith(")") else ""
+    return {"mode": mode, "number": mode_number(mode), "controller": controller, "text": text}
+
+
+def wrap_upright(phi: float) -> float:
+    """phi - pi wrapped to [-pi, pi): 0 at either upright (+pi or -pi)."""
+    return phi % (2.0 * math.pi) - math.pi
+
+
+def joint_state_values(geom: RigGeometry, stamp_ns: int, p: float, phi: float, u: float) -> dict[str, float]:
+    """What the ``joint_states`` plot channel carries (t in s of the sample's stamp)."""
+    return {"t": stamp_ns * 1e-9, geom.joint: p, "pendulum": phi, "phi_minus_pi": wrap_upright(phi), "u_held": u}
+
+
+def estimate_values(geom: RigGeometry, stamp_ns: int, x: tuple[float, float, float, float]) -> dict[str, float]:
+    """The ``state_estimate`` plot channel: the state x = [p', p, phi', phi] by name."""
+    return {
+        "t": stamp_ns * 1e-9,
+        f"{geom.joint}_velocity": x[0],
+        geom.joint: x[1],
+        "pendulum_velocity": x[2],
+        "pendulum": x[3],
+        "phi_minus_pi": wrap_upright(x[3]),
+    }
+
+
+class Throttle:
+    """``due(now)`` True at most ``rate`` times a second (``now`` in seconds, any monotonic clock)."""
+
+    def __init__(self, rate: float) -> None:
+        if not rate > 0.0:
+            raise ValueError(f"rate must be > 0, got {rate!r}")
+        self.period = 1.0 / rate
+        self._next = -math.inf
+
+    def due(self, now: float) -> bool:
+        if now < self._next:
+            return False
+        # the next slot from now: a late tick does not bring a burst after it
+        self._next = now + self.period
+        return True

@@ -1,0 +1,126 @@
+"""visualizer: the running rig served to Foxglove over its WebSocket protocol (opt-in).
+
+``python -m pendulum_ros visualizer --ros-args -p system:=linear`` (or ``visualize:=true`` on
+the composed graph, which starts this as a process of its own) serves the rig on
+``ws://host:port`` (core: analysis/live_view.py ``LiveView``, analysis/scene.py). It stays off
+the loop's path: its subscriptions are raw (no message objects) and best effort with a depth
+of 1 (the loop's writers neither wait for its acknowledgements nor resend to it), each callback
+only keeps the newest bytes, and a ``rate`` Hz timer decodes and shows that newest sample.
+The mode is latched (transient local), shown when it arrives. msg_docs/visualizer.md.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from typing import Sequence
+
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from .. import topics
+from ..analysis.live_view import LiveView
+from ..analysis.scene import rig_geometry
+from .common import STATE_QOS, create_timer, run_node
+from .conversions import BadMessage, estimate_from, estimate_layout, measurement_from, measurement_layout
+from .conversions import command_layout, command_stamped_from_cdr, string_from
+from .parameters import Param, declare
+from .rig_parameters import declare_rig
+
+PARAMS = (
+    Param("host", "127.0.0.1", "address the Foxglove WebSocket server binds to (0.0.0.0: every interface)"),
+    Param("port", 8765, "port of the Foxglove WebSocket server (0: any free port)", low=0, high=65535),
+    Param("rate", 30.0, "how often the newest sample of each topic is shown", unit="Hz", low=1.0, high=120.0),
+)
+#: The newest sample only; best effort: the loop's reliable writers do not wait for this reader
+LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+#: Wall seconds the composed graph gives its visualizer process after SIGINT before SIGKILL
+STOP_GRACE = 5.0
+
+
+class VisualizerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("visualizer", **kwargs)
+        self.rig = declare_rig(self)
+        cfg = declare(self, PARAMS)
+        names = list(self.rig.joints)
+        self.layouts = {
+            topics.JOINT_STATES: measurement_layout(names),
+            topics.STATE_ESTIMATE: estimate_layout(names),
+            topics.COMMAND_STAMPED: command_layout(names[0]),
+        }
+        self.latest: dict[str, bytes] = {}
+        self.bad = 0
+        try:
+            self.view = LiveView(rig_geometry(self.rig), cfg["host"], cfg["port"])
+        except Exception as exc:  # noqa: BLE001 - the SDK's own error type: the address is taken or not ours
+            raise ValueError(f"cannot serve Foxglove on {cfg['host']}:{cfg['port']}: {exc}") from None
+        for topic in self.layouts:
+            self.create_subscription(JointState, topic, self._keeper(topic), LATEST_QOS, raw=True)
+        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS, raw=True)
+        self.timer = create_timer(self, 1.0 / cfg["rate"], self._show)
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{cfg['host']}:{self.view.port} ({cfg['rate']:g} Hz)")
+
+    def _keeper(self, topic: str):
+        def keep(raw: bytes) -> None:
+            self.latest[topic] = raw
+
+        return keep
+
+    def _on_mode(self, raw: bytes) -> None:
+        try:
+            self.view.show_mode(string_from(raw))
+        except BadMessage:
+            self.bad += 1
+
+    def _show(self) -> None:
+        latest, self.latest = self.latest, {}
+        try:
+            if topics.JOINT_STATES in latest:
+                stamp, p, phi, u = measurement_from(latest[topics.JOINT_STATES], self.layouts[topics.JOINT_STATES])
+                self.view.show_joint_states(stamp, p, phi, u)
+            if topics.STATE_ESTIMATE in latest:
+                stamp, x, _u = estimate_from(latest[topics.STATE_ESTIMATE], self.layouts[topics.STATE_ESTIMATE])
+                self.view.show_estimate(stamp, x)
+            if topics.COMMAND_STAMPED in latest:
+                stamp, u = command_stamped_from_cdr(latest[topics.COMMAND_STAMPED], self.layouts[topics.COMMAND_STAMPED])
+                self.view.show_command(stamp, u)
+        except BadMessage:
+            self.bad += 1
+
+    def close(self) -> None:
+        self.view.close()
+        if self.bad:
+            print(f"visualizer: {self.bad} unreadable messages skipped", file=sys.stderr)
+
+
+class VisualizerProcess:
+    """``python -m pendulum_ros visualizer`` beside the composed graph (``visualize:=true``): the
+    graph's ROS arguments plus ``port``, at the recorder's lower priority (recorder_process.py)."""
+
+    def __init__(self, ros_args: Sequence[str], port: int) -> None:
+        from .recorder_process import _lower_priority
+
+        command = [sys.executable, "-m", "pendulum_ros", "visualizer", *ros_args, "--ros-args", "-p", f"port:={port}"]
+        self.p = subprocess.Popen(command, preexec_fn=_lower_priority, process_group=0)
+
+    def stop(self) -> int:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(timeout=STOP_GRACE)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=10)
+        return self.p.returncode
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(VisualizerNode, argv, on_exit=lambda node: node.close())
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
