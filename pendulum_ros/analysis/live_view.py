@@ -26,8 +26,16 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from .scene import RigGeometry, Shape, Transform, estimate_values, joint_state_values, mode_values, rig_shapes
-from .scene import rig_transforms
+from .scene import (
+    RigGeometry,
+    Shape,
+    Transform,
+    estimate_values,
+    joint_state_values,
+    mode_values,
+    rig_shapes,
+    rig_transforms,
+)
 
 #: The file name of the packaged Foxglove layout (under config/)
 LAYOUT_FILE = "foxglove_layout.json"
@@ -162,7 +170,5 @@ def layout_json() -> str:
             fl.SplitItem(proportion=0.5, content=modes),
         ],
     )
-    content = fl.SplitContainer(
-        direction="row", items=[fl.SplitItem(content=three_d), fl.SplitItem(content=plots)]
-    )
+    content = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=three_d), fl.SplitItem(content=plots)])
     return json.dumps(json.loads(fl.Layout(content=content).to_json()), indent=1, sort_keys=True) + "\n"

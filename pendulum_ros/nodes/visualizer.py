@@ -25,8 +25,16 @@ from .. import topics
 from ..analysis.live_view import LiveView
 from ..analysis.scene import rig_geometry
 from .common import STATE_QOS, create_timer, run_node
-from .conversions import BadMessage, estimate_from, estimate_layout, measurement_from, measurement_layout
-from .conversions import command_layout, command_stamped_from_cdr, string_from
+from .conversions import (
+    BadMessage,
+    command_layout,
+    command_stamped_from_cdr,
+    estimate_from,
+    estimate_layout,
+    measurement_from,
+    measurement_layout,
+    string_from,
+)
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -86,7 +94,9 @@ class VisualizerNode(Node):
                 stamp, x, _u = estimate_from(latest[topics.STATE_ESTIMATE], self.layouts[topics.STATE_ESTIMATE])
                 self.view.show_estimate(stamp, x)
             if topics.COMMAND_STAMPED in latest:
-                stamp, u = command_stamped_from_cdr(latest[topics.COMMAND_STAMPED], self.layouts[topics.COMMAND_STAMPED])
+                stamp, u = command_stamped_from_cdr(
+                    latest[topics.COMMAND_STAMPED], self.layouts[topics.COMMAND_STAMPED]
+                )
                 self.view.show_command(stamp, u)
         except BadMessage:
             self.bad += 1
