@@ -110,7 +110,7 @@ def _proto_decoder(channel):
 
 async def _collect(port: int, done, timeout: float):
     """Connect, subscribe to every advertised channel, decode each binary message until
-    ``done(last)`` (last: topic -> newest decoded message). Returns (advertised, last, counts)."""
+    ``done(last, counts)`` (last: topic -> newest decoded message). Returns (advertised, last, counts)."""
     end = time.monotonic() + timeout
     while True:
         try:
@@ -123,7 +123,7 @@ async def _collect(port: int, done, timeout: float):
     advertised, decoders, last, counts = {}, {}, {}, {}
     async with ws:
         assert ws.subprotocol == SUBPROTOCOL
-        while not (advertised and done(last)):
+        while not (advertised and done(last, counts)):
             left = end - time.monotonic()
             if left <= 0:
                 break
@@ -172,7 +172,7 @@ def test_live_view_serves_the_scene_and_plots_to_a_websocket_client():
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
     try:
-        advertised, last, _counts = asyncio.run(_collect(view.port, lambda last: set(last) == TOPICS, 20.0))
+        advertised, last, _counts = asyncio.run(_collect(view.port, lambda last, _n: set(last) == TOPICS, 20.0))
     finally:
         stop.set()
         feeder.join(5)
@@ -241,16 +241,16 @@ def test_composed_graph_with_visualize_serves_the_run_and_takes_the_visualizer_d
             "graph", "supervisor", "--ros-args", *args, "-p", "visualize:=true", "-p", f"visualize_port:={port}"
         )
 
-        def balanced(last):
+        def balanced(last, counts):
             mode, js = last.get("/mode"), last.get("/joint_states")
             up = bool(js and js["t"] > 3.0 and abs(js["phi_minus_pi"]) < 0.2)  # balancing for 1.5 s of rig time
-            return bool(up and mode and mode["mode"] == "balance" and "/tf" in last)
+            live = counts.get("/joint_states", 0) >= 3 and counts.get("/tf", 0) >= 3  # throttled, but live
+            return bool(up and live and mode and mode["mode"] == "balance")
 
         advertised, last, counts = asyncio.run(_collect(port, balanced, 90.0))
         assert set(advertised) == TOPICS, graph.tail()
-        assert balanced(last), (last, graph.tail())
+        assert balanced(last, counts), (last, counts, graph.tail())
         assert last["/mode"]["number"] == 3
-        assert counts["/joint_states"] >= 2 and counts["/tf"] >= 2  # throttled, but live
         graph.signal(2)  # SIGINT: the graph ends its run and stops its visualizer
         assert graph.wait(30.0) == 0, graph.tail()
     with pytest.raises(OSError):  # nobody serves the port any more

@@ -4,9 +4,11 @@
 the composed graph, which starts this as a process of its own) serves the rig on
 ``ws://host:port`` (core: analysis/live_view.py ``LiveView``, analysis/scene.py). It stays off
 the loop's path: its subscriptions are raw (no message objects) and best effort with a depth
-of 1 (the loop's writers neither wait for its acknowledgements nor resend to it), each callback
-only keeps the newest bytes, and a ``rate`` Hz timer decodes and shows that newest sample.
-The mode is latched (transient local), shown when it arrives. msg_docs/visualizer.md.
+of 1 (the loop's writers neither wait for its acknowledgements nor resend to it) and no
+executor runs them (they belong to a second node, ``visualizer_taps``, that is never spun): DDS
+keeps the newest sample of each, and a ``rate`` Hz timer takes that one (``take_message``, as
+record_loop.py does), decodes and shows it. No Python runs per loop sample. The mode is
+latched (transient local). msg_docs/visualizer.md.
 """
 
 from __future__ import annotations
@@ -49,6 +51,10 @@ LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, hist
 STOP_GRACE = 5.0
 
 
+def _never(_raw: bytes) -> None:  # pragma: no cover - a tap's callback: no executor runs it
+    pass
+
+
 class VisualizerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("visualizer", **kwargs)
@@ -60,33 +66,32 @@ class VisualizerNode(Node):
             topics.STATE_ESTIMATE: estimate_layout(names),
             topics.COMMAND_STAMPED: command_layout(names[0]),
         }
-        self.latest: dict[str, bytes] = {}
         self.bad = 0
         try:
             self.view = LiveView(rig_geometry(self.rig), cfg["host"], cfg["port"])
         except Exception as exc:  # noqa: BLE001 - the SDK's own error type: the address is taken or not ours
             raise ValueError(f"cannot serve Foxglove on {cfg['host']}:{cfg['port']}: {exc}") from None
-        for topic in self.layouts:
-            self.create_subscription(JointState, topic, self._keeper(topic), LATEST_QOS, raw=True)
-        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS, raw=True)
+        # taps: subscriptions no executor runs (their callbacks never fire); the timer takes from them
+        self.taps_node = Node("visualizer_taps", start_parameter_services=False, enable_rosout=False)
+        self.taps = {
+            t: self.taps_node.create_subscription(JointState, t, _never, LATEST_QOS, raw=True) for t in self.layouts
+        }
+        self.taps[topics.MODE] = self.taps_node.create_subscription(String, topics.MODE, _never, STATE_QOS, raw=True)
         self.timer = create_timer(self, 1.0 / cfg["rate"], self._show)
         self.get_logger().info(f"Foxglove WebSocket server on ws://{cfg['host']}:{self.view.port} ({cfg['rate']:g} Hz)")
 
-    def _keeper(self, topic: str):
-        def keep(raw: bytes) -> None:
-            self.latest[topic] = raw
-
-        return keep
-
-    def _on_mode(self, raw: bytes) -> None:
-        try:
-            self.view.show_mode(string_from(raw))
-        except BadMessage:
-            self.bad += 1
+    def _take(self, topic: str) -> bytes | None:
+        """The newest sample of ``topic`` since the last take (None: none)."""
+        sub = self.taps[topic]
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, True)
+        return got[0] if got is not None else None
 
     def _show(self) -> None:
-        latest, self.latest = self.latest, {}
+        latest = {t: raw for t in self.taps if (raw := self._take(t)) is not None}
         try:
+            if topics.MODE in latest:
+                self.view.show_mode(string_from(latest[topics.MODE]))
             if topics.JOINT_STATES in latest:
                 stamp, p, phi, u = measurement_from(latest[topics.JOINT_STATES], self.layouts[topics.JOINT_STATES])
                 self.view.show_joint_states(stamp, p, phi, u)
@@ -103,6 +108,7 @@ class VisualizerNode(Node):
 
     def close(self) -> None:
         self.view.close()
+        self.taps_node.destroy_node()
         if self.bad:
             print(f"visualizer: {self.bad} unreadable messages skipped", file=sys.stderr)
 
