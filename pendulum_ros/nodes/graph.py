@@ -17,7 +17,8 @@ status is the graph's when the graph itself succeeded. A recording that fails du
 u = 0, exit 1) or lets it go on unrecorded (``continue``; exit 1 at the end all the same).
 A lockstep driver waits for its recorder (``record_gate``, recorder_gate.py), so the graph
 never outruns its recorder. With ``record_in_process:=true`` the recorder is the first node
-of this process instead (on a side executor; it shares the loop's GIL).
+of this process instead (on a side executor; it shares the loop's GIL). ``visualize:=true``
+starts the Foxglove visualizer beside the graph, a process of its own (msg_docs/visualizer.md).
 The choice comes from the supervisor's own parameters, read by rclpy from the same
 arguments (``-p``, ``--params-file``, node-scoped or ``/**`` sections alike): a short-lived
 node named ``supervisor`` reads ``standalone`` and ``record`` before the graph is built.

@@ -1,0 +1,24 @@
+"""The bench's composed real-time linear figure without or with ``visualize:=true`` (CPU of the graph
+process and its children). Usage: python scripts/bench_visualizer.py DOMAIN none|viz (msg_docs/visualizer.md)."""
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from pendulum_ros.perf.harness import Bench, FigureGroup
+
+args = argparse.Namespace(domain=int(sys.argv[1]), startup_timeout=60.0, duration=10.0, warmup=2.0)
+viz = sys.argv[2] == "viz"
+with tempfile.TemporaryDirectory() as d:
+    b = Bench(args, Path(d))
+    params = [*b._rt("linear")] + (["-p", "visualize:=true", "-p", "visualize_port:=18799"] if viz else [])
+    with FigureGroup(b) as g:
+        p = g.start("linear_composed", "bench", "--worker", "composed", "--ros-args", *params)
+        res, cpu, w = g.run(p, b.deadline, tree=True)
+    keys = {k: v for k, v in res.items() if isinstance(v, (int, float))}
+    print(
+        ("with" if viz else "without") + " visualizer:",
+        json.dumps({"tree_cpu_pct": round(cpu[p.name], 1), "processes": g.tree_size.get(p.name), **keys}),
+    )
