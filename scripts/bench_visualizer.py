@@ -16,9 +16,14 @@ with tempfile.TemporaryDirectory() as d:
     params = [*b._rt("linear")] + (["-p", "visualize:=true", "-p", "visualize_port:=18799"] if viz else [])
     with FigureGroup(b) as g:
         p = g.start("linear_composed", "bench", "--worker", "composed", "--ros-args", *params)
+        snaps = []  # the tree snapshots at the window's start and end: the graph process's own share
+        take = g._cpu
+        g._cpu = lambda tree: snaps.append(take(tree)) or snaps[-1]
         res, cpu, w = g.run(p, b.deadline, tree=True)
+    (before, after) = (snaps[0][p.name], snaps[-1][p.name])
+    graph_only = 100.0 * (after[p.p.pid] - before[p.p.pid]) / w
     keys = {k: v for k, v in res.items() if isinstance(v, (int, float))}
     print(
         ("with" if viz else "without") + " visualizer:",
-        json.dumps({"tree_cpu_pct": round(cpu[p.name], 1), "processes": g.tree_size.get(p.name), **keys}),
+        json.dumps({"tree_cpu_pct": round(cpu[p.name], 1), "graph_process_cpu_pct": round(graph_only, 1), "processes": g.tree_size.get(p.name), **keys}),
     )

@@ -74,6 +74,12 @@ def _recorder() -> Variants:
     return [("", PARAMS)]
 
 
+def _visualizer() -> Variants:
+    from .visualizer import PARAMS
+
+    return [("", PARAMS)]
+
+
 #: executable -> (summary, its rows, whether it declares the rig's parameters)
 NODES: dict[str, tuple[str, Callable[[], Variants], bool]] = {
     "supervisor": (
@@ -87,6 +93,7 @@ NODES: dict[str, tuple[str, Callable[[], Variants], bool]] = {
     "lqr_controller": ("the LQ balance controller (4.1)", _lqr, True),
     "dynamic_controller": ("the double-loop dynamic balance controller (4.2)", lambda: [("", REALTIME)], True),
     "recorder": ("writes the graph's topics to a rosbag2 bag", _recorder, False),
+    "visualizer": ("serves the running rig to Foxglove over its WebSocket protocol", _visualizer, True),
 }
 
 
