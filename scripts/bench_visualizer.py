@@ -25,5 +25,12 @@ with tempfile.TemporaryDirectory() as d:
     keys = {k: v for k, v in res.items() if isinstance(v, (int, float))}
     print(
         ("with" if viz else "without") + " visualizer:",
-        json.dumps({"tree_cpu_pct": round(cpu[p.name], 1), "graph_process_cpu_pct": round(graph_only, 1), "processes": g.tree_size.get(p.name), **keys}),
+        json.dumps(
+            {
+                "tree_cpu_pct": round(cpu[p.name], 1),
+                "graph_process_cpu_pct": round(graph_only, 1),
+                "processes": g.tree_size.get(p.name),
+                **keys,
+            }
+        ),
     )
