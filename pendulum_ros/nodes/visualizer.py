@@ -44,6 +44,12 @@ PARAMS = (
     Param("host", "127.0.0.1", "address the Foxglove WebSocket server binds to (0.0.0.0: every interface)"),
     Param("port", 8765, "port of the Foxglove WebSocket server (0: any free port)", low=0, high=65535),
     Param("rate", 30.0, "how often the newest sample of each topic is shown", unit="Hz", low=1.0, high=120.0),
+    Param(
+        "estimate_and_command",
+        False,
+        "also show state_estimate and command_stamped: each is one more reader the loop's process sends "
+        "every sample to (msg_docs/visualizer.md: its cost)",
+    ),
 )
 #: The newest sample only; best effort: the loop's reliable writers do not wait for this reader
 LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
@@ -61,11 +67,10 @@ class VisualizerNode(Node):
         self.rig = declare_rig(self)
         cfg = declare(self, PARAMS)
         names = list(self.rig.joints)
-        self.layouts = {
-            topics.JOINT_STATES: measurement_layout(names),
-            topics.STATE_ESTIMATE: estimate_layout(names),
-            topics.COMMAND_STAMPED: command_layout(names[0]),
-        }
+        self.layouts = {topics.JOINT_STATES: measurement_layout(names)}
+        if cfg["estimate_and_command"]:
+            self.layouts[topics.STATE_ESTIMATE] = estimate_layout(names)
+            self.layouts[topics.COMMAND_STAMPED] = command_layout(names[0])
         self.bad = 0
         try:
             self.view = LiveView(rig_geometry(self.rig), cfg["host"], cfg["port"])
@@ -95,7 +100,7 @@ class VisualizerNode(Node):
             if topics.JOINT_STATES in latest:
                 stamp, p, phi, u = measurement_from(latest[topics.JOINT_STATES], self.layouts[topics.JOINT_STATES])
                 self.view.show_joint_states(stamp, p, phi, u)
-            if topics.STATE_ESTIMATE in latest:
+            if topics.STATE_ESTIMATE in latest:  # with estimate_and_command
                 stamp, x, _u = estimate_from(latest[topics.STATE_ESTIMATE], self.layouts[topics.STATE_ESTIMATE])
                 self.view.show_estimate(stamp, x)
             if topics.COMMAND_STAMPED in latest:
