@@ -114,7 +114,9 @@ async def _collect(port: int, done, timeout: float):
     end = time.monotonic() + timeout
     while True:
         try:
-            ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5)
+            ws = await websockets.connect(
+                f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5, close_timeout=1
+            )
             break
         except OSError:
             if time.monotonic() > end:
