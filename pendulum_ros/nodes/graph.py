@@ -17,7 +17,8 @@ status is the graph's when the graph itself succeeded. A recording that fails du
 u = 0, exit 1) or lets it go on unrecorded (``continue``; exit 1 at the end all the same).
 A lockstep driver waits for its recorder (``record_gate``, recorder_gate.py), so the graph
 never outruns its recorder. With ``record_in_process:=true`` the recorder is the first node
-of this process instead (on a side executor; it shares the loop's GIL).
+of this process instead (on a side executor; it shares the loop's GIL). ``visualize:=true``
+starts the Foxglove visualizer beside the graph, a process of its own (msg_docs/visualizer.md).
 The choice comes from the supervisor's own parameters, read by rclpy from the same
 arguments (``-p``, ``--params-file``, node-scoped or ``/**`` sections alike): a short-lived
 node named ``supervisor`` reads ``standalone`` and ``record`` before the graph is built.
@@ -62,6 +63,8 @@ class Composition:
     record: str = ""
     record_in_process: bool = False
     on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
+    visualize: bool = False  # a visualizer process beside the graph (msg_docs/visualizer.md)
+    visualize_port: int = 8765
 
     @property
     def recorder_process(self) -> bool:
@@ -120,6 +123,7 @@ class Graph:
         self.ros_args = list(ros_args)
         self.nodes: dict[str, Node] = {}
         self.recorder: RecorderProcess | None = None
+        self.visualizer = None  # VisualizerProcess with visualize:=true
         self.composition = Composition()
         self.failure = ""  # why the run stopped early
         self.record_failure = ""  # why the recording stopped early (the run too, unless on_record_failure:=continue)
@@ -138,6 +142,10 @@ class Graph:
             if problem:
                 raise ValueError(problem)
             self.recorder = RecorderProcess(self.ros_args, comp.record)
+        if comp.visualize and not comp.standalone:
+            from .visualizer import VisualizerProcess
+
+            self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
                 try:
@@ -212,6 +220,8 @@ class Graph:
         return True
 
     def on_exit(self) -> None:
+        if self.visualizer is not None:
+            self.visualizer.stop()
         drv, sup = self.nodes.get("driver"), self.nodes.get("supervisor")
         if drv is not None:
             drv.stop_motor()
