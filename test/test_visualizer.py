@@ -51,8 +51,9 @@ def test_the_frames_put_the_pendulum_tip_where_the_angles_say(system):
     rig = load_system(system)
     geom = scene.rig_geometry(rig)
     L = geom.pendulum_length
-    assert L == pytest.approx(9.81 / rig.model.omega_n**2)
-    assert (geom.rail_length, geom.arm_length) == ((2.0 * rig.travel_limit, 0.0) if system == "linear" else (0.0, L))
+    assert L == pytest.approx(9.80665 / rig.model.omega_n**2)  # the equivalent simple pendulum
+    r = geom.arm_radius
+    assert r == (0.0 if system == "linear" else pytest.approx(rig.model.K2 * L))
     for p, phi in [(0.0, 0.0), (0.3, math.pi), (-0.2, 0.5 * math.pi), (1.1, -2.0), (-3.0, 7.9)]:
         assert _compose_tip(geom, p, phi) == pytest.approx(scene.pendulum_tip(geom, p, phi), abs=1e-12)
     # phi = 0 hangs below the pivot, phi = pi stands above it
@@ -62,9 +63,11 @@ def test_the_frames_put_the_pendulum_tip_where_the_angles_say(system):
         assert scene.pendulum_tip(geom, 0.4, 0.0)[0] == pytest.approx(0.4)
         assert scene.pendulum_tip(geom, 0.0, 0.5 * math.pi)[0] == pytest.approx(L)
     else:  # the arm carries the pivot round the z axis
-        assert scene.pendulum_tip(geom, 0.5 * math.pi, 0.0)[:2] == pytest.approx((0.0, L))
+        assert scene.pendulum_tip(geom, 0.5 * math.pi, 0.0)[:2] == pytest.approx((0.0, r))
     frames = {s.frame for s in scene.rig_shapes(geom)}
-    assert frames == {"world", geom.joint, "pendulum"}
+    assert frames == {"world", geom.joints[0], "pendulum"}
+    rail = [s for s in scene.rig_shapes(geom) if s.name == "rail"]
+    assert [s.size[0] for s in rail] == ([2.0 * rig.travel_limit] if system == "linear" else [])
 
 
 def test_mode_text_number_and_wrapped_angle():

@@ -109,7 +109,7 @@ class LiveView:
         self.scene = SceneUpdateChannel("/scene", context=self.context)
         self.plots = {
             topic: foxglove.Channel(topic, schema=schema, context=self.context)
-            for topic, schema in plot_schemas(geom.joint).items()
+            for topic, schema in plot_schemas(geom.joints[0]).items()
         }
         self._scene_msg = SceneUpdate(entities=[_entity(s) for s in rig_shapes(geom)])
 

@@ -7,9 +7,9 @@ Frames (right-handed, z up, metres)::
 
 In its own frame the pendulum hangs along -z, so phi = 0 hangs down and phi = pi stands up;
 seen from -y (linear) or from the arm's tip (rotary), positive phi turns it counter-clockwise,
-as in the thesis. The rig YAML gives no lengths: the pendulum is drawn with the length of
-the equivalent simple pendulum, l = g / omega_n^2 (``model.omega_n``), the rail as
-2 x ``travel_limit`` and the rotary arm as long as the pendulum (drawn, not measured).
+as in the thesis. The rig YAML gives no lengths: the pendulum and the rotary arm are drawn with
+the lengths the model implies (:class:`~pendulum_ros.plant.geometry.RigGeometry`: l = g / omega_n^2,
+r = K2 g / omega_n^2), the rail as 2 x ``travel_limit``.
 
 :class:`Throttle` decides when a topic that arrives at the loop's rate is shown again
 (30 Hz by default): the visualizer keeps the newest message and decodes only that one.
@@ -22,9 +22,8 @@ from dataclasses import dataclass
 
 from ..loop.supervisor import Mode
 from ..params import RigParams
+from ..plant.geometry import RigGeometry
 
-#: Gravity used for the drawn pendulum length l = g / omega_n^2 [m/s^2]
-GRAVITY = 9.81
 #: The supervisor's modes in the mode machine's order; a mode's number is its index (-1: unknown)
 MODES: tuple[str, ...] = tuple(m.value for m in Mode)
 
@@ -32,27 +31,9 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # x, y, z, w
 
 
-@dataclass(frozen=True)
-class RigGeometry:
-    """What the scene draws of one rig [m]."""
-
-    system: str  # linear | rotary
-    joint: str  # the position joint: cart [m] or arm [rad]
-    pendulum_length: float  # g / omega_n^2
-    rail_length: float  # linear: 2 x travel_limit
-    arm_length: float  # rotary: drawn as long as the pendulum
-
-
 def rig_geometry(rig: RigParams) -> RigGeometry:
-    """The drawn geometry of ``rig`` (its YAML): see the module docstring."""
-    length = GRAVITY / rig.model.omega_n**2
-    return RigGeometry(
-        system=rig.system,
-        joint=rig.joints[0],
-        pendulum_length=length,
-        rail_length=2.0 * rig.travel_limit if rig.system == "linear" else 0.0,
-        arm_length=length if rig.system == "rotary" else 0.0,
-    )
+    """The drawn geometry of ``rig`` (its YAML): the lengths the model implies (plant/geometry.py)."""
+    return RigGeometry.from_rig(rig)
 
 
 @dataclass(frozen=True)
@@ -73,21 +54,17 @@ def _about(axis: Vec3, angle: float) -> Quat:
 def rig_transforms(geom: RigGeometry, p: float, phi: float) -> tuple[Transform, Transform]:
     """world -> cart/arm -> pendulum for the position ``p`` (m or rad) and angle ``phi`` [rad]."""
     if geom.system == "linear":
-        base = Transform("world", geom.joint, (p, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-        pend = Transform(geom.joint, "pendulum", (0.0, 0.0, 0.0), _about((0.0, 1.0, 0.0), -phi))
+        base = Transform("world", geom.joints[0], (p, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        pend = Transform(geom.joints[0], "pendulum", (0.0, 0.0, 0.0), _about((0.0, 1.0, 0.0), -phi))
     else:
-        base = Transform("world", geom.joint, (0.0, 0.0, 0.0), _about((0.0, 0.0, 1.0), p))
-        pend = Transform(geom.joint, "pendulum", (geom.arm_length, 0.0, 0.0), _about((1.0, 0.0, 0.0), phi))
+        base = Transform("world", geom.joints[0], (0.0, 0.0, 0.0), _about((0.0, 0.0, 1.0), p))
+        pend = Transform(geom.joints[0], "pendulum", (geom.arm_radius, 0.0, 0.0), _about((1.0, 0.0, 0.0), phi))
     return base, pend
 
 
 def pendulum_tip(geom: RigGeometry, p: float, phi: float) -> Vec3:
     """Where the pendulum's tip is in the world frame (closed form of :func:`rig_transforms`)."""
-    L = geom.pendulum_length
-    if geom.system == "linear":
-        return (p + L * math.sin(phi), 0.0, -L * math.cos(phi))
-    r, s = geom.arm_length, L * math.sin(phi)
-    return (r * math.cos(p) - s * math.sin(p), r * math.sin(p) + s * math.cos(p), -L * math.cos(phi))
+    return geom.bob(p, phi)
 
 
 @dataclass(frozen=True)
@@ -112,15 +89,17 @@ def rig_shapes(geom: RigGeometry) -> tuple[Shape, ...]:
     rod, bob = 0.08 * L, 0.25 * L
     if geom.system == "linear":
         base = (
-            Shape("rail", "cube", "world", (0.0, 0.0, 0.0), (geom.rail_length, 0.2 * L, 0.1 * L), _GREY),
-            Shape("cart", "cube", geom.joint, (0.0, 0.0, 0.0), (0.6 * L, 0.5 * L, 0.3 * L), _BLUE),
+            Shape("rail", "cube", "world", (0.0, 0.0, 0.0), (2.0 * geom.travel_limit, 0.2 * L, 0.1 * L), _GREY),
+            Shape("cart", "cube", geom.joints[0], (0.0, 0.0, 0.0), (0.6 * L, 0.5 * L, 0.3 * L), _BLUE),
         )
     else:
-        r = geom.arm_length
+        r = geom.arm_radius
         y_axis_to_x = _about((0.0, 1.0, 0.0), 0.5 * math.pi)
         base = (
             Shape("hub", "cylinder", "world", (0.0, 0.0, -0.5 * L), (0.3 * L, 0.3 * L, L), _GREY),
-            Shape("arm", "cylinder", geom.joint, (0.5 * r, 0.0, 0.0), (rod * 1.5, rod * 1.5, r), _BLUE, y_axis_to_x),
+            Shape(
+                "arm", "cylinder", geom.joints[0], (0.5 * r, 0.0, 0.0), (rod * 1.5, rod * 1.5, r), _BLUE, y_axis_to_x
+            ),
         )
     return base + (
         Shape("rod", "cylinder", "pendulum", (0.0, 0.0, -0.5 * L), (rod, rod, L), _RED),
@@ -149,15 +128,15 @@ def wrap_upright(phi: float) -> float:
 
 def joint_state_values(geom: RigGeometry, stamp_ns: int, p: float, phi: float, u: float) -> dict[str, float]:
     """What the ``joint_states`` plot channel carries (t in s of the sample's stamp)."""
-    return {"t": stamp_ns * 1e-9, geom.joint: p, "pendulum": phi, "phi_minus_pi": wrap_upright(phi), "u_held": u}
+    return {"t": stamp_ns * 1e-9, geom.joints[0]: p, "pendulum": phi, "phi_minus_pi": wrap_upright(phi), "u_held": u}
 
 
 def estimate_values(geom: RigGeometry, stamp_ns: int, x: tuple[float, float, float, float]) -> dict[str, float]:
     """The ``state_estimate`` plot channel: the state x = [p', p, phi', phi] by name."""
     return {
         "t": stamp_ns * 1e-9,
-        f"{geom.joint}_velocity": x[0],
-        geom.joint: x[1],
+        f"{geom.joints[0]}_velocity": x[0],
+        geom.joints[0]: x[1],
         "pendulum_velocity": x[2],
         "pendulum": x[3],
         "phi_minus_pi": wrap_upright(x[3]),
