@@ -10,6 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from pendulum_ros.nodes.record_loop import HARD_DEADLINE
 from pendulum_ros.perf.processes import ChildProcess, pendulum_ros_command
 
 REPO = Path(__file__).resolve().parent.parent
@@ -49,6 +50,12 @@ def release_domain(domain: int) -> None:
     fd = _held.pop(domain, None)
     if fd is not None:
         os.close(fd)  # closing releases the lock
+
+
+#: How long a recorder process may take to end after SIGINT: its drain (at most 3 s) and the close,
+#: within the deadline after which it ends itself (SIGALRM, a nonzero exit), plus a margin; on a
+#: loaded machine a recorder that had drained for its 3 s was SIGKILLed at the default 5 s grace
+RECORDER_GRACE = HARD_DEADLINE + 5.0
 
 
 class Proc(ChildProcess):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import yaml
 from graph_helpers import (
+    RECORDER_GRACE,
     Graph,
     Observer,
     balance_then_stop_lqr,
@@ -73,7 +74,7 @@ def test_controller_killed_or_frozen_mid_balance(tmp_path, how, figure) -> None:
             wait_for(lambda: len(obs.modes) >= start + 2, 60, "a while after the fallback")
         assert procs["supervisor"].stop() == 0
         sup_out = procs["supervisor"].output()
-        assert procs["recorder"].stop() == 0
+        assert procs["recorder"].stop(RECORDER_GRACE) == 0
     bag = read_bag(bag_dir)
     modes = bag["/supervisor/mode"].fields["data"]
     lqr = bag["/lqr/command_stamped"]
@@ -134,7 +135,7 @@ def test_estimator_killed_or_frozen_faults_within_3_periods(tmp_path, how, figur
                 assert obs.mode.startswith("fault"), obs.mode  # latched: a live estimator is not a re-arm
             # killed: the driver goes on once per lockstep_timeout; wait for a few more samples
             time.sleep(0.5 if how == "SIGSTOP" else 3.0)
-        assert procs["recorder"].stop() == 0
+        assert procs["recorder"].stop(RECORDER_GRACE) == 0
     bag = read_bag(bag_dir)
     modes = bag["/supervisor/mode"].fields["data"]
     faults = [m for m in modes if m.startswith("fault")]
@@ -338,7 +339,7 @@ def test_fuzzed_topics_keep_every_process_alive_and_u_finite_within_limits(tmp_p
         for name, p in procs.items():
             if name != "recorder":
                 p.stop()
-        assert procs["recorder"].stop() == 0, procs["recorder"].output()
+        assert procs["recorder"].stop(RECORDER_GRACE) == 0, procs["recorder"].output()
     assert all(alive.values()), {n: procs[n].output()[-2000:] for n, a in alive.items() if not a}
     bag = read_bag(bag_dir)
     _t, u = applied_u(bag)
@@ -572,7 +573,7 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
             time.sleep(1.5)
             assert obs.mode.startswith("fault"), obs.mode
         drv.stop()
-        assert procs["recorder"].stop() == 0
+        assert procs["recorder"].stop(RECORDER_GRACE) == 0
     bag = read_bag(bag_dir)
     faults = [m for m in bag["/supervisor/mode"].fields["data"] if m.startswith("fault")]
     assert faults and "driver silent" in faults[0], faults

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import yaml
 from graph_helpers import (
+    RECORDER_GRACE,
     Graph,
     Observer,
     balance_then_stop_lqr,
@@ -176,7 +177,7 @@ def test_separate_processes_and_a_killed_controller_falls_back(tmp_path) -> None
             start = len(obs.modes)
             wait_for(lambda: len(obs.modes) >= start + 3, 60, "balancing on dynamic")
         assert sup.stop() == 0, sup.output()
-        assert rec.stop() == 0, rec.output()
+        assert rec.stop(RECORDER_GRACE) == 0, rec.output()
         assert "fallback: lqr -> dynamic" in sup.output()
     bag = read_bag(bag_dir)
     texts = bag["/supervisor/mode"].fields["data"]
@@ -204,7 +205,7 @@ def test_separate_supervisor_ends_its_run_when_the_driver_finishes(tmp_path) -> 
             drv = start_driver(g, common, "-p", "duration:=3.0")
             assert drv.wait(timeout=120) == 0, drv.output()
             assert procs["supervisor"].wait(timeout=30) == 0, procs["supervisor"].output()
-        assert procs["recorder"].stop() == 0, procs["recorder"].output()
+        assert procs["recorder"].stop(RECORDER_GRACE) == 0, procs["recorder"].output()
     bag = read_bag(bag_dir)
     texts = bag["/supervisor/mode"].fields["data"]
     assert "balance" in modes_of(bag) and not any(m.startswith("fault") for m in texts), texts

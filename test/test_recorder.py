@@ -9,7 +9,7 @@ import time
 
 import pytest
 import yaml
-from graph_helpers import Graph, Observer, wait_for
+from graph_helpers import RECORDER_GRACE, Graph, Observer, wait_for
 
 from pendulum_ros.analysis.bag import read_bag
 
@@ -148,7 +148,7 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
         )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance")
-        assert rec.stop() == 0, rec.output()
+        assert rec.stop(RECORDER_GRACE) == 0, rec.output()
         bad = g.start("bad", "recorder", "--ros-args", "-p", f"record:={tmp_path / 'b2'}", "-p", "topics:=['odom']")
         assert bad.wait(timeout=30) == 2 and "unknown topic(s) odom" in bad.output()
     assert sorted(read_bag(bag_dir)) == ["/joint_states", "/supervisor/mode"]
