@@ -37,11 +37,15 @@ WEIGHT_RANGE = (1e-6, 1e6)
 #: ones are 1e-7 and 1e-6, the quantization of a 2e-5 m count alone is 3e-11; at 1e-15 the
 #: Kalman gain's Riccati equation had no solution here (LinAlgError).
 MIN_MEASUREMENT_VARIANCE = 1e-12
-#: Names of the swing-up laws of chapter 3 (``loop.swingup.LAWS`` is this tuple; it lives here
-#: because the loader checks ``supervisor.reswing_law`` against it and the core imports params).
-SWINGUP_LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine")
-#: The laws that feed back the state, valid from any state (the sine is a feedforward).
+#: Names of the swing-up laws of chapter 3, and ``optimal`` (the planned minimum-time swing-up,
+#: loop/optimal.py) (``loop.swingup.LAWS`` is this tuple; it lives here because the loader checks
+#: ``supervisor.reswing_law`` against it and the core imports params).
+SWINGUP_LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine", "optimal")
+#: The laws that feed back the state, valid from any state (the sine is a feedforward; ``optimal``
+#: tracks its plan from rest hanging and hands any other start to ``energy_target``).
 FEEDBACK_LAWS = tuple(law for law in SWINGUP_LAWS if law != "sine")
+#: The feedback laws of chapter 3 (each with its amplitude ``swingup.<law>_u_max`` in the YAML).
+THESIS_FEEDBACK_LAWS = tuple(law for law in FEEDBACK_LAWS if law != "optimal")
 #: ``estimator.kind``: a linear observer near the upright (4.1.2), or the EKF everywhere.
 LINEAR_OBSERVERS = ("kalman", "place")
 ESTIMATOR_KINDS = (*LINEAR_OBSERVERS, "ekf")
@@ -479,7 +483,7 @@ def _dynamic(r: _Reader, dy: Mapping[str, Any], done: Mapping[str, Any]) -> dict
 
 
 #: The swing-up amplitudes, each in (0, input_limit]: one per law.
-_AMPLITUDES = (*(f"{law}_u_max" for law in FEEDBACK_LAWS), "sine_amplitude")
+_AMPLITUDES = (*(f"{law}_u_max" for law in THESIS_FEEDBACK_LAWS), "sine_amplitude")
 
 
 def _swingup(r: _Reader, sw: Mapping[str, Any], done: Mapping[str, Any]) -> dict[str, Any]:
@@ -521,7 +525,10 @@ def _supervisor(r: _Reader, sp: Mapping[str, Any], done: Mapping[str, Any]) -> d
         raise r.fail("supervisor.auto_reswing", f"must be true or false, got {auto!r}")
     reswing = r.string(r.get(sp, "reswing_law", "supervisor."), "supervisor.reswing_law")
     if reswing not in FEEDBACK_LAWS:
-        raise r.fail("supervisor.reswing_law", f"must be a feedback law ({', '.join(FEEDBACK_LAWS)}), got {reswing!r}")
+        raise r.fail(
+            "supervisor.reswing_law",
+            f"must be a feedback law ({', '.join(THESIS_FEEDBACK_LAWS)}) or optimal, got {reswing!r}",
+        )
     supervisor = SupervisorParams(
         fall_angle=fall,
         catch_hold=r.number_at(sp, "supervisor.", "catch_hold"),

@@ -118,7 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Swing up and balance the simulated rig in the pure core; write the run as a rosbag2 bag.",
     )
     add_rig_arguments(p)
-    p.add_argument("--swingup", choices=LAWS, default="energy", help="swing-up law (chapter 3)")
+    p.add_argument(
+        "--swingup",
+        choices=LAWS,
+        default="energy",
+        help="swing-up law (chapter 3; optimal: the planned minimum-time swing-up)",
+    )
     p.add_argument("--interception", choices=INTERCEPTIONS, default="hard", help="hard or soft switch (3.3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="balance controller (chapter 4)")
     p.add_argument("--weights", choices=WEIGHT_SETS, default="standard", help="LQ weight set (4.1.1)")
@@ -136,7 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--u-max",
         type=number("--u-max", 0.0, 1.0, low_open=True),
         default=None,
-        help="override the swing-up amplitude of the YAML, in (0, input_limit]",
+        help="override the swing-up amplitude of the YAML (optimal: the plan's input bound, default 1), "
+        "in (0, input_limit]",
     )
     p.add_argument(
         "--sine-frequency", type=frequency_arg, default=None, help="sine swing-up frequency [rad/s] or 'resonance'"
