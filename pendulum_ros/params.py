@@ -42,7 +42,7 @@ MIN_MEASUREMENT_VARIANCE = 1e-12
 #: ``supervisor.reswing_law`` against it and the core imports params).
 SWINGUP_LAWS = ("energy", "energy_target", "zero_speed", "zero_angle", "sine", "optimal")
 #: The laws that feed back the state, valid from any state (the sine is a feedforward; ``optimal``
-#: tracks its plan from rest hanging and hands any other start to ``energy_target``).
+#: tracks its plan from rest hanging and hands any other start to ``energy``).
 FEEDBACK_LAWS = tuple(law for law in SWINGUP_LAWS if law != "sine")
 #: The feedback laws of chapter 3 (each with its amplitude ``swingup.<law>_u_max`` in the YAML).
 THESIS_FEEDBACK_LAWS = tuple(law for law in FEEDBACK_LAWS if law != "optimal")

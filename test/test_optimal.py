@@ -99,7 +99,7 @@ def test_optimal_reaches_balance_near_the_bound(plans, system, interception) -> 
     assert s.swingup_excursion <= DEFAULT_TRAVEL[system] and s.max_excursion < rig.travel_limit
 
 
-def test_not_at_rest_hanging_the_law_hands_over_to_energy_target(plans) -> None:
+def test_not_at_rest_hanging_the_law_hands_over_to_the_energy_law(plans) -> None:
     rig = load_system("rotary")
     law = make_law(rig, "optimal")
     assert isinstance(law, OptimalSwingUp) and law.name == "optimal"
@@ -107,7 +107,7 @@ def test_not_at_rest_hanging_the_law_hands_over_to_energy_target(plans) -> None:
     # from rest: the plan's first input (the error is zero)
     assert law(1.0, (0.0, 0.0, 0.0, 0.0)) == law.tracking.u_ref[0] and law.state == "track"
     # tracking lost (phi error > LOST_ANGLE) mid-swing: the thesis law from then on
-    ref = make_law(rig, "energy_target")
+    ref = make_law(rig, "energy")
     x = (0.0, 0.0, 3.0, 2.5)
     assert law(1.05, x) == ref(1.05, x) and law.state == "fallback"
     # a re-swing from a moving pendulum: the thesis law from its first sample

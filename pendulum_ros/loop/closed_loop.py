@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from ..params import RigParams
+from ..params import ModelCoefficients, RigParams
 from ..plant.model import downward_resonance, wrap_upright
 from ..plant.sim import RigSimulator
 from .balance import BalanceRunner
@@ -69,6 +69,7 @@ class Experiment:
     x0: Sequence[float] | None = None
     quantized: bool = True
     noise: bool = True
+    plant: ModelCoefficients | None = None  # simulate these instead of rig.model (a model error)
 
 
 @dataclass
@@ -108,7 +109,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     if freq == "resonance":
         freq = downward_resonance(rig)
     law = make_law(rig, exp.law, u_max=exp.u_max, frequency=freq if isinstance(freq, float) else None)
-    sim = RigSimulator(rig, exp.x0, quantized=exp.quantized, noise=exp.noise, seed=exp.seed)
+    sim = RigSimulator(rig, exp.x0, quantized=exp.quantized, noise=exp.noise, seed=exp.seed, coefficients=exp.plant)
     est = StateEstimator(rig, kind=exp.estimator)
     lqr = BalanceRunner(LqController(rig, exp.weights), rig.input_limit)
     dynamic = BalanceRunner(DynamicController(rig), rig.input_limit)

@@ -142,7 +142,7 @@ def make_law(rig: RigParams, name: str, *, u_max: float | None = None, frequency
     """The law ``name`` with the YAML's amplitudes (``u_max``/``frequency`` override them).
 
     ``optimal`` is the planned minimum-time swing-up (:mod:`.optimal`; ``u_max`` is the plan's
-    input bound, default 1), planned on first use and cached (:mod:`~pendulum_ros.plant.planner`).
+    input bound, default ``optimal.TRACK_U_MAX``), planned on first use and cached (:mod:`~pendulum_ros.plant.planner`).
     The sine's frequency is ``frequency``, else the model's downward resonance if
     ``swingup.sine_use_resonance``, else ``swingup.sine_frequency``.
     """
@@ -167,9 +167,9 @@ def make_law(rig: RigParams, name: str, *, u_max: float | None = None, frequency
             frequency = downward_resonance(rig) if s.sine_use_resonance else s.sine_frequency
         return SineSwingUp(u_max if u_max is not None else s.sine_amplitude, frequency, s.sine_phase)
     if name == "optimal":
-        from .optimal import make_optimal  # CasADi: only where the law is used
+        from .optimal import FALLBACK_LAW, make_optimal  # CasADi: only where the law is used
 
-        return make_optimal(rig, make_law(rig, "energy_target"), u_max)
+        return make_optimal(rig, make_law(rig, FALLBACK_LAW), u_max)
     raise ValueError(f"unknown swing-up law {name!r}; expected one of {', '.join(LAWS)}")
 
 
