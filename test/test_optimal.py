@@ -117,3 +117,26 @@ def test_not_at_rest_hanging_the_law_hands_over_to_the_energy_law(plans) -> None
     # in closed loop: a start swinging, far from rest, still ends balancing
     run = run_experiment(rig, Experiment(law="optimal", x0=(0.0, 0.0, 6.0, 0.5), duration=4.0))
     assert run.mode[-1] == Mode.BALANCE
+
+
+def test_the_lockstep_graph_with_swingup_law_optimal_is_simulate_bit_for_bit(plans, tmp_path) -> None:
+    """The composed graph (supervisor's swingup_law:=optimal, the plan from the session's cache)
+    applies the same u, sample for sample, as the core loop of ``simulate``."""
+    from graph_helpers import Graph
+
+    from pendulum_ros.analysis.bag import read_bag
+
+    bag_dir = tmp_path / "bag"
+    args = ["system:=rotary", "lockstep:=true", "duration:=1.0", f"record:={bag_dir}", "swingup_law:=optimal"]
+    with Graph(tmp_path) as g:
+        p = g.start("graph", "supervisor", "--ros-args", *[a for x in args for a in ("-p", x)])
+        assert p.wait(timeout=180) == 0, p.output()
+    bag = read_bag(bag_dir)
+    u = np.array(bag["/command"].fields["data"])
+    assert list(u[-3:]) == [0.0, 0.0, 0.0]  # the supervisor's closing zeros
+    core = run_experiment(load_system("rotary"), Experiment(law="optimal", duration=1.0))
+    assert Mode.BALANCE in core.mode
+    assert len(u) - 3 == len(core.u) + 1  # the graph also answers the sample at t = 1.0
+    np.testing.assert_array_equal(u[: len(core.u)], core.u)
+    modes = [m.split()[0] for m in bag["/supervisor/mode"].fields["data"]]
+    assert "balance" in modes

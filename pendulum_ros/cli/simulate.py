@@ -142,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=number("--u-max", 0.0, 1.0, low_open=True),
         default=None,
         help="override the swing-up amplitude of the YAML, in (0, input_limit] "
-        "(optimal: the plan's input bound, default 0.95 linear, 1 rotary)",
+        "(optimal: the plan's input bound, default 1)",
     )
     p.add_argument(
         "--sine-frequency", type=frequency_arg, default=None, help="sine swing-up frequency [rad/s] or 'resonance'"

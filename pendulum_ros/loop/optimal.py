@@ -37,22 +37,21 @@ from ..plant.planner import PLAN_SMOOTHING, Plan, PlanOptions, plan_for_rig, rk4
 
 Array = npt.NDArray[np.float64]
 
-#: Tracking weights on the error [p', p, phi', phi] and the input, per rig, and the input bound
-#: of the plan the law tracks (T* itself is planned at |u| <= 1): on the linear rig a plan at
-#: |u| <= 0.95 leaves the feedback some authority. Chosen by running 80 closed-loop runs with
-#: +-10 % coefficient errors per candidate (scripts/optimal_robustness.py draws the same errors):
-#: linear first-try successes 77/80 at these values, 69/80 with the plan at 0.9, 76/80 with
-#: Q = diag(1, 100, 1, 1000), R = 0.1; rotary 79/80.
+#: Tracking weights on the error [p', p, phi', phi] and the input, per rig. Chosen by running
+#: 80 closed-loop runs with +-10 % coefficient errors per candidate (the errors of
+#: scripts/optimal_robustness.py, seeds 0-79): linear first-try successes 79/80 at these values,
+#: 77/80 tracking a plan at |u| <= 0.95 instead (more feedback authority did not help), 76/80 with
+#: Q = diag(1, 100, 1, 1000), R = 0.1 at 0.95; rotary 79/80.
 TRACK_WEIGHTS = {
     "linear": ((1.0, 30.0, 1.0, 100.0), 1.0),
     "rotary": ((0.1, 1.0, 0.1, 10.0), 1.0),
 }
-TRACK_U_MAX = {"linear": 0.95, "rotary": 1.0}
 #: Rest hanging, for the decision at the start: |p'|, |p| (share of the travel range), |phi'|, |phi|.
 REST = (0.05, 0.05, 0.3, 0.05)
 #: The thesis law that swings up from a start not at rest hanging, or once the plan is lost: (3.3)
 #: with the YAML's amplitude. energy_target (3.4) stops pumping at the *model's* upright energy,
-#: short of what a plant with a larger omega_n needs (linear: 69/80 against 77/80 with energy).
+#: short of what a plant with a larger omega_n needs (linear, plan at |u| <= 0.95: 71/80 against
+#: 77/80 with energy).
 FALLBACK_LAW = "energy"
 #: Tracking given up (the thesis law takes over) beyond this phi error [rad].
 LOST_ANGLE = 1.0
@@ -179,10 +178,10 @@ def make_optimal(
 ) -> OptimalSwingUp:
     """The ``optimal`` law of ``rig``: the cached (or freshly planned) swing-up and its tracking design;
     ``fallback`` the law for a swing-up that does not start at rest hanging (:data:`FALLBACK_LAW`);
-    the plan's input bound ``u_max``, default :data:`TRACK_U_MAX`."""
+    the plan's input bound ``u_max``, default 1 (the plan of T*)."""
     from ..plant.planner import resolve_travel
 
-    opts = options or PlanOptions(u_max=TRACK_U_MAX[rig.system])
+    opts = options or PlanOptions()
     if u_max is not None:
         opts = PlanOptions(**{**opts.__dict__, "u_max": u_max})
     plan = plan_for_rig(rig, opts)

@@ -142,7 +142,7 @@ def make_law(rig: RigParams, name: str, *, u_max: float | None = None, frequency
     """The law ``name`` with the YAML's amplitudes (``u_max``/``frequency`` override them).
 
     ``optimal`` is the planned minimum-time swing-up (:mod:`.optimal`; ``u_max`` is the plan's
-    input bound, default ``optimal.TRACK_U_MAX``), planned on first use and cached (:mod:`~pendulum_ros.plant.planner`).
+    input bound, default 1), planned on first use and cached (:mod:`~pendulum_ros.plant.planner`).
     The sine's frequency is ``frequency``, else the model's downward resonance if
     ``swingup.sine_use_resonance``, else ``swingup.sine_frequency``.
     """
