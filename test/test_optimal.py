@@ -140,3 +140,17 @@ def test_the_lockstep_graph_with_swingup_law_optimal_is_simulate_bit_for_bit(pla
     np.testing.assert_array_equal(u[: len(core.u)], core.u)
     modes = [m.split()[0] for m in bag["/supervisor/mode"].fields["data"]]
     assert "balance" in modes
+
+
+def test_design_reports_t_star_and_the_cold_planning_time(plans, capsys) -> None:
+    import json
+
+    from pendulum_ros.cli import design
+
+    assert design.main(["--system", "rotary", "--optimal"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "T* =" in x)
+    assert f"T* = {plans['rotary'].T:.4f} s" in line and "IPOPT: Solve_Succeeded" in line
+    assert f"planning from a cold cache: {plans['rotary'].solve_time:.2f} s" in out and "read from the cache" in out
+    assert design.main(["--system", "rotary", "--json"]) == 0
+    assert "optimal_swingup" not in json.loads(capsys.readouterr().out)  # planned only when asked
