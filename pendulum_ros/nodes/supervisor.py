@@ -94,7 +94,9 @@ def _one_of(names: Sequence[str]) -> Callable[[Any], str]:
 
 
 PARAMS = (
-    Param("swingup_law", "energy", "swing-up law (chapter 3)", choices=LAWS),
+    Param(
+        "swingup_law", "energy", "swing-up law (chapter 3, or optimal: the planned minimum-time swing-up)", choices=LAWS
+    ),
     Param("interception", "hard", "hard or soft switch (3.3)", check=_one_of(INTERCEPTIONS)),
     Param(
         "active_controller",
