@@ -95,6 +95,21 @@ def _chunks(mcap: Path) -> list[tuple[int, int, list[tuple[str, int, bytes]]]]:
     return out
 
 
+def _record_starts(raw: bytes, a: int) -> list[int]:
+    """Byte offsets of the records inside the uncompressed chunk record at ``a`` (MCAP spec: opcode,
+    length, then start, end, size, crc, compression string, records length, records)."""
+    import struct
+
+    (clen,) = struct.unpack_from("<I", raw, a + 9 + 28)
+    p = a + 9 + 28 + 4 + clen
+    (rlen,) = struct.unpack_from("<Q", raw, p)
+    p, end, starts = p + 8, p + 8 + rlen, []
+    while p < end:
+        starts.append(p)
+        p += 9 + struct.unpack_from("<Q", raw, p + 1)[0]
+    return starts
+
+
 def _bag_messages(path: Path) -> list[tuple[str, int, bytes]]:
     from rosbags.rosbag2 import Reader
 
@@ -137,6 +152,9 @@ def test_damage_skips_only_its_chunk_and_says_so(recorded, tmp_path, capsys, fig
         "a third": size // 3,
         "last chunk": chunks[-1][1] - 2 * DAMAGE,
     }[where]
+    # on the head of the record there (a flipped payload alone costs only its message, which
+    # recover names by its stamp): the chunk's records no longer tile it, whatever the layout
+    at = max(r for r in _record_starts(mcap.read_bytes(), next(a for a, b, _ in chunks if a <= at < b)) if r <= at)
     bag = _copy(recorded, tmp_path / "bag")
     data = bytearray((bag / "bag.mcap").read_bytes())
     for k in range(DAMAGE):

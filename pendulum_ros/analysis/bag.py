@@ -48,7 +48,7 @@ class _Serializer:
             t["std_msgs/msg/Header"],
             t["builtin_interfaces/msg/Time"],
         )
-        self._f64, self._str = t["std_msgs/msg/Float64"], t["std_msgs/msg/String"]
+        self._f64, self._str, self._u8 = t["std_msgs/msg/Float64"], t["std_msgs/msg/String"], t["std_msgs/msg/UInt8"]
         self._empty = np.array([], dtype=np.float64)
 
     def _array(self, values) -> np.ndarray:
@@ -71,9 +71,73 @@ class _Serializer:
     def string(self, value: str) -> bytes:
         return self.ts.serialize_cdr(self._str(data=value), "std_msgs/msg/String")
 
+    def uint8(self, value: int) -> bytes:
+        return self.ts.serialize_cdr(self._u8(data=int(value)), "std_msgs/msg/UInt8")
+
+
+#: The ROS distribution a bag says it was written for (``ros_distro`` of metadata.yaml and of the
+#: MCAP file's ``rosbag2`` metadata record; rosbags writes ``rosbags``): the message definitions
+#: and type hashes are those of its typestore, ``Stores.ROS2_KILTED``
+ROS_DISTRO = "kilted"
+
+
+def _ros_conventions(writer: Any) -> Any:
+    """``writer`` (a rosbags Writer, not open yet) made to write what rosbag2 of ``ROS_DISTRO``
+    writes where rosbags differs: ``ros_distro: kilted`` instead of ``rosbags``, and in MCAP each
+    channel's ``topic_type_hash`` (RIHS01, rosbag2's channel metadata since Jazzy) beside its
+    ``offered_qos_profiles``. metadata.yaml's ``type_description_hash`` rosbags writes itself."""
+    open_, add, close = writer.open, writer.add_connection, writer.close
+    distro = (f"ros_distro: {ROS_DISTRO}\n", "ros_distro: rosbags\n")
+
+    def open_with_hooks() -> None:
+        open_()
+        storage = writer.storage
+        if hasattr(storage, "channels"):  # MCAP: the rosbag2 metadata record too
+            store_close = storage.close
+            storage.close = lambda version, text: store_close(version, _kilted(text + "\n").rstrip("\n"))
+
+    def _kilted(text: str) -> str:
+        return text.replace(distro[1], distro[0])
+
+    def add_connection(*args: Any, **kwargs: Any) -> Any:
+        conn = add(*args, **kwargs)
+        _add_type_hash(writer.storage, conn.digest)
+        return conn
+
+    def close_then_fix() -> None:
+        close()
+        meta = writer.metapath
+        meta.write_text(_kilted(meta.read_text()))
+
+    writer.open, writer.add_connection, writer.close = open_with_hooks, add_connection, close_then_fix
+    return writer
+
+
+def _add_type_hash(storage: Any, digest: str) -> None:
+    """The MCAP channel just added, with ``topic_type_hash`` in its metadata: in the summary (the
+    storage's channel list) and in the open chunk, where the record just written is replaced."""
+    from rosbags.rosbag2.storage_mcap import write_channel, write_string
+
+    channels = getattr(storage, "channels", None)
+    if not channels or not digest:
+        return
+    old = channels[-1]
+    extra = BytesIO()
+    write_string(extra, "topic_type_hash")
+    write_string(extra, digest)
+    new = old._replace(metadata=old.metadata + extra.getvalue())
+    was = BytesIO()
+    write_channel(was, old, storage.schemas)
+    bio = storage.chunk.bio
+    bio.seek(bio.tell() - len(was.getvalue()))
+    bio.truncate()
+    write_channel(bio, new, storage.schemas)
+    channels[-1] = new
+
 
 def new_writer(path: str | Path, storage: str = "mcap"):
-    """An unopened rosbags Writer for a new bag at ``path``; BagError if it exists or storage is unknown."""
+    """An unopened rosbags Writer for a new bag at ``path`` that writes what rosbag2 of kilted writes
+    (:func:`_ros_conventions`); BagError if it exists or storage is unknown."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     path = Path(path)
@@ -82,7 +146,7 @@ def new_writer(path: str | Path, storage: str = "mcap"):
     plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
     if plugin is None:
         raise BagError(f"unknown storage {storage!r}; expected 'mcap' or 'sqlite3'")
-    return Writer(path, version=9, storage_plugin=plugin)
+    return _ros_conventions(Writer(path, version=9, storage_plugin=plugin))
 
 
 #: An MCAP Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time
@@ -380,7 +444,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
     """Write every signal of ``run`` as a rosbag2 bag at ``path`` (refuses to overwrite).
 
     Topics: joint_states (measured, every sample), state_estimate, command,
-    reference, supervisor/mode (on change and every MODE_REPEAT_PERIOD),
+    reference, supervisor/mode and supervisor/mode_id (on change and every MODE_REPEAT_PERIOD),
     sim/ground_truth. Time stamps are the simulation time.
     """
     path = Path(path)
@@ -396,6 +460,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
                 topics.COMMAND,
                 topics.REFERENCE,
                 topics.MODE,
+                topics.MODE_ID,
                 topics.GROUND_TRUTH,
             )
         }
@@ -409,6 +474,7 @@ def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "m
             mode = f"{run.mode[k].value} {run.active[k]}"
             if repeat.due(mode, run.t[k]):
                 w.write(conns[topics.MODE], t_ns, m.string(mode))
+                w.write(conns[topics.MODE_ID], t_ns, m.uint8(topics.mode_id(mode)))
             w.write(conns[topics.REFERENCE], t_ns, m.float64(run.r[k]))
             w.write(conns[topics.COMMAND], t_ns, m.float64(run.u[k]))
     return path

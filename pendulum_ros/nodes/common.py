@@ -63,9 +63,11 @@ class Health:
     """A node's liveness and loop figures on ``diagnostics`` (diagnostic_msgs/DiagnosticArray).
 
     Once a second (wall time) the node publishes one status named after itself:
-    level OK, WARN or ERROR from ``level()``, the ``LoopStats`` window of its
-    per-sample callback and whatever ``values()`` adds. A status that stops
-    arriving is a dead or frozen node: the diagnostics double as a heartbeat.
+    level OK, WARN or ERROR from ``level()``, raised to WARN in a second in which one of the
+    running counters of ``trips()`` grew (watchdog trips, late answers: ``perf.health.TripWatch``),
+    ``hardware_id`` (the rig and, for the driver, its backend), the ``LoopStats`` window of its
+    per-sample callback and whatever ``values()`` adds; a value not known yet reads ``n/a``.
+    A status that stops arriving is a dead or frozen node: the diagnostics double as a heartbeat.
     """
 
     def __init__(
@@ -75,9 +77,11 @@ class Health:
         values: Callable[[], dict] | None = None,
         level: Callable[[], tuple[int, str]] | None = None,
         hardware_id: str = "",
+        trips: Callable[[], dict] | None = None,
     ) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
+        from ..perf.health import TripWatch
         from ..perf.loopstats import LoopStats
 
         self.node = node
@@ -85,6 +89,7 @@ class Health:
         self.values = values or (lambda: {})
         self.level = level or (lambda: (0, "ok"))
         self.hardware_id = hardware_id
+        self.trips = TripWatch(trips or (lambda: {}))
         self._msg_type = DiagnosticArray
         self.pub = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self.timer = create_timer(node, DIAGNOSTICS_PERIOD, self.publish)
@@ -92,7 +97,9 @@ class Health:
     def publish(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-        level, message = self.level()
+        from ..perf.health import diagnostic_text
+
+        level, message = self.trips.level(*self.level())
         st = DiagnosticStatus(
             level=bytes([level]),
             name=self.node.get_fully_qualified_name(),
@@ -100,7 +107,7 @@ class Health:
             hardware_id=self.hardware_id,
         )
         items = {**self.stats.window(), **self.values(), **realtime_values()}
-        st.values = [KeyValue(key=k, value=(f"{v:.4g}" if isinstance(v, float) else str(v))) for k, v in items.items()]
+        st.values = [KeyValue(key=k, value=diagnostic_text(v)) for k, v in items.items()]
         arr = self._msg_type()
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [st]

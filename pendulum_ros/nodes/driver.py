@@ -100,7 +100,7 @@ def driver_params(rig: RigParams, backend: str) -> tuple[Param, ...]:
     dt = rig.sample_period
     return (
         Param("device", "/dev/ttyACM0", "serial: the bridge's device file"),
-        Param("baud", 1_000_000, "serial: baud rate"),
+        Param("baud", 1_000_000, "serial: baud rate", unit="bit/s"),
         Param(
             "serial_timeout",
             0.0,
@@ -122,14 +122,15 @@ def driver_params(rig: RigParams, backend: str) -> tuple[Param, ...]:
         Param(
             "watchdog_periods",
             max(3, math.ceil(0.01 / dt - 1e-9)),
-            "u = 0 after this many samples without a valid command (default: 10 ms, at least 3 samples)",
+            "u = 0 after this many samples without a valid command (>= 1; default: 10 ms, at least 3 samples)",
+            unit="samples",
             check=_at_least_one,
         ),
         Param(
             "travel_margin",
             0.1 * rig.travel_limit,
             "the e-stop latches this far inside travel_limit",
-            "m or rad",
+            "m" if rig.system == "linear" else "rad",
             0.0,
             1e3,
         ),
@@ -139,12 +140,13 @@ def driver_params(rig: RigParams, backend: str) -> tuple[Param, ...]:
             "hold u = 0 until driver/home (default: linear rig on hardware)",
         ),
         Param("initial_angle", 0.0, "sim: initial pendulum angle", "rad", -10.0, 10.0),
-        Param("seed", 0, "sim: noise seed"),
+        Param("seed", 0, "sim: noise seed (an integer; dimensionless)", unit="1"),
         Param(
             "start_readers",
             1,
             "lockstep: sample 0 waits until this many joint_states readers are matched (the estimator is one; "
             "the supervisor, a recorder and a test observer are others)",
+            unit="readers",
             low=1,
             high=100,
         ),
@@ -270,6 +272,26 @@ def _command_input(node: DriverNode) -> ExclusiveSubscription:
     )
 
 
+def _health(node: DriverNode) -> Health:
+    """Diagnostics: the safety's level and status, WARN in a second with watchdog trips or late answers."""
+    return Health(
+        node,
+        node.dt,
+        lambda: diagnostic_values(
+            node.io, node.out.status, node.lockstep_timeouts, node.out.js.get_subscription_count()
+        ),
+        lambda: (status_level(node.io), node.out.status),
+        hardware_id=f"{node.rig.system}/{node.config.backend}",  # the rig and what drives it
+        trips=lambda: _trips(node),
+    )
+
+
+def _trips(node: DriverNode) -> dict:
+    """Trouble counters that put the diagnostics at WARN while they grow (late answers only in real time)."""
+    late = {} if node.config.lockstep else {"late_answers": node.health.stats.late}
+    return {"watchdog_trips": node.safety.counters.watchdog_trips, "lockstep_timeouts": node.lockstep_timeouts, **late}
+
+
 def _reset_then(node: DriverNode) -> Callable[[], tuple[bool, str]]:
     """driver/reset: the command input is looked at afresh, then the e-stop clears (travel permitting)."""
 
@@ -351,15 +373,7 @@ class DriverNode(Node):
         self.cmd_in = _command_input(self)
         for name, request in (("estop", self.io.estop), ("reset", _reset_then(self)), ("home", self.io.home)):
             self.create_service(Trigger, f"driver/{name}", _trigger(request, then=self._update_status))
-        self.health = Health(
-            self,
-            self.dt,
-            lambda: diagnostic_values(
-                self.io, self.out.status, self.lockstep_timeouts, self.out.js.get_subscription_count()
-            ),
-            lambda: (status_level(self.io), self.out.status),
-            hardware_id=f"{self.rig.system}/{self.config.backend}",
-        )
+        self.health = _health(self)
 
     def _start_timers(self) -> None:
         c = self.config

@@ -155,6 +155,7 @@ REALTIME = (
         0,
         "SCHED_FIFO priority of the loop's executor thread (DDS threads and a recorder stay "
         "SCHED_OTHER below it); 0: off, SCHED_OTHER. Refused by the OS: one warning, the loop runs as without",
+        unit="1",
         low=0,
         high=99,
     ),
@@ -162,6 +163,7 @@ REALTIME = (
         "cpu_affinity",
         [-1],
         "CPUs (0-based) the loop's executor thread may run on, e.g. [1]; [-1]: every CPU",
+        unit="CPU numbers",
         check=_cpus_reason,
     ),
     Param(

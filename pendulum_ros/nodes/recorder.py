@@ -21,6 +21,7 @@ of (two graphs in one namespace) and shown in the bag's metadata. The rules per 
 from __future__ import annotations
 
 import importlib
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,7 +155,11 @@ class RecorderNode(Node):
         self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS)
         self._flush_due, self.alerts = False, RecorderAlerts()
         self.health = Health(
-            self, None, lambda: _diagnostic_values(self), lambda: recorder_status(self.ledger, self.failure)
+            self,
+            None,
+            lambda: _diagnostic_values(self),
+            lambda: recorder_status(self.ledger, self.failure),
+            hardware_id=f"{socket.gethostname()}/{cfg.storage}",  # no rig: the machine and the bag format
         )
         create_timer(self, PROGRESS_HEARTBEAT_TIMER, lambda: self.after_batch(time.monotonic()))
         self.get_logger().info(

@@ -42,6 +42,7 @@ GATE_PARAMS = (
         0,
         "lockstep: hold a sample while the recorder has written joint_states more than this many samples "
         "older (0: no gate; the composed graph sets it when it records)",
+        unit="samples",
         low=0,
         high=900,
     ),

@@ -4,7 +4,8 @@ Per ``state_estimate`` sample it updates the mode machine (core: ``Supervisor``)
 waits for the active controller's answer to that sample (``*/command_stamped``;
 at most ``controller_timeout`` wall seconds; core: ``ControllerAnswers``), and publishes
 ``supervisor/reference`` and ``supervisor/mode`` (each on change and once a second of rig time;
-what the controllers read) and ``command_stamped`` (the driver's input), and, while someone
+what the controllers read; the mode also as a number on ``supervisor/mode_id``) and ``command_stamped``
+(the driver's input), and, while someone
 subscribes, the per-sample conveniences ``reference`` and ``command`` (:class:`SupervisorOutputs`;
 every per-sample message serialized).
 If the active controller has not answered, the other one takes over when it is
@@ -40,7 +41,7 @@ from typing import Any, Callable, Mapping, Sequence
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 
 from .. import topics
@@ -94,7 +95,7 @@ def _one_of(names: Sequence[str]) -> Callable[[Any], str]:
 
 
 PARAMS = (
-    Param("swingup_law", "energy", "swing-up law (chapter 3)", choices=LAWS),
+    Param("swingup_law", "energy", "swing-up law (chapter 3; msg_docs/supervisor.md)", choices=LAWS),
     Param("interception", "hard", "hard or soft switch (3.3)", check=_one_of(INTERCEPTIONS)),
     Param(
         "active_controller",
@@ -134,8 +135,9 @@ def rig_dependent_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
         Param(
             "reference",
             0.0,
-            f"cart / arm position reference, within {REFERENCE_SHARE:g} x travel_limit",
-            unit="m or rad",
+            f"{'cart' if rig.system == 'linear' else 'arm'} position reference, "
+            f"within {REFERENCE_SHARE:g} x travel_limit",
+            unit="m" if rig.system == "linear" else "rad",
             low=-lim,
             high=lim,
             writable=True,
@@ -159,7 +161,8 @@ def rig_dependent_params(lockstep: bool, rig: RigParams) -> tuple[Param, ...]:
         Param(
             "stale_samples",
             STALE_SAMPLES,
-            "a controller or the estimator this many samples behind counts as gone",
+            "a controller or the estimator this many samples behind counts as gone (>= 1)",
+            unit="samples",
             check=_integer_at_least_1,
         ),
         Param(
@@ -205,6 +208,7 @@ class SupervisorOutputs:
         pub = node.create_publisher
         self.cmd_stamped = pub(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
         self.setpoint, self.mode_pub = pub(Float64, topics.SETPOINT, STATE_QOS), pub(String, topics.MODE, STATE_QOS)
+        self.mode_id_pub = pub(UInt8, topics.MODE_ID, STATE_QOS)
         self.cmd, self.ref = (
             OnDemand(node, Float64, topics.COMMAND, PUBLISH_QOS),
             OnDemand(node, Float64, topics.REFERENCE, PUBLISH_QOS),
@@ -229,6 +233,13 @@ class SupervisorOutputs:
     def mode(self, text: str, t: float, force: bool = False) -> None:
         if self.mode_repeat.due(text, t, force):
             self.mode_pub.publish(encode_string(text))
+            self.mode_id_pub.publish(UInt8(data=topics.mode_id(text)))  # the same, as a number
+
+
+def _health(node: SupervisorNode) -> Health:
+    """Diagnostics: the loop's level, WARN in a second with late controller answers; the rig as hardware_id."""
+    trips = lambda: {"late_controller_answers": node.loop.answers.late}  # noqa: E731
+    return Health(node, node.rig.sample_period, node._diag_values, node.loop.level, node.rig.system, trips=trips)
 
 
 def _exclusive_inputs(node: SupervisorNode) -> dict[str, ExclusiveSubscription]:
@@ -275,7 +286,7 @@ class SupervisorNode(Node):
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", partial(self._srv, self._rearm, "re-armed; idle"))
         create_timer(self, WATCH_PERIOD, self._watchdog)
-        self.health = Health(self, self.rig.sample_period, self._diag_values, self.loop.level, self.rig.system)
+        self.health = _health(self)
         self._publish_mode(force=True)
 
     @property
