@@ -272,3 +272,81 @@ def meta_type(meta: dict, topic: str) -> str:
     return next(
         t["topic_metadata"]["type"] for t in meta["topics_with_message_count"] if t["topic_metadata"]["name"] == topic
     )
+
+
+# ------------------------------------------------------------------ package.xml
+#: The rosdep key of each third-party module pendulum_ros imports (ROS packages: their own name)
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "yaml": "python3-yaml",
+    "numba": "python3-numba",
+    "matplotlib": "python3-matplotlib",
+    "control": "python3-control-pip",
+    "rosbags": "python3-rosbags-pip",
+    "mcap": "python3-mcap-pip",
+    "casadi": "casadi-pip",
+    "foxglove": "python3-foxglove-sdk-pip",
+}
+#: ROS packages imported as Python modules of the same name
+ROS_PACKAGES = {
+    "rclpy",
+    "rcl_interfaces",
+    "builtin_interfaces",
+    "rosidl_runtime_py",
+    "sensor_msgs",
+    "std_msgs",
+    "std_srvs",
+    "rosgraph_msgs",
+    "diagnostic_msgs",
+    "ament_index_python",
+}
+#: exec_depends that are no import: the Fast DDS profile every process loads
+NOT_IMPORTED = {"rmw_fastrtps_cpp"}
+#: Being added on other branches (the optimal swing-up, the visualizer): their keys are in
+#: package.xml already; the modules need not be imported in this tree yet
+COMING = {"casadi", "foxglove"}
+
+
+def _third_party_imports() -> set[str]:
+    import ast
+    import sys
+    from pathlib import Path
+
+    import pendulum_ros
+
+    found = set()
+    for path in Path(pendulum_ros.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                found |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                found.add(node.module.split(".")[0])
+    return {m for m in found if m not in sys.stdlib_module_names and m != "pendulum_ros"}
+
+
+def test_package_xml_has_an_exec_depend_for_every_import_and_no_other() -> None:
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    depends = {e.text.strip() for e in ET.parse(root / "package.xml").getroot().iter("exec_depend")}
+    imports = _third_party_imports()
+    unknown = imports - set(ROSDEP_KEYS) - ROS_PACKAGES
+    assert not unknown, f"imports without a rosdep key in this test's table: {sorted(unknown)}"
+    needed = {ROSDEP_KEYS.get(m, m) for m in imports}
+    assert needed <= depends, f"missing exec_depend: {sorted(needed - depends)}"
+    coming = {ROSDEP_KEYS[m] for m in COMING}
+    assert coming <= depends, sorted(coming - depends)
+    extra = depends - needed - coming - NOT_IMPORTED
+    assert not extra, f"exec_depend nothing imports: {sorted(extra)}"
+    # the pip keys rosdistro has no entry for are defined in the package's rosdep file, each
+    # installing the PyPI package of that name that requirements.in lists (or is coming)
+    local = yaml.safe_load((root / "rosdep" / "pendulum_ros.yaml").read_text())
+    requirements = {line.split("#")[0].strip() for line in (root / "requirements.in").read_text().splitlines()}
+    for key in (k for k in depends if k.startswith("python3-") and k.endswith("-pip")):
+        (package,) = local[key]["ubuntu"]["pip"]["packages"]
+        assert local[key]["debian"]["pip"]["packages"] == [package], key
+        assert package in requirements or package == "foxglove-sdk", (key, package)
