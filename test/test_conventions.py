@@ -350,3 +350,53 @@ def test_package_xml_has_an_exec_depend_for_every_import_and_no_other() -> None:
         (package,) = local[key]["ubuntu"]["pip"]["packages"]
         assert local[key]["debian"]["pip"]["packages"] == [package], key
         assert package in requirements or package == "foxglove-sdk", (key, package)
+
+
+# ------------------------------------------------------------------ remaps
+def _context(*ros_args: str):
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=new_domain(), args=["x", "--ros-args", *ros_args])
+    return ctx
+
+
+@pytest.mark.timeout(60)
+def test_a_node_targeted_rename_renames_that_node_only_and_a_global_one_is_refused() -> None:
+    import rclpy
+
+    from pendulum_ros.nodes.common import live_node_name
+    from pendulum_ros.nodes.graph import refuse_one_name_for_all
+
+    one, every = _context("-r", "driver:__node:=rig_driver"), _context("-r", "__node:=rig")
+    try:
+        assert [live_node_name(one, n) for n in ("driver", "estimator", "supervisor")] == [
+            "rig_driver",
+            "estimator",
+            "supervisor",
+        ]
+        refuse_one_name_for_all(one)  # no error: the nodes keep distinct names
+        with pytest.raises(ValueError, match=r"-r __node:=rig would give every node .* -r ROLE:__node:=NAME"):
+            refuse_one_name_for_all(every)
+    finally:
+        rclpy.shutdown(context=one)
+        rclpy.shutdown(context=every)
+
+
+@pytest.mark.timeout(60)
+def test_the_recorder_names_each_topic_as_it_is_live_under_remaps_and_namespace(tmp_path) -> None:
+    import rclpy
+    import yaml
+
+    from pendulum_ros.nodes.recorder import RecorderNode
+
+    ctx = _context("-r", "joint_states:=js", "-r", "__ns:=/rig1", "-p", f"record:={tmp_path / 'bag'}")
+    try:
+        RecorderNode(context=ctx).destroy_node()  # destroyed: the bag is closed
+    finally:
+        rclpy.shutdown(context=ctx)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    names = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
+    assert "/rig1/js" in names and "/rig1/state_estimate" in names and "/rig1/supervisor/mode_id" in names, names
+    assert not any(n.endswith("/joint_states") for n in names), names

@@ -114,6 +114,25 @@ class Health:
         self.pub.publish(arr)
 
 
+def live_node_name(context, name: str) -> str:
+    """The name a node created as ``name`` in ``context`` (None: the default) gets: the process's
+    node-name remaps applied (``-r driver:__node:=rig_driver`` renames only the driver,
+    ``-r __node:=rig`` every node). rcl applies the rules at node creation, so a probe node (no
+    parameter services, no rosout, no endpoints) is made and destroyed, once per name and
+    context. The composition asks for every role before it creates a node: a probe destroyed
+    beside a real node of the same name takes that node's entry out of the graph (its
+    publishers then have no node name, and no exclusive input is ever verified)."""
+    ctx = context or rclpy.get_default_context()
+    known = ctx.__dict__.setdefault("_pendulum_ros_live_names", {})  # the answers live with the context
+    if name not in known:
+        probe = Node(name, context=context, start_parameter_services=False, enable_rosout=False)
+        try:
+            known[name] = probe.get_name()
+        finally:
+            probe.destroy_node()
+    return known[name]
+
+
 def realtime_values() -> dict[str, object]:
     """The scheduling of the calling thread (a node's diagnostics run on its callbacks' thread)
     and the locked memory, once a real-time config is in use in this process; else nothing."""

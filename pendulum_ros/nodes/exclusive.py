@@ -27,6 +27,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_name
+from .common import live_node_name
 
 #: The node name the graph gives a publisher whose node it has not heard of yet
 UNKNOWN = "_NODE_NAME_UNKNOWN_"
@@ -62,7 +63,9 @@ class ExclusiveSubscription:
         self.node, self.callback, self.on_violation, self.on_unused = node, callback, on_violation, on_unused
         self.flow = flow
         full = node.resolve_topic_name(topic)
-        self.input = ExclusiveInput(full, full_node_name(node.get_namespace(), expected) if expected else "")
+        if expected:  # the role's live name: -r driver:__node:=rig_driver expects /rig_driver
+            expected = full_node_name(node.get_namespace(), live_node_name(node.context, expected))
+        self.input = ExclusiveInput(full, expected)
         events = SubscriptionEventCallbacks(matched=self._on_matched)
         self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True, event_callbacks=events)
         self.reported = ""

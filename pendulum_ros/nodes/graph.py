@@ -78,6 +78,23 @@ def read_composition(context=None) -> Composition:
         probe.destroy_node()
 
 
+def refuse_one_name_for_all(context=None) -> None:
+    """Every role's live name (nodes/common.py ``live_node_name``), and ValueError for a node-name
+    remap that applies to every node (``-r __node:=rig``): the composed nodes would all have one
+    name. A rule for one node (``-r driver:__node:=rig_driver``) renames that node only (rcl),
+    and its inputs expect it under that name (nodes/exclusive.py)."""
+    from .common import live_node_name
+
+    roles = ("estimator", "lqr_controller", "dynamic_controller", "supervisor", "driver")
+    names = {live_node_name(context, role) for role in roles}  # asked now, before any node of the graph exists
+    if len(names) == 1:
+        (name,) = names
+        raise ValueError(
+            f"-r __node:={name} would give every node of the composed graph the name {name!r}; "
+            "rename one node with -r ROLE:__node:=NAME (e.g. -r driver:__node:=rig_driver)"
+        )
+
+
 def factories(composition: Composition, driver: NodeFactory | None = None) -> list[tuple[str, NodeFactory]]:
     """(role, factory) in creation order for ``composition``; ``driver`` replaces the driver's."""
     from .supervisor import SupervisorNode
@@ -131,6 +148,8 @@ class Graph:
         """Create every node of the composition (``built`` collects them for clean-up); with a
         recorder process, start it first and create the driver once it is discovered."""
         self.composition = comp = read_composition()
+        if not comp.standalone:
+            refuse_one_name_for_all()
         if comp.recorder_process:
             # what the recorder would refuse (exists, read-only), said before anything runs; its
             # free-space minimum (min_free_mb) is its own: it refuses in one line, before the driver

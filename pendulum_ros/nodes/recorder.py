@@ -1,7 +1,8 @@
 """recorder: writes the graph's topics to a rosbag2 bag with the ``rosbags`` library.
 
 Subscribes (serialized, no decoding) to every topic of ``pendulum_ros.topics``
-under its namespace before the run starts, and writes each message with the
+under its namespace before the run starts, records each under its live name (namespace and
+remaps applied: ``-r joint_states:=js`` is ``/js`` in the bag), and writes each message with the
 rig time of the sample it belongs to: the stamp of the last ``joint_states``
 published before it (by source timestamp; lockstep: simulation time), or the
 wall clock (``stamp_source:=wall``). Losses are counted from the publishers'
@@ -176,19 +177,20 @@ class RecorderNode(Node):
         from rosbags.typesys import Stores, get_typestore
 
         ts = get_typestore(Stores.ROS2_KILTED)
-        ns = self.get_namespace().rstrip("/")
         for topic in names:
             msgtype = RECORDED_TYPES[topic]
             latched = topic in topics.LATCHED
             qos = [offered_qos(latched, PUBLISH_DEPTH)]
-            self.bag.add_topic(topic, f"{ns}/{topic}", msgtype, typestore=ts, offered_qos_profiles=qos)
-            self.subscriptions_by_topic[topic] = self.create_subscription(
+            sub = self.create_subscription(
                 _msg_class(msgtype),
                 topic,
                 lambda raw, info, tp=topic: self._on(tp, raw, info),
                 RECORD_STATE_QOS if latched else RECORD_QOS,
                 raw=True,
             )
+            self.subscriptions_by_topic[topic] = sub
+            # the live name: namespace and remaps applied (-r joint_states:=js records /js)
+            self.bag.add_topic(topic, sub.topic_name, msgtype, typestore=ts, offered_qos_profiles=qos)
 
     def _on(self, topic: str, raw: bytes, info=None) -> None:
         """A subscription's callback (executor-driven, in the composed process)."""
