@@ -24,6 +24,7 @@ def nodes(tmp_path_factory):
     from pendulum_ros.nodes.estimator import EstimatorNode
     from pendulum_ros.nodes.recorder import RecorderNode
     from pendulum_ros.nodes.supervisor import SupervisorNode
+    from pendulum_ros.nodes.visualizer import VisualizerNode
 
     bag = tmp_path_factory.mktemp("rec") / "bag"
     rotary = ("-p", "system:=rotary")
@@ -36,6 +37,7 @@ def nodes(tmp_path_factory):
         "recorder": (RecorderNode, ("-p", f"record:={bag}")),
         "linear_supervisor": (SupervisorNode, ("-p", "system:=linear", "-p", "standalone:=true")),
         "linear_driver": (DriverNode, ("-p", "system:=linear")),
+        "visualizer": (VisualizerNode, (*rotary, "-p", "port:=0")),
     }
     made, contexts = {}, []
     try:
@@ -303,9 +305,6 @@ ROS_PACKAGES = {
 }
 #: exec_depends that are no import: the Fast DDS profile every process loads
 NOT_IMPORTED = {"rmw_fastrtps_cpp"}
-#: Being added on other branches (the optimal swing-up, the visualizer): their keys are in
-#: package.xml already; the modules need not be imported in this tree yet
-COMING = {"casadi", "foxglove"}
 
 
 def _third_party_imports() -> set[str]:
@@ -338,12 +337,10 @@ def test_package_xml_has_an_exec_depend_for_every_import_and_no_other() -> None:
     assert not unknown, f"imports without a rosdep key in this test's table: {sorted(unknown)}"
     needed = {ROSDEP_KEYS.get(m, m) for m in imports}
     assert needed <= depends, f"missing exec_depend: {sorted(needed - depends)}"
-    coming = {ROSDEP_KEYS[m] for m in COMING}
-    assert coming <= depends, sorted(coming - depends)
-    extra = depends - needed - coming - NOT_IMPORTED
+    extra = depends - needed - NOT_IMPORTED
     assert not extra, f"exec_depend nothing imports: {sorted(extra)}"
     # the pip keys rosdistro has no entry for are defined in the package's rosdep file, each
-    # installing the PyPI package of that name that requirements.in lists (or is coming)
+    # installing the PyPI package of that name that requirements.in lists
     local = yaml.safe_load((root / "rosdep" / "pendulum_ros.yaml").read_text())
     requirements = {line.split("#")[0].strip() for line in (root / "requirements.in").read_text().splitlines()}
     for key in (k for k in depends if k.startswith("python3-") and k.endswith("-pip")):

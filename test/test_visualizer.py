@@ -71,7 +71,6 @@ def test_the_frames_put_the_pendulum_tip_where_the_angles_say(system):
 
 
 def test_mode_text_number_and_wrapped_angle():
-    assert scene.MODES == ("idle", "swingup", "catch", "balance", "fallen", "fault")
     assert scene.mode_values("balance dynamic") == {
         "mode": "balance",
         "number": 3,
@@ -80,8 +79,8 @@ def test_mode_text_number_and_wrapped_angle():
     }
     assert scene.mode_values("fault (estimator silent) lqr")["mode"] == "fault"
     assert scene.mode_values("fault (estimator silent) lqr")["number"] == 5
-    assert scene.mode_values("nonsense")["number"] == -1
-    assert scene.mode_values("")["number"] == -1
+    assert scene.mode_values("nonsense")["number"] == 255  # as supervisor/mode_id says of no mode
+    assert scene.mode_values("")["number"] == 255
     for phi, want in [
         (math.pi, 0.0),
         (-math.pi, 0.0),

@@ -13,7 +13,7 @@ channel                 schema (encoding)            what
 ``/joint_states``       JSON                         t, cart|arm, pendulum, phi_minus_pi, u_held
 ``/state_estimate``     JSON                         t, the state by name, phi_minus_pi
 ``/command``            JSON                         t, u (``command_stamped``: what the driver gets)
-``/mode``               JSON                         mode, number (index in scene.MODES), controller, text
+``/mode``               JSON                         mode, number (as supervisor/mode_id), controller, text
 ======================  ===========================  ==============================================
 
 Messages are logged with the wall time of logging (so Foxglove's plots scroll live); ``t``

@@ -20,12 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..loop.supervisor import Mode
 from ..params import RigParams
 from ..plant.geometry import RigGeometry
-
-#: The supervisor's modes in the mode machine's order; a mode's number is its index (-1: unknown)
-MODES: tuple[str, ...] = tuple(m.value for m in Mode)
+from ..topics import mode_id
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # x, y, z, w
@@ -107,18 +104,14 @@ def rig_shapes(geom: RigGeometry) -> tuple[Shape, ...]:
     )
 
 
-def mode_number(mode: str) -> int:
-    """The mode's index in :data:`MODES` (idle 0 ... fault 5); -1 for a text that is no mode."""
-    return MODES.index(mode) if mode in MODES else -1
-
-
 def mode_values(text: str) -> dict[str, object]:
     """The ``mode`` plot channel from a ``supervisor/mode`` text, ``"<mode> <active controller>"``
-    (a fault carries its reason in parentheses between them): mode, its number, controller, text."""
+    (a fault carries its reason in parentheses between them): mode, its number (as on
+    ``supervisor/mode_id``: ``topics.MODE_IDS``, 255 for a text that is no mode), controller, text."""
     words = text.split()
     mode = words[0] if words else ""
     controller = words[-1] if len(words) > 1 and not words[-1].endswith(")") else ""
-    return {"mode": mode, "number": mode_number(mode), "controller": controller, "text": text}
+    return {"mode": mode, "number": mode_id(text), "controller": controller, "text": text}
 
 
 def wrap_upright(phi: float) -> float:

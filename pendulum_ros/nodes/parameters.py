@@ -137,7 +137,9 @@ COMPOSITION = (
         choices=("stop", "continue"),
     ),
     Param("visualize", False, "serve the run to Foxglove from a visualizer process (msg_docs/visualizer.md)"),
-    Param("visualize_port", 8765, "with visualize: the port of its Foxglove WebSocket server", low=0, high=65535),
+    Param(
+        "visualize_port", 8765, "with visualize: the port of its Foxglove WebSocket server", unit="1", low=0, high=65535
+    ),
 )
 
 

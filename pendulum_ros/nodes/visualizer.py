@@ -42,7 +42,7 @@ from .rig_parameters import declare_rig
 
 PARAMS = (
     Param("host", "127.0.0.1", "address the Foxglove WebSocket server binds to (0.0.0.0: every interface)"),
-    Param("port", 8765, "port of the Foxglove WebSocket server (0: any free port)", low=0, high=65535),
+    Param("port", 8765, "port of the Foxglove WebSocket server (0: any free port)", unit="1", low=0, high=65535),
     Param("rate", 30.0, "how often the newest sample of each topic is shown", unit="Hz", low=1.0, high=120.0),
     Param(
         "estimate_and_command",
@@ -77,7 +77,13 @@ class VisualizerNode(Node):
         except Exception as exc:  # noqa: BLE001 - the SDK's own error type: the address is taken or not ours
             raise ValueError(f"cannot serve Foxglove on {cfg['host']}:{cfg['port']}: {exc}") from None
         # taps: subscriptions no executor runs (their callbacks never fire); the timer takes from them
-        self.taps_node = Node("visualizer_taps", start_parameter_services=False, enable_rosout=False)
+        self.taps_node = Node(
+            "visualizer_taps",
+            context=self.context,
+            namespace=self.get_namespace(),
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
         self.taps = {
             t: self.taps_node.create_subscription(JointState, t, _never, LATEST_QOS, raw=True) for t in self.layouts
         }
