@@ -31,6 +31,7 @@ from pendulum_ros.perf.recorded import (
     UPRIGHT_TOLERANCE,
     driver_diagnostics,
     exit_counts,
+    first_fault,
     judge_recorded_run,
     judge_run,
     run_figures,
@@ -418,6 +419,17 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
         assert not v.balanced and cause in v.causes and text in v.text(), (over, v.text())
     two = judge_run(_summary(final_upright_error=float("nan")), {**_CLEAN, "watchdog_trips": 1.0}, 0, 12.0)
     assert two.causes == {"upright_error", "watchdog"} and len(two.reasons) == 2
+    # the supervisor's first fault is named where the modes show one (a run's own output)
+    out = (
+        "[INFO] [1.0] [supervisor]: t=0.300: mode: idle -> swingup\n"
+        "[ERROR] [1.2] [rig_a.supervisor]: t=0.503: fault: estimator stalled: 4 samples behind\n"
+        "[INFO] [1.3] [supervisor]: t=0.900: fault: travel limit\n"
+    )
+    assert first_fault(out) == "estimator stalled: 4 samples behind" and first_fault("mode: swingup") == ""
+    faulted = judge_run(_summary(modes=["idle", "swingup", "fault"]), _CLEAN, 0, 12.0, fault=first_fault(out))
+    assert "never reached balance (modes idle -> swingup -> fault); first fault: estimator stalled" in faulted.text()
+    fell = judge_run(_summary(modes=["idle", "swingup", "balance", "fallen"]), _CLEAN, 0, 12.0, fault="x")
+    assert "first fault" not in fell.text()  # no fault among the modes: nothing to name
     figs = run_figures([ok, two, judge_run(None, _CLEAN, None, 12.0)], [20.0, 30.0, 100.0])
     assert figs["runs"] == 3 and figs["balanced"] == 1 and figs["upright_error"] == 1 and figs["other"] == 1
     assert figs["never_balanced"] == 0 and figs["wall_per_run_s"] == 30.0

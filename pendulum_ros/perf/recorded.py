@@ -84,15 +84,26 @@ class RunVerdict:
         return "balanced" if self.balanced else "not balanced: " + "; ".join(self.reasons)
 
 
-def _modes_verdict(modes: Sequence[str], add) -> None:
+#: The supervisor's fault line in a run's output (``[supervisor]: t=0.003: fault: REASON``)
+_FAULT_LINE = re.compile(r"supervisor\]: t=[-+0-9.e]+: fault: (.+)$", re.MULTILINE)
+
+
+def first_fault(output: str) -> str:
+    """The reason of the first fault the supervisor logged in ``output`` ("" if none)."""
+    m = _FAULT_LINE.search(output)
+    return m.group(1).strip() if m else ""
+
+
+def _modes_verdict(modes: Sequence[str], add, fault: str = "") -> None:
+    why = f"; first fault: {fault}" if fault and "fault" in modes else ""
     if "balance" not in modes:
-        add("never_balanced", f"never reached balance (modes {' -> '.join(modes)})")
+        add("never_balanced", f"never reached balance (modes {' -> '.join(modes)}){why}")
         return
     after = list(modes[modes.index("balance") :])
     falls, faults = after.count("fallen"), after.count("fault")
     if falls or faults:
         first = next(m for m in after if m in ("fallen", "fault"))
-        add("fell", f"{first} after the first balance ({falls} x fallen, {faults} x fault; last mode {after[-1]})")
+        add("fell", f"{first} after the first balance ({falls} x fallen, {faults} x fault; last mode {after[-1]}){why}")
 
 
 def _count_verdict(counts: Mapping[str, float], add) -> None:
@@ -119,11 +130,13 @@ def judge_run(
     duration: float,
     problem: str = "",
     tolerance: float = UPRIGHT_TOLERANCE,
+    fault: str = "",
 ) -> RunVerdict:
     """Judge one run (see the module docstring) from its bag's ``summary`` (:func:`summarize_bag`;
     None if the bag could not be read, ``problem`` says why), its ``counts`` (:func:`exit_counts`
     and :func:`driver_diagnostics` merged, plus ``lost``), its exit code (None: killed at the
-    deadline) and the run's ``duration`` [s of rig time]."""
+    deadline) and the run's ``duration`` [s of rig time]; ``fault``: the first fault's reason
+    (:func:`first_fault`), named where the modes show a fault."""
     v = RunVerdict(True)
 
     def add(cause: str, reason: str) -> None:
@@ -147,7 +160,7 @@ def judge_run(
     else:
         if summary["duration"] < duration - 0.01:
             add("other", f"the bag covers {summary['duration']:.2f} s of the {duration:g} s run")
-        _modes_verdict(summary["modes"], add)
+        _modes_verdict(summary["modes"], add, fault)
         err = summary["final_upright_error"]
         if not err <= tolerance:
             add("upright_error", f"|phi - pi| up to {err:.3f} rad over the last second (> {tolerance:g})")
@@ -179,7 +192,7 @@ def judge_recorded_run(bag: Path, namespace: str, output: str, returncode: int |
             counts["watchdog_trips"] = from_diag["watchdog_trips"]
     except (BagError, ReaderError, OSError, KeyError, ValueError) as exc:
         problem = f"bag {bag.name}: {exc}"
-    return judge_run(summary, counts, returncode, duration, problem)
+    return judge_run(summary, counts, returncode, duration, problem, fault=first_fault(output))
 
 
 def _topics(bag: Path) -> set[str]:
