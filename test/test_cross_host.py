@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from graph_helpers import REPO, new_domain, release_domain, ros_env
+from graph_helpers import RECORDER_GRACE, REPO, new_domain, release_domain, ros_env
 
 from pendulum_ros.analysis.bag import summarize_bag
 from pendulum_ros.perf.processes import ChildProcess, pendulum_ros_command
@@ -88,7 +88,7 @@ def test_rig_in_one_namespace_recorded_from_another_over_dds(hosts, tmp_path):
         procs.append(graph)
         assert graph.wait(90.0) == 0, graph.tail()
         sent = _tx_bytes(rig, vr) - tx0
-        assert rec.stop(grace=20.0) == 0, rec.tail()
+        assert rec.stop(RECORDER_GRACE) == 0, rec.tail()
     finally:
         for p in procs:
             p.stop()

@@ -18,6 +18,7 @@ import pytest
 
 from pendulum_ros.analysis import scene
 from pendulum_ros.params import load_system
+from pendulum_ros.plant.geometry import RigGeometry
 
 websockets = pytest.importorskip("websockets")
 pytest.importorskip("foxglove")
@@ -49,21 +50,21 @@ def _compose_tip(geom, p, phi):
 @pytest.mark.parametrize("system", ["linear", "rotary"])
 def test_the_frames_put_the_pendulum_tip_where_the_angles_say(system):
     rig = load_system(system)
-    geom = scene.rig_geometry(rig)
+    geom = RigGeometry.from_rig(rig)
     L = geom.pendulum_length
     assert L == pytest.approx(9.80665 / rig.model.omega_n**2)  # the equivalent simple pendulum
     r = geom.arm_radius
     assert r == (0.0 if system == "linear" else pytest.approx(rig.model.K2 * L))
     for p, phi in [(0.0, 0.0), (0.3, math.pi), (-0.2, 0.5 * math.pi), (1.1, -2.0), (-3.0, 7.9)]:
-        assert _compose_tip(geom, p, phi) == pytest.approx(scene.pendulum_tip(geom, p, phi), abs=1e-12)
+        assert _compose_tip(geom, p, phi) == pytest.approx(geom.bob(p, phi), abs=1e-12)
     # phi = 0 hangs below the pivot, phi = pi stands above it
-    assert scene.pendulum_tip(geom, 0.0, 0.0)[2] == pytest.approx(-L)
-    assert scene.pendulum_tip(geom, 0.0, math.pi)[2] == pytest.approx(L)
+    assert geom.bob(0.0, 0.0)[2] == pytest.approx(-L)
+    assert geom.bob(0.0, math.pi)[2] == pytest.approx(L)
     if system == "linear":  # the cart carries the pivot; +phi/2 swings the tip to +x (counter-clockwise from -y)
-        assert scene.pendulum_tip(geom, 0.4, 0.0)[0] == pytest.approx(0.4)
-        assert scene.pendulum_tip(geom, 0.0, 0.5 * math.pi)[0] == pytest.approx(L)
+        assert geom.bob(0.4, 0.0)[0] == pytest.approx(0.4)
+        assert geom.bob(0.0, 0.5 * math.pi)[0] == pytest.approx(L)
     else:  # the arm carries the pivot round the z axis
-        assert scene.pendulum_tip(geom, 0.5 * math.pi, 0.0)[:2] == pytest.approx((0.0, r))
+        assert geom.bob(0.5 * math.pi, 0.0)[:2] == pytest.approx((0.0, r))
     frames = {s.frame for s in scene.rig_shapes(geom)}
     assert frames == {"world", geom.joints[0], "pendulum"}
     rail = [s for s in scene.rig_shapes(geom) if s.name == "rail"]
@@ -159,7 +160,7 @@ async def _collect(port: int, done, timeout: float):
 def test_live_view_serves_the_scene_and_plots_to_a_websocket_client():
     from pendulum_ros.analysis.live_view import LiveView
 
-    geom = scene.rig_geometry(load_system("linear"))
+    geom = RigGeometry.from_rig(load_system("linear"))
     view = LiveView(geom, port=0)
     stop = threading.Event()
 

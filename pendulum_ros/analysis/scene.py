@@ -20,17 +20,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..params import RigParams
 from ..plant.geometry import RigGeometry
 from ..topics import mode_id
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # x, y, z, w
-
-
-def rig_geometry(rig: RigParams) -> RigGeometry:
-    """The drawn geometry of ``rig`` (its YAML): the lengths the model implies (plant/geometry.py)."""
-    return RigGeometry.from_rig(rig)
 
 
 @dataclass(frozen=True)
@@ -57,11 +51,6 @@ def rig_transforms(geom: RigGeometry, p: float, phi: float) -> tuple[Transform, 
         base = Transform("world", geom.joints[0], (0.0, 0.0, 0.0), _about((0.0, 0.0, 1.0), p))
         pend = Transform(geom.joints[0], "pendulum", (geom.arm_radius, 0.0, 0.0), _about((1.0, 0.0, 0.0), phi))
     return base, pend
-
-
-def pendulum_tip(geom: RigGeometry, p: float, phi: float) -> Vec3:
-    """Where the pendulum's tip is in the world frame (closed form of :func:`rig_transforms`)."""
-    return geom.bob(p, phi)
 
 
 @dataclass(frozen=True)

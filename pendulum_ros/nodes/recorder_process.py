@@ -60,26 +60,37 @@ class RecorderRefused(RuntimeError):
         self.status = status
 
 
-class RecorderProcess:
-    """``python -m pendulum_ros recorder`` beside the composed graph."""
+class SideProcess:
+    """``python -m pendulum_ros EXECUTABLE`` beside the composed graph (the recorder, the
+    visualizer) with the graph's ROS arguments plus ``extra`` ones, below the loop's priority,
+    in its own process group, SIGINT when the graph dies (:func:`_lower_priority`)."""
 
-    def __init__(self, ros_args: Sequence[str], record: str) -> None:
-        args = list(ros_args)
-        self.command = [
-            sys.executable,
-            "-m",
-            "pendulum_ros",
-            "recorder",
-            *args,
-            "--ros-args",
-            "-p",
-            f"record:={record}",
-        ]
+    def __init__(self, executable: str, ros_args: Sequence[str], *extra: str) -> None:
+        self.command = [sys.executable, "-m", "pendulum_ros", executable, *ros_args, "--ros-args", *extra]
         self.p = subprocess.Popen(self.command, preexec_fn=_lower_priority, process_group=0)
 
     def exited(self) -> int | None:
         """The exit status if it has ended."""
         return self.p.poll()
+
+    def end(self, grace: float) -> bool:
+        """SIGINT (it finishes its work and exits), SIGKILL after ``grace`` s; False if it had to be killed."""
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=10)
+                return False
+        return True
+
+
+class RecorderProcess(SideProcess):
+    """``python -m pendulum_ros recorder`` beside the composed graph."""
+
+    def __init__(self, ros_args: Sequence[str], record: str) -> None:
+        super().__init__("recorder", ros_args, "-p", f"record:={record}")
 
     def wait_discovered(self, node, timeout: float = START_TIMEOUT) -> None:
         """Until ``node`` sees the recorder's ``joint_states`` reader in the graph (discovery), so
@@ -102,14 +113,8 @@ class RecorderProcess:
         """SIGINT (it drains and closes the bag), SIGKILL after ``grace`` s; its exit status
         (said unless 0 or ``quiet``: the caller reported it already)."""
         say = say or (lambda text: print(text, file=sys.stderr))
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
-            try:
-                self.p.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                say(f"error: the recorder did not close its bag within {grace:g} s: killed (recover the bag)")
-                self.p.kill()
-                self.p.wait(timeout=10)
+        if not self.end(grace):
+            say(f"error: the recorder did not close its bag within {grace:g} s: killed (recover the bag)")
         rc = self.p.returncode
         if rc != 0 and not quiet:
             say(f"error: the recorder exited with status {rc}")

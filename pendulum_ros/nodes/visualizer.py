@@ -13,8 +13,6 @@ latched (transient local). msg_docs/visualizer.md.
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import sys
 from typing import Sequence
 
@@ -25,7 +23,7 @@ from std_msgs.msg import String
 
 from .. import topics
 from ..analysis.live_view import LiveView
-from ..analysis.scene import rig_geometry
+from ..plant.geometry import RigGeometry
 from .common import STATE_QOS, create_timer, run_node
 from .conversions import (
     BadMessage,
@@ -38,6 +36,7 @@ from .conversions import (
     string_from,
 )
 from .parameters import Param, declare
+from .recorder_process import SideProcess
 from .rig_parameters import declare_rig
 
 PARAMS = (
@@ -73,7 +72,7 @@ class VisualizerNode(Node):
             self.layouts[topics.COMMAND_STAMPED] = command_layout(names[0])
         self.bad = 0
         try:
-            self.view = LiveView(rig_geometry(self.rig), cfg["host"], cfg["port"])
+            self.view = LiveView(RigGeometry.from_rig(self.rig), cfg["host"], cfg["port"])
         except Exception as exc:  # noqa: BLE001 - the SDK's own error type: the address is taken or not ours
             raise ValueError(f"cannot serve Foxglove on {cfg['host']}:{cfg['port']}: {exc}") from None
         # taps: subscriptions no executor runs (their callbacks never fire); the timer takes from them
@@ -124,24 +123,15 @@ class VisualizerNode(Node):
             print(f"visualizer: {self.bad} unreadable messages skipped", file=sys.stderr)
 
 
-class VisualizerProcess:
+class VisualizerProcess(SideProcess):
     """``python -m pendulum_ros visualizer`` beside the composed graph (``visualize:=true``): the
     graph's ROS arguments plus ``port``, at the recorder's lower priority (recorder_process.py)."""
 
     def __init__(self, ros_args: Sequence[str], port: int) -> None:
-        from .recorder_process import _lower_priority
-
-        command = [sys.executable, "-m", "pendulum_ros", "visualizer", *ros_args, "--ros-args", "-p", f"port:={port}"]
-        self.p = subprocess.Popen(command, preexec_fn=_lower_priority, process_group=0)
+        super().__init__("visualizer", ros_args, "-p", f"port:={port}")
 
     def stop(self) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
-            try:
-                self.p.wait(timeout=STOP_GRACE)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(timeout=10)
+        self.end(STOP_GRACE)
         return self.p.returncode
 
 
