@@ -132,6 +132,12 @@ class Health:
         self.pub.publish(arr)
 
 
+#: The remap rules that rename a node (``-r [NODE:]__node:=NAME``, ``__name`` its older spelling)
+_NODE_RENAME_RULES = ("__node:=", "__name:=")
+#: Whether the ROS arguments init_ros gave the default context rename a node (None: init_ros did not init it)
+_RENAMES_NODES: bool | None = None
+
+
 def live_node_name(context, name: str) -> str:
     """The name a node created as ``name`` in ``context`` (None: the default) gets: the process's
     node-name remaps applied (``-r driver:__node:=rig_driver`` renames only the driver,
@@ -139,8 +145,13 @@ def live_node_name(context, name: str) -> str:
     parameter services, no rosout, no endpoints) is made and destroyed, once per name and
     context. The composition asks for every role before it creates a node: a probe destroyed
     beside a real node of the same name takes that node's entry out of the graph (its
-    publishers then have no node name, and no exclusive input is ever verified)."""
+    publishers then have no node name, and no exclusive input is ever verified). Where init_ros
+    saw the arguments and no rule renames a node, the name is ``name`` and no probe is made (in
+    a graph of processes, a probe named after a peer that is already discovered may do the same
+    to that peer's entry)."""
     ctx = context or rclpy.get_default_context()
+    if _RENAMES_NODES is False and ctx is rclpy.get_default_context():
+        return name  # init_ros saw this context's arguments: no rule renames a node, no probe needed
     known = ctx.__dict__.setdefault("_pendulum_ros_live_names", {})  # the answers live with the context
     if name not in known:
         probe = Node(name, context=context, start_parameter_services=False, enable_rosout=False)
@@ -331,16 +342,16 @@ def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
     if _print_help_if_asked(args, name):
         raise SystemExit(0)
 
+    global _RENAMES_NODES
     middleware_profile()
+    argv = ["pendulum_ros", *args] if args is not None else sys.argv
     try:
-        rclpy.init(
-            args=["pendulum_ros", *args] if args is not None else sys.argv,
-            signal_handler_options=SignalHandlerOptions.NO,
-        )
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl's own error type: a malformed --params-file or --ros-args
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"error: bad ROS arguments or parameter file: {first}", file=sys.stderr)
         return False
+    _RENAMES_NODES = any(rule in a for a in argv for rule in _NODE_RENAME_RULES)
     return True
 
 
