@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
+import signal
 import sys
 
 #: executable name -> module with ``main(argv)``; setup.py builds its console scripts from this.
@@ -29,6 +31,9 @@ EXECUTABLES: dict[str, str] = {
     "bench": "pendulum_ros.cli.bench",
 }
 
+#: The signal on which every executable prints the Python stack of each of its threads
+STACKS_SIGNAL = signal.SIGUSR1
+
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -39,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in EXECUTABLES:
         print(f"error: unknown executable {name!r}; known: {', '.join(sorted(EXECUTABLES))}", file=sys.stderr)
         return 2
+    # `kill -USR1 PID` prints every thread's Python stack to stderr (from the signal handler, so
+    # also while the main thread is blocked in C); the test harness asks for it before it kills
+    # a process that did not end in time
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     module_name, _, func = EXECUTABLES[name].partition(":")
     module = importlib.import_module(module_name)
     sys.argv = [f"pendulum_ros {name}", *rest]

@@ -63,7 +63,11 @@ class Proc(ChildProcess):
     session, its output in ``log``; always killed by ``stop()`` (SIGINT, SIGKILL after a grace)."""
 
     def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
-        super().__init__(pendulum_ros_command(args), env, log, cwd=REPO)
+        super().__init__(pendulum_ros_command(args), env, log, cwd=REPO, stacks=True)
+
+
+#: Lines of each process's log a failed graph test prints
+TAIL_LINES = 40
 
 
 class Graph:
@@ -83,10 +87,21 @@ class Graph:
     def __enter__(self) -> Graph:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is not None:  # a failed test shows what each process said (and where it is)
+            self.report(TAIL_LINES)
         for p in self.procs:
             p.stop()
         release_domain(self.domain)
+
+    def report(self, lines: int) -> None:
+        """Print (pytest shows it under the failure) the last ``lines`` of each process's log,
+        with the threads' stacks of those still running."""
+        for p in self.procs:
+            p.dump_stacks()
+            state = "running" if p.running() else f"exit {p.p.returncode}"
+            tail = p.output().splitlines()[-lines:]
+            print(f"----- {p.name} ({state}), last {len(tail)} lines -----", *tail, sep="\n")
 
 
 def start_nodes(g: Graph, common: list[str], bag_dir, *sup_params: str) -> dict:

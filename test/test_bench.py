@@ -12,7 +12,7 @@ import time
 from argparse import Namespace
 
 import pytest
-from graph_helpers import Proc, new_domain, ros_env
+from graph_helpers import RECORDER_GRACE, Proc, new_domain, release_domain, ros_env
 
 from pendulum_ros.cli.bench import options
 from pendulum_ros.perf.benchmarks import RECORDED_RUNS, LoopTimer, figures
@@ -180,6 +180,25 @@ def test_test_proc_runs_pendulum_ros(tmp_path) -> None:
     finally:
         p.stop()
     assert "bench" in p.output()
+
+
+def test_an_executable_that_outlives_its_wait_leaves_its_stacks_in_its_log(tmp_path) -> None:
+    """A test that times out on a process shows where that process is (its threads' Python
+    stacks, written on SIGUSR1), and the process goes on: the recorder still ends with exit 0."""
+    domain = new_domain()
+    p = Proc(["recorder", "--ros-args", "-p", f"record:={tmp_path / 'bag'}"], ros_env(domain), tmp_path / "r.log")
+    try:
+        end = time.monotonic() + 60
+        while "recording" not in p.output() and time.monotonic() < end and p.running():
+            time.sleep(0.05)
+        assert "recording" in p.output(), p.output()
+        assert p.wait(0.5) is None
+        out = p.output()
+        assert "most recent call first" in out and "pendulum_ros/nodes/recorder.py" in out, out
+    finally:
+        code = p.stop(RECORDER_GRACE)
+        release_domain(domain)
+    assert code == 0, p.output()
 
 
 def test_bench_options() -> None:

@@ -62,7 +62,8 @@ def _tx_bytes(ns: str, dev: str) -> int:
 
 
 def _in(ns: str, args: list[str], env: dict, log: Path) -> ChildProcess:
-    return ChildProcess(["ip", "netns", "exec", ns, *pendulum_ros_command(args)], env, log, cwd=REPO, lines=True)
+    command = ["ip", "netns", "exec", ns, *pendulum_ros_command(args)]
+    return ChildProcess(command, env, log, cwd=REPO, lines=True, stacks=True)
 
 
 def test_rig_in_one_namespace_recorded_from_another_over_dds(hosts, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import os
 import signal
@@ -400,6 +401,8 @@ def spin(
         if side_loop is not None:
             side_loop.drain()
             side_loop.stop()
+        # the executor lets go of the nodes (and stops its timer threads) before they are destroyed
+        executor.shutdown(timeout_sec=1.0)
 
 
 def enter_realtime(config: RealtimeConfig) -> None:
@@ -468,26 +471,63 @@ def run_process(
 
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, on_term)
+    rc = 0
     try:
         try:
             config = read_realtime(realtime)
             build(nodes)
         except _setup_errors() as exc:
             print(f"error: {setup_error(exc)}", file=sys.stderr)
-            return 2
+            rc = 2
+            return rc
         spin(nodes, lambda: stopped[0], until, config)
-        return 0
+        return rc
     finally:
         if on_exit is not None:
             try:
                 on_exit()
             except Exception:  # noqa: BLE001 - best effort on the way out
                 pass
-        wait_for_acks(nodes)
-        for n in nodes:
-            n.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        with teardown_deadline(rc):
+            wait_for_acks(nodes)
+            for n in nodes:
+                n.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+
+
+#: Seconds the ROS teardown of a process (acks, node destruction, rclpy.shutdown) may take
+#: before the process exits without it; a C watchdog ends it ``TEARDOWN_HARD`` s later still
+TEARDOWN_DEADLINE = 10.0
+TEARDOWN_HARD = 5.0
+
+
+@contextlib.contextmanager
+def teardown_deadline(rc: int, deadline: float = TEARDOWN_DEADLINE, hard: float = TEARDOWN_HARD):
+    """Bound the middleware's teardown, which comes after the motor is at u = 0, the report is
+    printed and a bag is closed: past ``deadline`` s, one warning and every thread's stack on
+    stderr, then exit ``rc`` (the run's own result). A teardown stuck while holding the GIL
+    (which that Python timer needs) is ended ``hard`` s later by faulthandler's C thread:
+    stacks, exit 1."""
+    import faulthandler
+    import threading
+
+    def give_up() -> None:
+        print(f"warning: the ROS teardown did not end within {deadline:g} s; exiting without it", file=sys.stderr)
+        faulthandler.dump_traceback(all_threads=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+
+    timer = threading.Timer(deadline, give_up)
+    timer.daemon = True
+    timer.start()
+    faulthandler.dump_traceback_later(deadline + hard, exit=True)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        timer.cancel()
 
 
 def wait_for_acks(nodes: Sequence[Node], budget: float = 1.0) -> None:

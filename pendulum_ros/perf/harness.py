@@ -82,7 +82,7 @@ class FigureGroup:
         # a namespace of our own: another graph that happens to share the ROS domain cannot talk to ours
         command = pendulum_ros_command([*args, "-r", f"__ns:={self.bench.namespace}"])
         log = self.bench.log_dir / f"{name}.log"
-        p = ChildProcess(command, self.bench.env, log, name=name, lines=True, die_with_parent=True)
+        p = ChildProcess(command, self.bench.env, log, name=name, lines=True, die_with_parent=True, stacks=True)
         self.procs.append(p)
         return p
 

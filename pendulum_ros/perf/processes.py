@@ -144,6 +144,8 @@ class ChildProcess:
     cwd : working directory (default: the caller's)
     lines : also queue each output line as ``(time.monotonic(), line)`` in ``self.lines``
     die_with_parent : the child gets SIGKILL when this process dies (``PR_SET_PDEATHSIG``)
+    stacks : the child is one of the package's executables, which print their threads' Python
+        stacks on SIGUSR1; a ``wait`` that times out asks for them first (in the log)
     """
 
     def __init__(
@@ -156,7 +158,9 @@ class ChildProcess:
         cwd: Path | None = None,
         lines: bool = False,
         die_with_parent: bool = False,
+        stacks: bool = False,
     ) -> None:
+        self.stacks = stacks
         self.name = name or Path(log).stem
         self.log_path = Path(log)
         self._log = open(self.log_path, "w")
@@ -189,11 +193,23 @@ class ChildProcess:
         return self.p.poll() is None
 
     def wait(self, timeout: float) -> int | None:
-        """The exit code, or None if the process still runs after ``timeout`` s."""
+        """The exit code, or None if the process still runs after ``timeout`` s (then, for one
+        of the package's executables, its threads' stacks are in its log: where it is stuck)."""
         try:
             return self.p.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            self.dump_stacks()
             return None
+
+    def dump_stacks(self, settle: float = 0.5) -> None:
+        """SIGUSR1 to a package executable (``__main__.STACKS_SIGNAL``): it writes each thread's
+        Python stack to its stderr; ``settle`` s for that to reach the log."""
+        if self.stacks and self.p.poll() is None:
+            try:
+                os.kill(self.p.pid, signal.SIGUSR1)
+            except ProcessLookupError:
+                return
+            time.sleep(settle)
 
     def signal(self, sig: int) -> None:
         """``sig`` to the process group (nothing if the process has ended)."""
