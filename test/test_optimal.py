@@ -22,11 +22,6 @@ from pendulum_ros.plant.sim import RigSimulator
 
 #: Time from start to BALANCE as a multiple of T*: issue 14's targets.
 TARGET = {"linear": 1.35, "rotary": 1.3}
-#: Allowance after the supervisor's earliest possible BALANCE [s]. BALANCE comes catch_hold after
-#: the pendulum enters the full-control region; on the rotary rig the planned motion enters it at
-#: 0.29 s (hard, 0.82 T*) and catch_hold is 0.25 s, so 1.3 T* = 0.46 s cannot be met by any
-#: tracking; there the bound is that earliest BALANCE plus this.
-EARLIEST_ALLOWANCE = 0.03
 
 
 def law_of(run) -> OptimalSwingUp:
@@ -86,15 +81,15 @@ def test_optimal_reaches_balance_near_the_bound(plans, system, interception) -> 
     rig = load_system(system)
     run = run_experiment(rig, Experiment(law="optimal", interception=interception, duration=2.0))
     s = summarize(run)
-    if system == "linear":  # the target itself: not the allowance below
-        assert s.balance_time <= TARGET[system] * plans[system].T
     T = plans[system].T
     print(s.line(f"{system} optimal/{interception}", "m" if system == "linear" else "rad"), f"T* {T:.3f}")
     assert run.mode[-1] == Mode.BALANCE and s.swingups == 1 and not s.left_balance
+    assert s.balance_time <= TARGET[system] * T
+    # the handover is the plan's arrival (the first sample at or after T*), not catch_hold after the entry
     full = Interception.from_rig(rig, interception).full_angle
     enters = next(k for k, x in enumerate(law_of(run).tracking.x_ref) if abs(x[3] - math.pi) < full)
-    earliest = enters * rig.sample_period + rig.supervisor.catch_hold
-    assert s.balance_time <= max(TARGET[system] * T, earliest + EARLIEST_ALLOWANCE), (T, earliest)
+    assert s.balance_time < enters * rig.sample_period + rig.supervisor.catch_hold
+    assert s.balance_time == pytest.approx(math.ceil(T / rig.sample_period - 1e-9) * rig.sample_period, abs=1e-9)
     assert np.all(np.abs(run.u) <= rig.input_limit)
     assert s.swingup_excursion <= DEFAULT_TRAVEL[system] and s.max_excursion < rig.travel_limit
 
@@ -154,3 +149,17 @@ def test_design_reports_t_star_and_the_cold_planning_time(plans, capsys) -> None
     assert f"planning from a cold cache: {plans['rotary'].solve_time:.2f} s" in out and "read from the cache" in out
     assert design.main(["--system", "rotary", "--json"]) == 0
     assert "optimal_swingup" not in json.loads(capsys.readouterr().out)  # planned only when asked
+
+
+def test_a_diverging_run_faults_and_brakes_inside_the_travel_limit(plans) -> None:
+    """A plant far off the plan's model (rotary, K2 at 0.7 of the YAML's): the catch is missed, the
+    re-swing runs the arm towards its limit; the supervisor faults while the arm can still stop,
+    brakes, and the arm (the true one, not the estimate) stays inside travel_limit."""
+    rig = load_system("rotary")
+    run = run_experiment(rig, Experiment(law="optimal", duration=3.0, plant=replace(rig.model, K2=0.7 * rig.model.K2)))
+    faults = [(t, e) for t, e in run.events if e.startswith("fault:")]
+    assert run.mode[-1] == Mode.FAULT and len(faults) == 1 and "braking" in faults[0][1], run.events
+    assert np.max(np.abs(run.x[:, 1])) < rig.travel_limit
+    k = int(round(faults[0][0] / rig.sample_period))
+    assert run.u[k] == -np.sign(run.x_hat[k, 0]) * rig.input_limit  # braking, not coasting
+    assert run.u[-1] == 0.0 and abs(run.x[-1, 0]) < 1.0  # then u = 0 and the arm has stopped

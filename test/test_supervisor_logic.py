@@ -163,3 +163,67 @@ def test_a_nan_command_is_applied_as_zero(rig) -> None:
     sup = _balancing(rig)
     assert sup._limit(float("nan")) == 0.0
     assert sup._limit(float("inf")) == rig.input_limit
+
+
+class _PlannedLaw:
+    """A swing-up law that tracks a plan arriving upright at rest at ``when`` (as ``optimal`` does)."""
+
+    name = "planned"
+
+    def __init__(self, when: float | None) -> None:
+        self.when = when
+
+    def reset(self, t: float) -> None:
+        pass
+
+    def arrival(self) -> float | None:
+        return self.when
+
+    def __call__(self, t: float, x_hat) -> float:
+        return 0.0
+
+
+def _balance_time(rig, law, enter: float, active: str = "lqr") -> float:
+    """Rig time of BALANCE for a pendulum that enters the full region at ``enter`` and stays."""
+    sup = Supervisor(rig, law, "hard", active=active)
+    sup.start(0.0)
+    dt = rig.sample_period
+    for k in range(int(round(2.0 / dt))):
+        t = k * dt
+        if sup.update(t, at(math.pi - (0.1 if t >= enter - 1e-9 else 0.8))).mode == Mode.BALANCE:
+            return t
+    return math.inf
+
+
+def test_a_planned_law_hands_over_at_its_arrival_without_the_hold(rig) -> None:
+    dt, hold = rig.sample_period, rig.supervisor.catch_hold
+    # in the full region before the plan's arrival: BALANCE at the arrival, not catch_hold after the entry
+    assert _balance_time(rig, _PlannedLaw(0.3), enter=0.2) == pytest.approx(0.3, abs=dt / 2)
+    # a pendulum late for its plan (it enters after the arrival), no plan, or the dynamic controller
+    # active: the thesis hold
+    assert _balance_time(rig, _PlannedLaw(0.3), enter=0.35) == pytest.approx(0.35 + hold, abs=1.5 * dt)
+    assert _balance_time(rig, _PlannedLaw(None), enter=0.2) == pytest.approx(0.2 + hold, abs=1.5 * dt)
+    assert _balance_time(rig, _PlannedLaw(0.3), enter=0.2, active="dynamic") == pytest.approx(0.2 + hold, abs=1.5 * dt)
+
+
+def test_the_travel_limit_faults_before_the_limit_and_brakes_to_a_stop(rig) -> None:
+    lim, u_max = rig.travel_limit, rig.input_limit
+    slow = (0.01 * lim, 0.8 * lim, 0.0, math.pi)  # moving outward, stops well inside the limit
+    sup = _balancing(rig)
+    assert sup.update(1.0, slow).mode == Mode.BALANCE and sup.stop_point(slow) < lim
+    fast = (5.0 * lim, 0.8 * lim, 0.0, math.pi)  # would not stop inside the limit even at full braking
+    assert sup.stop_point(fast) > lim
+    f = sup.update(1.01, fast)
+    assert f.mode == Mode.FAULT and "travel limit" in sup.fault_reason and "braking" in sup.fault_reason
+    # full input against the motion while it goes on (whatever the controllers say), then u = 0, latched
+    assert sup.command(1.01, fast, {"lqr": 0.9}) == -u_max
+    back = (-0.01, 0.95 * lim, 0.0, math.pi)
+    assert sup.command(1.02, back, {"lqr": 0.9}) == 0.0
+    assert sup.command(1.03, fast, {"lqr": 0.9}) == 0.0 and sup.mode == Mode.FAULT
+    # the mirror image, and a fault for another reason does not brake
+    sup = _balancing(rig)
+    sup.update(1.0, tuple(-v if i < 2 else v for i, v in enumerate(fast)))
+    assert sup.command(1.0, (-5.0 * lim, -0.8 * lim, 0.0, math.pi), {"lqr": -0.9}) == u_max
+    sup = _balancing(rig)
+    sup.fault(1.0, "operator e-stop")
+    assert sup.command(1.0, fast, {"lqr": 0.9}) == 0.0

@@ -139,6 +139,12 @@ class OptimalSwingUp:
         self.t0 = t
         self.state = "start"
 
+    def arrival(self) -> float | None:
+        """The sample at which the tracked plan arrives upright at rest (the first at or after
+        t0 + T*, rig time), None unless tracking:
+        the supervisor's handover to BALANCE (``Supervisor._arrived``) instead of ``catch_hold``."""
+        return self.t0 + self._M * self.tracking.dt if self.state == "track" else None
+
     def at_rest_hanging(self, x_hat) -> bool:
         pd, p, phid, phi = x_hat
         return (

@@ -3,10 +3,15 @@
 Modes::
 
     IDLE --start--> SWINGUP --|phi-pi| < catch--> CATCH --held in full region--> BALANCE
+                                                 (or a planned law's arrival)
                       ^  ^                          |  (missed: |phi-pi| > fall)     |
                       |  +--------------------------+                               |
                       +---- fallen_hold, auto_reswing ---- FALLEN <--|phi-pi| > fall-+
     any --travel limit / no balance controller alive / fault()--> FAULT --rearm--> IDLE
+
+The travel limit faults before the limit: as soon as the cart/arm would not stop inside
+``travel_limit`` under full braking (:meth:`Supervisor.stop_point`); that fault brakes at full
+input until the estimated speed reverses, then u = 0 as in every FAULT.
 
 Per sample the caller runs :meth:`Supervisor.update` (mode transitions from
 the estimate; the returned flags hold the mode and what happened), then
@@ -16,7 +21,7 @@ The balance controllers themselves follow the published mode through
 :class:`~pendulum_ros.loop.balance.BalanceRunner` (restarted outside CATCH/BALANCE,
 integrating only in BALANCE, 4.1.1).
 
-u is 0 in IDLE, FALLEN and FAULT. The active balance controller can be changed
+u is 0 in IDLE, FALLEN and FAULT (after a travel-limit fault's braking). The active balance controller can be changed
 at any time (:meth:`select`); the inactive one tracks the applied u, so the
 swap is bumpless; if the active controller's output is missing the other one
 takes over, and with none alive the supervisor goes to FAULT.
@@ -35,6 +40,7 @@ from typing import Mapping
 
 from ..params import RigParams
 from ..plant.model import wrap_upright
+from .driver import coast_distance
 from .saturation import saturate
 from .swingup import Interception, SwingUpLaw, make_law
 
@@ -108,6 +114,13 @@ class Supervisor:
         self._catch_angle, self._full_angle, self._fall_angle = i.catch_angle, i.full_angle, cfg.fall_angle
         self._catch_hold, self._fallen_hold = cfg.catch_hold - 1e-12, cfg.fallen_hold - 1e-12
         self._travel_limit, self._input_limit = rig.travel_limit, rig.input_limit
+        m = rig.model
+        # full braking: p'' = -b p' - (K u_max + mu - push) sgn(p'), the coasting formula with K u_max
+        # added to mu and the pendulum's largest push taken off (:meth:`stop_point`)
+        self._brake_b, self._brake_a = m.b, m.mu + m.K * rig.input_limit
+        self._K1, self._wn2 = m.K1, m.omega_n * m.omega_n
+        self._brake_lead = 2.0 * rig.sample_period * m.K * rig.input_limit  # two samples of full input
+        self._brake = 0.0  # sign of the velocity a travel-limit fault is braking (0: not braking)
 
     # ----------------------------------------------------------------- commands
     def start(self, t: float) -> bool:
@@ -151,6 +164,7 @@ class Supervisor:
         if self.mode != Mode.FAULT:
             self.fault_reason = reason
             self.needs_rearm = reason
+            self._brake = 0.0
             self._enter(Mode.FAULT, t)
             self._pending.append(f"fault: {reason}")
 
@@ -192,6 +206,8 @@ class Supervisor:
                 self.fault(t, "non-finite state estimate")
             elif abs(p) > self._travel_limit:
                 self.fault(t, f"travel limit: |p| = {abs(p):.3f} > {self.rig.travel_limit}")
+            else:
+                self._travel_guard(t, x_hat)
             if self._pending:
                 events.extend(self._pending)
                 self._pending = []
@@ -213,6 +229,36 @@ class Supervisor:
             events.append(f"mode: {before.value} -> {self.mode.value}")
         return Flags(self.mode, events)
 
+    def stop_point(self, x_hat: tuple[float, float, float, float]) -> float:
+        """Where the cart/arm of the estimate ``x_hat`` stops under full braking (u = -u_max sgn p').
+
+        The coasting distance of :func:`~pendulum_ros.loop.driver.coast_distance` with a constant
+        deceleration a = K u_max + mu - K1 (w_max^2 + omega_n^2): the input's and the Coulomb
+        friction's, less the largest push of the pendulum on the cart/arm in (2.11)/(2.13)
+        (K1 phi'^2 sin phi and K1 cos phi times the gravity term, |.| <= K1 omega_n^2), w_max^2 =
+        phi'^2 + 2 omega_n^2 (1 - cos phi) the pendulum's largest speed at its present energy; from the
+        speed two samples of full input could add before the braking acts."""
+        pd, p, phid, phi = x_hat
+        if pd == 0.0:
+            return p
+        push = self._K1 * (phid * phid + self._wn2 * (3.0 - 2.0 * math.cos(phi)))
+        a = max(self._brake_a - push, 0.1 * self._brake_a)
+        return p + coast_distance(math.copysign(abs(pd) + self._brake_lead, pd), self._brake_b, a)
+
+    def _travel_guard(self, t: float, x_hat: tuple[float, float, float, float]) -> None:
+        """Travel-limit fault *before* the limit: once the stop point under full braking leaves
+        ``travel_limit``, FAULT, braking at full input until the cart/arm stops (:meth:`command`)."""
+        pd, p = x_hat[0], x_hat[1]
+        if p * pd > 0.0:
+            stop = self.stop_point(x_hat)
+            if abs(stop) > self._travel_limit:
+                self.fault(
+                    t,
+                    f"travel limit: |p| = {abs(p):.3f} at {abs(pd):.2f}/s would stop at "
+                    f"{abs(stop):.3f} > {self.rig.travel_limit}; braking",
+                )
+                self._brake = 1.0 if pd > 0 else -1.0
+
     def _catch(self, t: float, d: float, events: list[str]) -> None:
         """CATCH: back to swing-up beyond the fall angle, to BALANCE once held in the full region."""
         if d < self._full_angle:
@@ -223,10 +269,26 @@ class Supervisor:
         elif d < self._full_angle:
             if self._held_since is None:
                 self._held_since = t
-            if t - self._held_since >= self._catch_hold:
+            if t - self._held_since >= self._catch_hold or self._arrived(t):
                 self._enter(_BALANCE, t)
         else:
             self._held_since = None
+
+    def _arrived(self, t: float) -> bool:
+        """A planned swing-up's handover: the law tracks a plan that arrives upright at rest at a known
+        sample (``law.arrival()``, rig time; None when it does not, e.g. every thesis law), that sample
+        has come, and the pendulum has been inside the full-control region since it or before: the
+        plan's arrival takes the place of ``catch_hold``. A pendulum that enters the region only after
+        the plan's arrival is late, off the plan: the thesis hold decides. Only with LQ balancing: the
+        plan ends in the state-feedback design's region (its TVLQR's terminal gain is an LQ gain of the
+        upright); the dynamic controller's catch of that fast arrival is confirmed by the thesis hold
+        (docs/control.md, "Handover of a planned swing-up")."""
+        if self.active != "lqr":
+            return False
+        arrival = getattr(self.law, "arrival", None)
+        when = arrival() if arrival is not None else None
+        held = self._held_since
+        return when is not None and held is not None and held <= when + 1e-9 <= t + 2e-9
 
     def command(self, t: float, x_hat: tuple[float, float, float, float], outputs: Mapping[str, float | None]) -> float:
         """The u to apply now. ``outputs`` holds each balance controller's u, or None if not alive."""
@@ -234,6 +296,8 @@ class Supervisor:
         if m is _SWINGUP:
             return self._limit(self.law(t, x_hat))
         if m is not _BALANCE and m is not _CATCH:
+            if m is _FAULT and self._brake:
+                return self._braking(x_hat[0])
             return 0.0  # IDLE, FALLEN, FAULT
         u_ctrl = outputs.get(self.active)
         if u_ctrl is None or not math.isfinite(u_ctrl):
@@ -247,6 +311,14 @@ class Supervisor:
         if self.interception.alpha(phi) >= 1.0:
             return self._limit(u_ctrl)
         return self._limit(self.interception.blend(phi, self.law(t, x_hat), u_ctrl))
+
+    def _braking(self, pd: float) -> float:
+        """A travel-limit fault's u: full input against the motion until the estimated speed has
+        reversed or stopped, then 0 (latched, as every FAULT)."""
+        if pd * self._brake <= 0.0:
+            self._brake = 0.0
+            return 0.0
+        return -self._brake * self._input_limit
 
     def _fall_back(self, t: float, outputs: Mapping[str, float | None]) -> float | None:
         """The other controller's u when the active one's is missing (it becomes active, a re-arm is
