@@ -8,7 +8,8 @@ mu_p) multiplied by its own factor drawn uniformly from [1 - spread, 1 + spread]
 the plan, its tracking gains, the estimator and the balance controller keep the YAML's model.
 A run counts as up when it reaches BALANCE and stays there for ``--hold`` s; "past
 travel_limit" counts the runs whose true cart/arm position went beyond the YAML's travel_limit
-(the supervisor faults when the estimate crosses it; u = 0 from then on, the rig coasts). Usage:
+(the supervisor faults, braking at full input, once the estimate could no longer stop inside
+it; u = 0 once stopped). Usage:
 
     .venv/bin/python scripts/optimal_robustness.py [--runs 200] [--spread 0.1] [--hold 5]
 """

@@ -13,8 +13,10 @@ the gains K_k. Per sample the law is
     u = u_ref[k] - K_k (x_hat - x_ref[k]),   phi error wrapped to [-pi, pi),
 
 with k counted from the start of the swing-up; after T* it holds the upright with the
-terminal gain until the supervisor's interception (hard or soft, 3.3) hands over to the
-balance controller, which happens inside |phi - pi| < catch_angle, before T* on both rigs.
+terminal gain. The supervisor's interception (hard or soft, 3.3) hands over to the balance
+controller inside |phi - pi| < catch_angle, before T* on both rigs, and goes to BALANCE at the
+plan's arrival (:meth:`OptimalSwingUp.arrival`, the first sample at or after T*) instead of
+``catch_hold`` after the entry (``Supervisor._arrived``, docs/control.md).
 
 Not at rest hanging (a re-swing after a fall, or tracking lost): the plan starts at
 rest hanging and would be wrong from anywhere else, so the law hands the swing-up to
