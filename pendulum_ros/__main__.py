@@ -35,6 +35,18 @@ EXECUTABLES: dict[str, str] = {
 STACKS_SIGNAL = signal.SIGUSR1
 
 
+def enable_stack_dumps() -> None:
+    """``kill -USR1 PID`` prints every thread's Python stack to the process's stderr (from the
+    signal handler, so also while the main thread is blocked in C); the test harness asks for
+    it before it kills a process that did not end in time. Called by ``python -m pendulum_ros``
+    and by every ROS process (``nodes.common.init_ros``, so the console scripts too); a no-op
+    where the process has no real stderr."""
+    try:
+        faulthandler.register(STACKS_SIGNAL, file=sys.__stderr__, all_threads=True)
+    except (AttributeError, ValueError, OSError):  # no stderr, or one without a file descriptor
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -44,10 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     if name not in EXECUTABLES:
         print(f"error: unknown executable {name!r}; known: {', '.join(sorted(EXECUTABLES))}", file=sys.stderr)
         return 2
-    # `kill -USR1 PID` prints every thread's Python stack to stderr (from the signal handler, so
-    # also while the main thread is blocked in C); the test harness asks for it before it kills
-    # a process that did not end in time
-    faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    enable_stack_dumps()
     module_name, _, func = EXECUTABLES[name].partition(":")
     module = importlib.import_module(module_name)
     sys.argv = [f"pendulum_ros {name}", *rest]

@@ -344,6 +344,9 @@ def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
         raise SystemExit(0)
 
     global _RENAMES_NODES
+    from ..__main__ import enable_stack_dumps
+
+    enable_stack_dumps()
     middleware_profile()
     argv = ["pendulum_ros", *args] if args is not None else sys.argv
     try:
