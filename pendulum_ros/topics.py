@@ -5,7 +5,7 @@ graph run produce the same bag layout.
 
 The protocol (what the loop's nodes read): ``joint_states``, ``state_estimate``,
 ``<controller>/command_stamped``, ``command_stamped``, ``supervisor/mode`` (and its number,
-``supervisor/mode_id``), ``supervisor/reference``, ``driver/status``. The conveniences (per sample, for
+``supervisor/mode_id``), ``supervisor/reference``, ``driver/status``, ``driver/epoch``. The conveniences (per sample, for
 people, plots, bags and tests; published only while someone subscribes):
 ``command``, ``lqr/command``, ``dynamic/command``, ``reference``,
 ``sim/ground_truth`` and, in lockstep, ``clock``.
@@ -27,7 +27,11 @@ GROUND_TRUTH = "sim/ground_truth"  # sensor_msgs/JointState, true state (sim dri
 LQR_COMMAND = "lqr/command"  # std_msgs/Float64, the LQ controller's u
 DYNAMIC_COMMAND = "dynamic/command"  # std_msgs/Float64, the dynamic controller's u
 DRIVER_STATUS = "driver/status"  # std_msgs/String, ok | not homed | estop: why | disconnected: why
+DRIVER_EPOCH = "driver/epoch"  # builtin_interfaces/Time, the stamp of the run's start (latched; lockstep: 0)
 DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray, every node once a second
+#: Every node's log lines (rcl_interfaces/Log): an absolute name, never in a namespace; recorded, not the graph's
+ROSOUT = "/rosout"
+ROSOUT_TYPE = "rcl_interfaces/msg/Log"
 
 TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -42,11 +46,12 @@ TYPES = {
     LQR_COMMAND: "std_msgs/msg/Float64",
     DYNAMIC_COMMAND: "std_msgs/msg/Float64",
     DRIVER_STATUS: "std_msgs/msg/String",
+    DRIVER_EPOCH: "builtin_interfaces/msg/Time",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
 }
 
 #: Topics whose last message reaches late joiners (transient local).
-LATCHED = (MODE, MODE_ID, SETPOINT, DRIVER_STATUS)
+LATCHED = (MODE, MODE_ID, SETPOINT, DRIVER_STATUS, DRIVER_EPOCH)
 
 #: The number of each mode on ``supervisor/mode_id`` (the first word of ``supervisor/mode``), in
 #: the order a run goes through them; msg_docs/topics.md lists them. 255: a text that is no mode.

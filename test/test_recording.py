@@ -40,12 +40,14 @@ def ledger(**kw) -> tuple[RecordLedger, Bag]:
     return RecordLedger(RECORDED, bag, **kw), bag
 
 
-def test_recorded_topics_are_the_graph_topics_but_command_stamped_plus_the_controllers() -> None:
+def test_recorded_topics_are_the_graph_topics_but_command_stamped_plus_the_controllers_and_rosout() -> None:
     assert RECORDED == [t for t in topics.TYPES if t != topics.COMMAND_STAMPED] + [
         "lqr/command_stamped",
         "dynamic/command_stamped",
+        "/rosout",
     ]
     assert RECORDED_TYPES["lqr/command_stamped"] == "sensor_msgs/msg/JointState"
+    assert RECORDED_TYPES["/rosout"] == "rcl_interfaces/msg/Log" and "driver/epoch" in RECORDED
     assert all(RECORDED_TYPES[t] == topics.TYPES[t] for t in topics.TYPES if t in RECORDED_TYPES)
 
 

@@ -42,6 +42,7 @@ def _recorded_types() -> dict[str, str]:
     for command in (topics.LQR_COMMAND, topics.DYNAMIC_COMMAND):
         controller = command.rsplit("/", 1)[0]
         types[f"{controller}/{topics.COMMAND_STAMPED}"] = topics.TYPES[topics.COMMAND_STAMPED]
+    types[topics.ROSOUT] = topics.ROSOUT_TYPE  # every node's log lines, lined up with the samples
     return types
 
 
@@ -50,8 +51,10 @@ RECORDED_TYPES: dict[str, str] = _recorded_types()
 #: Their names.
 RECORDED: list[str] = list(RECORDED_TYPES)
 #: The topics one graph publishes once a sample from one publisher each (not the state topics,
-#: not diagnostics, which every node publishes): a second publisher is a second graph.
-PER_SAMPLE: frozenset[str] = frozenset(t for t in RECORDED if t not in topics.LATCHED and t != topics.DIAGNOSTICS)
+#: not diagnostics and rosout, which every node publishes): a second publisher is a second graph.
+PER_SAMPLE: frozenset[str] = frozenset(
+    t for t in RECORDED if t not in topics.LATCHED and t not in (topics.DIAGNOSTICS, topics.ROSOUT)
+)
 #: Two publishers of one topic whose messages came within this many steady seconds of each
 #: other are concurrent (a publisher restarted after a pause is not)
 CONCURRENT_WINDOW = 1.0
@@ -60,8 +63,8 @@ CONCURRENT_WINDOW = 1.0
 #: ``JS_HISTORY_TRIM`` are forgotten (a message older than what is left gets the oldest stamp left).
 JS_HISTORY_MAX = 20_000
 JS_HISTORY_TRIM = 10_000
-#: The bag's clock (:meth:`RecordLedger._is_clock`): a first stamp within this of 0, later ones
-#: at most this far on [ns] (a farther one only when the next goes on from it), and a silent
+#: The bag's clock (:meth:`RecordLedger._is_clock`): a first stamp within this of 0 (lockstep) or
+#: of the recorder's ROS clock (real time), later ones at most this far on [ns] (a farther one only when the next goes on from it), and a silent
 #: clock publisher handed over after this [s]
 FIRST_STAMP_MAX = 1 * 10**9
 STAMP_JUMP_MAX = 10 * 10**9
@@ -133,6 +136,9 @@ class RecordLedger:
         Steady seconds between two flushes of the bag (see :meth:`take`).
     now
         The caller's steady clock at creation [s] (the first flush is due ``flush_period`` later).
+    ros_clock
+        The recorder's ROS clock [ns] (system time, or /clock with use_sim_time), asked only when
+        a clock publisher's first stamp is judged (never per message); None: only stamps from 0.
     """
 
     def __init__(
@@ -142,8 +148,10 @@ class RecordLedger:
         stamp_source: str = "rig",
         flush_period: float = 1.0,
         now: float = 0.0,
+        ros_clock: Callable[[], int] | None = None,
     ) -> None:
         self.write = write
+        self.ros_clock = ros_clock
         self.wall = stamp_source == "wall"
         self.flush_period = flush_period
         self.received = 0  # messages written
@@ -314,7 +322,8 @@ class RecordLedger:
         """Whether a joint_states sample sets the bag's clock: it comes from the clock publisher
         (the one with the most samples; another takes over only once it has more, or once the
         clock publisher was silent for ``CLOCK_HANDOVER`` s: a restarted driver) and its stamp
-        advances plausibly (the first within ``FIRST_STAMP_MAX`` of 0, then later and at most
+        advances plausibly (the first within ``FIRST_STAMP_MAX`` of 0, a lockstep run's simulation
+        time, or of the recorder's own ROS clock, a real-time run's stamps; then later and at most
         ``STAMP_JUMP_MAX`` on; a farther stamp only when the next one goes on from it, as for a
         recorder that joins a running graph). So a stranger's few joint_states, or a spoofed
         stamp, never become the bag's time (the bag once ended at 2**31-1 s)."""
@@ -330,13 +339,19 @@ class RecordLedger:
         if gid != self._clock:
             return False
         last, jump = self._clock_last, self._clock_jump
-        plausible = (0 <= stamp <= FIRST_STAMP_MAX) if last is None else (last < stamp <= last + STAMP_JUMP_MAX)
+        plausible = self._first_plausible(stamp) if last is None else (last < stamp <= last + STAMP_JUMP_MAX)
         if plausible or (jump is not None and jump < stamp <= jump + STAMP_JUMP_MAX):
             self._clock_last, self._clock_seen, self._clock_jump = stamp, now, None
             return True
         # a far stamp: taken only if the next one goes on from it (a recorder that joined late)
         self._clock_jump = stamp if stamp > (last or 0) else None
         return False
+
+    def _first_plausible(self, stamp: int) -> bool:
+        """A first clock stamp near 0 (lockstep) or near the recorder's ROS clock (real time)."""
+        if 0 <= stamp <= FIRST_STAMP_MAX:
+            return True
+        return self.ros_clock is not None and abs(stamp - self.ros_clock()) <= FIRST_STAMP_MAX
 
     def _count_publisher(self, topic: str, gid: bytes, now: float) -> None:
         tally = self._pubs.get((topic, gid))

@@ -276,19 +276,27 @@ class CommandLedger:
     Parameters
     ----------
     dt : sample period [s]
-    lag : the backend's ``measurement_lag`` [samples]: sample k is stamped ``(k - lag) dt``
-        (0 while k < lag)
+    lag : the backend's ``measurement_lag`` [samples]: sample k is stamped ``epoch + (k - lag) dt``
+        (``epoch`` while k < lag)
     max_answer_age : real time: a command answering a sample published longer ago than this
         (wall clock) is stale, and so is a held one [s]
     lockstep : only the first answer to the pending sample is fresh
     recent : length of the ring of published samples
 
-    Wall times are arguments (``now``, any monotonic clock in seconds), never read here.
+    epoch_ns : the stamp of the run's start [ns], a multiple of the sample period: 0 in lockstep
+        (simulation time from 0); real time: the ROS clock at the run's start (:meth:`start`)
+
+    Wall times are arguments (``now``, any monotonic clock in seconds), never read here; so is
+    the ROS clock (``start``).
     """
 
-    def __init__(self, dt: float, lag: int, max_answer_age: float, lockstep: bool, recent: int = RECENT) -> None:
+    def __init__(
+        self, dt: float, lag: int, max_answer_age: float, lockstep: bool, recent: int = RECENT, epoch_ns: int = 0
+    ) -> None:
         self.dt = dt
         self.dt_ns = int(round(dt * 1e9))
+        self.epoch_ns = epoch_ns
+        self.started = lockstep  # lockstep: epoch 0 from the start; real time: set by start()
         self.lag = lag
         self.max_answer_age = max_answer_age
         self.lockstep = lockstep
@@ -301,9 +309,23 @@ class CommandLedger:
         self.held_k = -1  # the sample the held command answers
         self.held_wall = -math.inf  # ... and when that sample went out
 
+    def start(self, ros_now_ns: int, k: int) -> int:
+        """Real time, the first tick: sample ``k`` (the one this tick publishes) is measured at
+        the ROS clock ``ros_now_ns``; the epoch becomes that instant on the sample grid less
+        ``k - lag`` periods, so stamps stay multiples of the period and sample k is stamped within
+        half a period of the ROS clock. Returns the epoch [ns]."""
+        on_grid = (ros_now_ns + self.dt_ns // 2) // self.dt_ns * self.dt_ns
+        self.epoch_ns = on_grid - max(0, k - self.lag) * self.dt_ns
+        self.started = True
+        return self.epoch_ns
+
+    def stamp_ns(self, k: int) -> int:
+        """The ``joint_states`` stamp of sample k [ns]: the time of its measurement."""
+        return self.epoch_ns + ((k - self.lag) * self.dt_ns if k >= self.lag else 0)
+
     def stamp(self, k: int) -> float:
-        """The ``joint_states`` stamp of sample k [s]: the time of its measurement."""
-        return (k - self.lag) * self.dt if k >= self.lag else 0.0
+        """:meth:`stamp_ns` in s."""
+        return self.stamp_ns(k) / 1e9
 
     def published(self, k: int, now: float) -> None:
         """Sample k went out at ``now``; it is pending until answered (or settled)."""
@@ -324,8 +346,10 @@ class CommandLedger:
         published; None otherwise (a stale or made-up stamp).
 
         The stamp may be off the sample grid by dt/4. With ``lag`` the first samples all carry
-        stamp 0: it names the newest of them.
+        stamp ``epoch``: it names the newest of them. One integer subtraction more than with
+        stamps from 0.
         """
+        stamp -= self.epoch_ns
         k = round(stamp / self.dt_ns) + self.lag
         if abs(stamp - (k - self.lag) * self.dt_ns) > self.dt_ns // 4:
             return None

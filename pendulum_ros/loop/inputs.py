@@ -18,7 +18,8 @@ supervisor: that needs DDS security (msg_docs/graph.md, "Exclusive inputs").
 **Stamps advance as the sample clock does.** :class:`SampleStamps`: a sample's stamp must be a
 later multiple of the sample period than the last one taken, at most ``max_gap`` samples
 later (lost samples make gaps; a stamp from nowhere does not); otherwise it is refused and
-counted, and the last good stamp stays the reference.
+counted, and the last good stamp stays the reference. The first stamp of a verified publisher
+is taken wherever it is (a real-time driver's stamps carry the ROS clock).
 """
 
 from __future__ import annotations
@@ -130,9 +131,18 @@ class SampleStamps:
     0.1 s on the linear rig, 0.5 s on the rotary one) is refused too, unless the next stamp
     continues from it (within ``max_gap``): a publisher that really went on (lost samples, a
     frozen reader catching up) is followed from its second sample, a lone stamp from far away
-    never. The first stamp is such a jump from 0 (rig time starts at 0), so a reader that joins
-    a run late follows it from its second sample. :meth:`restart` when the publisher restarted
-    (a new driver counts from 0 again).
+    never.
+
+    Where the stamps start: :meth:`restart` says a new publisher was verified (the input's one
+    expected node, alone: ``loop.inputs.ExclusiveInput``; a new driver starts a new run). Its
+    first stamp is taken wherever it is on the grid: a real-time driver stamps with the ROS
+    clock (epoch + k dt, msg_docs/driver.md), a lockstep one from 0. Before any restart (no
+    verified publisher yet: the input is crowded, or the graph does not name the node) the
+    first stamp must be near 0 like lockstep's, else it is a jump followed from the second
+    sample on. So a stranger's stamps never set the reference: while a second publisher is
+    on the input no publisher is verified, no restart happens, and each far stamp is judged
+    against the last good one (refused; ``test_exclusive.py`` spoofs 1e6 s, 5 s, -100 s and
+    2**31-1 s).
     """
 
     dt_ns: int
@@ -140,6 +150,7 @@ class SampleStamps:
     last: int | None = None
     refused: int = 0
     _jump: int | None = None  # a refused far stamp a continuation would confirm
+    _anywhere: bool = False  # restarted: the next stamp on the grid is taken wherever it is
 
     def take(self, stamp_ns: int) -> bool:
         """Whether the sample stamped ``stamp_ns`` is taken (False: refused and counted)."""
@@ -147,6 +158,9 @@ class SampleStamps:
         if min(rest, self.dt_ns - rest) * 1000 > self.dt_ns:  # off the grid by more than 0.1 %
             return self._refuse(None)
         k += rest * 2 > self.dt_ns
+        if self._anywhere and k >= 0:
+            self._anywhere = False
+            return self._accept(k)
         last = -1 if self.last is None else self.last  # before the first: as if sample -1 was taken
         if 0 < k - last <= self.max_gap:
             return self._accept(k)
@@ -164,5 +178,5 @@ class SampleStamps:
         return False
 
     def restart(self) -> None:
-        """A new publisher: its first stamp is taken as a first stamp."""
-        self.last, self._jump = None, None
+        """A new verified publisher: its first stamp on the grid is taken wherever it is."""
+        self.last, self._jump, self._anywhere = None, None, True

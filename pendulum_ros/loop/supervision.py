@@ -10,7 +10,8 @@
 - :class:`SupervisorLoop`: all of these and the mode machine, sample by sample as the node runs them.
 
 Times are arguments: ``now`` is the caller's steady (wall) clock in s, stamps are the samples'
-stamps in ns, ``t`` is rig time from the first sample in s.
+stamps in ns (real time: the ROS clock; lockstep: from 0), ``t`` is run time in s: the stamp less
+the driver's epoch (``SupervisorLoop.set_epoch``), counted from the first sample until that is known.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ class ControllerAnswers:
         self.late = 0  # samples finished without the answers waited for (deadline or next sample)
         self.samples = 0  # samples finished
         self._outputs: dict[str, float | None] = {n: None for n in CONTROLLERS}
+        self.epoch_ns = 0  # the driver's run start [ns]: texts give run times
 
     def expect(self, stamp: int, deadline: float) -> None:
         """Wait for answers to the sample ``stamp`` [ns] until ``deadline`` (caller's clock) [s]."""
@@ -127,7 +129,7 @@ class ControllerAnswers:
         """The log line of a fallback from ``gone`` to ``now_active``."""
         last = self.latest.get(gone)
         return f"fallback: {gone} -> {now_active} (last answer from {gone}: " + (
-            f"sample t={last[0] * 1e-9:.4f} s)" if last else "none)"
+            f"sample t={(last[0] - self.epoch_ns) * 1e-9:.4f} s)" if last else "none)"
         )
 
 
@@ -166,6 +168,7 @@ class LivenessMonitor:
         self.silent = 0.0  # seconds the supervisor was awake since the latest sample
         self.est_suspect = False
         self.last_tick: float | None = None
+        self.epoch_ns = 0  # the driver's run start [ns]: texts give run times
 
     def joint_states(self, stamp: int, now: float) -> None:
         """A ``joint_states`` sample stamped ``stamp`` [ns] arrived at ``now`` [s]."""
@@ -201,7 +204,7 @@ class LivenessMonitor:
                 self.est_suspect = False  # the estimates caught up
             elif on_time:
                 reason = (
-                    f"estimator stalled: last state_estimate at t={self.est_stamp * 1e-9:.4f} s, "
+                    f"estimator stalled: last state_estimate at t={(self.est_stamp - self.epoch_ns) * 1e-9:.4f} s, "
                     f"{behind / self.dt_ns:.0f} samples behind joint_states"
                 )
         if reason is None and self.data_wall is not None and self.silent > self.driver_timeout:
@@ -209,7 +212,7 @@ class LivenessMonitor:
             reason = (
                 f"driver silent: no joint_states or state_estimate for {self.silent:.3f} s of "
                 f"supervisor run time ({now - self.data_wall:.3f} s wall) after the one at "
-                f"t={(stamp or 0) * 1e-9:.4f} s"
+                f"t={((stamp or self.epoch_ns) - self.epoch_ns) * 1e-9:.4f} s"
             )
         return reason
 
@@ -354,7 +357,9 @@ class SupervisorLoop:
         self.steps = ReferenceSteps(cfg.reference_steps)
         self.reference, self.controller_timeout = cfg.reference, cfg.controller_timeout
         self.autostart, self.duration = cfg.autostart, cfg.duration
-        self.t0: float | None = None  # rig clock of the first sample [s]
+        self.t0: float | None = None  # run time of the first sample, 0 once the epoch is known [s]
+        self.epoch_ns = 0  # the driver's run start (driver/epoch) [ns]: the caller's t is stamp - this
+        self.epoch_known = False
         self.t_rel = 0.0  # rig time of the latest sample from the first [s]
         self.finished = False  # the run is over (duration, or the driver finished)
         self.driver_status = ""  # the driver's latest status ("" before the first)
@@ -373,13 +378,21 @@ class SupervisorLoop:
         [s]: the mode machine's events (mode changes, swaps, faults) for the log."""
         self.liveness.estimate(stamp, now)  # an estimate is a sample the driver published, too
         if self.t0 is None:
-            self.t0 = t
+            self.t0 = 0.0 if self.epoch_known else t
             if self.autostart:
                 self.core.start(0.0)
         self.t_rel = t - self.t0
         events = self.core.update(self.t_rel, x_hat).events
         self.sample = (stamp, self.t_rel, x_hat, self.steps.at(self.t_rel, self.reference))
         return events
+
+    def set_epoch(self, epoch_ns: int) -> None:
+        """The driver's run start (its ``driver/epoch``) [ns]: run time counts from it (the caller
+        passes t = stamp - epoch), not from the first sample this supervisor happened to see."""
+        self.epoch_ns = self.answers.epoch_ns = self.liveness.epoch_ns = epoch_ns
+        self.epoch_known = True
+        if self.t0 is not None:
+            self.t0 = 0.0
 
     def wait(self, now: float) -> None:
         """Wait for the answers to the latest sample until ``now + controller_timeout`` [s]."""

@@ -118,8 +118,9 @@ class BenchProbe:
         else:
             res = self.timer.summary()
             res["published_total"] = float(node.k)
-            res["window_first_ns"] = float(round(self._k_first * node.dt * 1e9))
-            res["window_last_ns"] = float(round(self._k_last * node.dt * 1e9))
+            # the samples' stamps (real time: the ROS clock from the driver's epoch), as the bag has them
+            res["window_first_ns"] = node.ledger.stamp_ns(self._k_first)  # an int: exact at 1e18 ns
+            res["window_last_ns"] = node.ledger.stamp_ns(self._k_last)
         print(RESULT + json.dumps(res), flush=True)
 
 

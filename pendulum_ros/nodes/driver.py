@@ -42,6 +42,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Protocol, Sequence
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -70,7 +71,6 @@ from .conversions import (
     encode_string,
     encode_time,
     measurement_layout,
-    to_ns,
     truth_layout,
 )
 from .exclusive import ExclusiveSubscription
@@ -314,11 +314,15 @@ class DriverOutputs:
         self.truth = OnDemand(node, JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.clock = OnDemand(node, Clock, "clock", PUBLISH_QOS) if lockstep else None
         self.status_pub = node.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
+        self.epoch_pub = node.create_publisher(Time, topics.DRIVER_EPOCH, STATE_QOS)
         self.status = ""
 
-    def sample(self, stamp_t: float, measured: tuple[float, float], u_held: float, truth) -> None:
-        """Sample at rig time ``stamp_t`` [s]: the positions, the u held over it, the true state if known."""
-        stamp = to_ns(stamp_t)
+    def epoch(self, stamp: int) -> None:
+        """``driver/epoch`` (latched): the stamp of the run's start [ns] (0 in lockstep)."""
+        self.epoch_pub.publish(encode_time(stamp))
+
+    def sample(self, stamp: int, measured: tuple[float, float], u_held: float, truth) -> None:
+        """Sample stamped ``stamp`` [ns]: the positions, the u held over it, the true state if known."""
         if self.clock is not None and self.clock.wanted():
             self.clock.publish(encode_time(stamp))
         self.js.publish(self.js_layout.encode(stamp, measured, (), (u_held, 0.0)))
@@ -374,6 +378,8 @@ class DriverNode(Node):
         for name, request in (("estop", self.io.estop), ("reset", _reset_then(self)), ("home", self.io.home)):
             self.create_service(Trigger, f"driver/{name}", _trigger(request, then=self._update_status))
         self.health = _health(self)
+        if self.config.lockstep:
+            self.out.epoch(0)  # simulation time from 0
 
     def _start_timers(self) -> None:
         c = self.config
@@ -394,7 +400,7 @@ class DriverNode(Node):
     def _publish(self) -> None:
         if self.probe is not None:
             self.probe.on_publish()
-        self.out.sample(self.ledger.stamp(self.k), self.io.measured(), self.io.u_held, self.backend.ground_truth())
+        self.out.sample(self.ledger.stamp_ns(self.k), self.io.measured(), self.io.u_held, self.backend.ground_truth())
         self.ledger.published(self.k, time.monotonic())
 
     def _on_command(self, raw: bytes) -> None:
@@ -462,6 +468,8 @@ class DriverNode(Node):
         self.cmd_in.poll()  # a second publisher on the command input e-stops before its first message
         if not self.io.available(time.monotonic()):  # a failed backend: reconnecting
             return
+        if not self.ledger.started:  # the run starts now: stamps carry the ROS clock from here on
+            self.out.epoch(self.ledger.start(self.get_clock().now().nanoseconds, self.k + 1))
         # wall clock too: after a freeze of this process the held command is stale however few ticks ran
         self._advance(self.safety.output(self.ledger.expired(time.monotonic())))
 

@@ -4,7 +4,8 @@ Subscribes (serialized, no decoding) to every topic of ``pendulum_ros.topics``
 under its namespace before the run starts, records each under its live name (namespace and
 remaps applied: ``-r joint_states:=js`` is ``/js`` in the bag), and writes each message with the
 rig time of the sample it belongs to: the stamp of the last ``joint_states``
-published before it (by source timestamp; lockstep: simulation time), or the
+published before it (by source timestamp; lockstep: simulation time; real time: the ROS clock,
+as the driver stamps; ``/rosout`` and ``diagnostics`` too, so they line up with the samples), or the
 wall clock (``stamp_source:=wall``). Losses are counted from the publishers'
 sequence numbers (a gap is a message DDS did not deliver) and reported in the
 log and in the bag's metadata (``custom_data``). MCAP chunks are closed and
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_rosout_default
 from rosgraph_msgs.msg import Clock
 
 from .. import topics
@@ -101,6 +102,14 @@ class RecorderConfig:
         return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted, v["min_free_mb"])
 
 
+def _reader_qos(topic: str) -> QoSProfile:
+    """/rosout: its writers' own profile (reliable, transient local, depth 1000, lifespan 10 s), so
+    the nodes' start-up lines before this reader matched are recorded too."""
+    if topic == topics.ROSOUT:
+        return qos_profile_rosout_default
+    return RECORD_STATE_QOS if topic in topics.LATCHED else RECORD_QOS
+
+
 def _msg_class(msgtype: str):
     package, _, name = msgtype.split("/")  # "sensor_msgs/msg/JointState"
     return getattr(importlib.import_module(f"{package}.msg"), name)
@@ -148,7 +157,11 @@ class RecorderNode(Node):
         self.failure = ""  # why the recording stopped before the end ("" while it goes on)
         # BagError (a ValueError): exists, unknown storage, too little space, cannot be created
         self.bag = RecordingBag(cfg.record, cfg.storage, cfg.min_free_mb)
-        self.ledger = RecordLedger(cfg.topics, self.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic())
+        # its ROS clock judges a real-time run's first stamp (asked then only, not per message)
+        clock = lambda: self.get_clock().now().nanoseconds  # noqa: E731
+        self.ledger = RecordLedger(
+            cfg.topics, self.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic(), ros_clock=clock
+        )
         self.subscriptions_by_topic: dict[str, object] = {}
         self._subscribe(cfg.topics)
         self.report = ProgressReport()
@@ -185,7 +198,7 @@ class RecorderNode(Node):
                 _msg_class(msgtype),
                 topic,
                 lambda raw, info, tp=topic: self._on(tp, raw, info),
-                RECORD_STATE_QOS if latched else RECORD_QOS,
+                _reader_qos(topic),
                 raw=True,
             )
             self.subscriptions_by_topic[topic] = sub

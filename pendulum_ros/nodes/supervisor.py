@@ -38,6 +38,7 @@ import time
 from functools import partial
 from typing import Any, Callable, Mapping, Sequence
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -45,6 +46,7 @@ from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 
 from .. import topics
+from ..cdr import CdrError, stamp_ns
 from ..loop.supervision import (
     MIN_TIMEOUT_SAMPLES,
     REFERENCE_SHARE,
@@ -287,6 +289,7 @@ class SupervisorNode(Node):
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
         self.inputs["state_estimate"] = self.exclusive[topics.STATE_ESTIMATE].sub
         self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
+        self.create_subscription(Time, topics.DRIVER_EPOCH, self._on_epoch, STATE_QOS, raw=True)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", partial(self._srv, self._rearm, "re-armed; idle"))
@@ -337,6 +340,15 @@ class SupervisorNode(Node):
             return  # the estimator counts and reports these
         self.liveness.joint_states(stamp, time.monotonic())
 
+    def _on_epoch(self, raw: bytes) -> None:
+        """``driver/epoch``: the run's start; run time (``t=``, reference steps) counts from it."""
+        try:
+            epoch = stamp_ns(raw)
+        except CdrError:
+            return
+        if epoch != self.loop.epoch_ns or not self.loop.epoch_known:
+            self.loop.set_epoch(epoch)
+
     def _on_driver_status(self, msg: String) -> None:
         self.loop.driver_status = msg.data
         if msg.data == "finished":
@@ -373,7 +385,7 @@ class SupervisorNode(Node):
         self._try_finish(force=True)  # the previous sample, if it still waits
         now = time.monotonic()
         self.health.stats.tick(now)
-        for ev in self.loop.estimate(t_from_ns(stamp), stamp, x, now):
+        for ev in self.loop.estimate(t_from_ns(stamp - self.loop.epoch_ns), stamp, x, now):
             self.get_logger().info(f"t={self.loop.t_rel:.3f}: {ev}")
         self.loop.wait(time.monotonic())
         self._try_finish()

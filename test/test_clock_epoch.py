@@ -1,0 +1,163 @@
+"""Real-time stamps carry the ROS clock (epoch + (k - lag) dt); lockstep keeps simulation time
+from 0 (issue 15). The core's epoch arithmetic, without ROS: the driver's ledger, the sample-stamp
+rule of an exclusive input, the recorder's clock rule, the supervisor's run time."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from pendulum_ros import topics
+from pendulum_ros.analysis.recording import RECORDED, RecordLedger
+from pendulum_ros.loop.driver import CommandLedger
+from pendulum_ros.loop.inputs import SampleStamps
+from pendulum_ros.loop.supervision import SupervisorConfig, SupervisorLoop
+
+S = 1_000_000_000
+DT, DT_NS = 0.005, 5_000_000
+#: a ROS clock reading of an afternoon in 2025, off the 5 ms grid by 1.7 ms
+ROS_NOW = 1_750_000_000 * S + 123_456_789 + 1_700_000
+
+
+def js(stamp_ns: int) -> bytes:
+    """The start of a serialized JointState (what the recorder's ledger reads: the stamp)."""
+    sec, nanosec = divmod(stamp_ns, S)
+    return b"\x00\x01\x00\x00" + struct.pack("<iII", sec, nanosec, 0)
+
+
+# ------------------------------------------------------------------ the driver's ledger
+@pytest.mark.parametrize("lag", [0, 1])
+def test_a_real_time_ledger_stamps_with_the_ros_clock_on_the_sample_grid(lag: int) -> None:
+    led = CommandLedger(DT, lag, 0.03, lockstep=False)
+    assert not led.started
+    epoch = led.start(ROS_NOW, 1)  # the first tick publishes sample 1
+    assert led.started and epoch % DT_NS == 0 and led.epoch_ns == epoch
+    first = led.stamp_ns(1)
+    assert abs(first - ROS_NOW) <= DT_NS // 2  # sample 1 within half a period of the ROS clock
+    assert [led.stamp_ns(k) - epoch for k in range(4)] == [max(0, k - lag) * DT_NS for k in range(4)]
+    assert led.stamp(3) == pytest.approx(led.stamp_ns(3) / 1e9)
+    for k in range(10):
+        led.published(k, k * DT)
+    for k in range(lag + 1, 10):
+        assert led.answered_sample(led.stamp_ns(k)) == k  # a command names its sample back
+    assert led.answered_sample(led.stamp_ns(4) + DT_NS // 5) == 4  # off the grid by < dt/4
+    assert led.answered_sample(led.stamp_ns(4) + DT_NS // 3) is None
+    # stamps from 0 (a stale lockstep habit, a made-up stamp) name nothing in a real-time run
+    assert [led.answered_sample(k * DT_NS) for k in range(10)] == [None] * 10
+    assert led.answered_sample(epoch) == (lag if lag else 0)  # the epoch names the newest stamped so
+    assert led.answered_sample(led.stamp_ns(20)) is None  # not published yet
+
+
+def test_a_lockstep_ledger_keeps_simulation_time_from_0() -> None:
+    led = CommandLedger(0.001, 0, 10.0, lockstep=True)
+    assert led.started and led.epoch_ns == 0
+    assert [led.stamp_ns(k) for k in (0, 1, 999, 123_456)] == [0, 1_000_000, 999_000_000, 123_456_000_000]
+    # exactly the stamps of rig time k dt rounded to ns, as before the epoch (the bit-for-bit graph)
+    assert all(led.stamp_ns(k) == round(k * 0.001 * 1e9) for k in range(0, 2_000_000, 997))
+
+
+# ------------------------------------------------------------------ an exclusive input's stamps
+def test_the_first_stamp_of_a_verified_publisher_is_taken_wherever_it_is() -> None:
+    epoch = ROS_NOW // DT_NS * DT_NS
+    st = SampleStamps(DT_NS)
+    st.restart()  # the driver verified: its clock starts the reference
+    assert st.take(epoch + DT_NS) and st.take(epoch + 2 * DT_NS) and st.last == epoch // DT_NS + 2
+    # spoofs afterwards (1e6 s, 5 s, -100 s, 2**31 - 1 s, a stamp from 0): refused, reference kept
+    spoofs = [10**6 * S, 5 * S, -100 * S, (2**31 - 1) * S, DT_NS]
+    assert not any(st.take(s) for s in spoofs) and st.refused == len(spoofs)
+    assert st.take(epoch + 3 * DT_NS)
+    # off the grid is refused even as a first stamp; a negative one too
+    for bad in (epoch + DT_NS // 2, -DT_NS):
+        st.restart()
+        assert not st.take(bad)
+
+
+def test_without_a_verified_publisher_a_far_first_stamp_waits_for_its_continuation() -> None:
+    # a crowded input (the spoofer beside the driver): no restart, so no stamp sets the reference
+    epoch = ROS_NOW // DT_NS * DT_NS
+    st = SampleStamps(DT_NS)
+    assert not st.take((2**31 - 1) * S) and not st.take(10**6 * S)  # lone spoofs
+    assert not st.take(epoch + DT_NS) and st.take(epoch + 2 * DT_NS)  # the driver, from its second sample
+    st2 = SampleStamps(DT_NS)  # lockstep from 0 as before
+    assert st2.take(0) and st2.take(DT_NS)
+
+
+# ------------------------------------------------------------------ the recorder's clock rule
+class Bag:
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, int, bytes]] = []
+
+    def __call__(self, topic: str, t: int, raw: bytes) -> None:
+        self.rows.append((topic, t, raw))
+
+    def times(self, topic: str) -> list[int]:
+        return [t for tp, t, _ in self.rows if tp == topic]
+
+
+class Clock:
+    """The recorder's ROS clock, counting how often the ledger asks it."""
+
+    def __init__(self, now_ns: int) -> None:
+        self.now_ns, self.asked = now_ns, 0
+
+    def __call__(self) -> int:
+        self.asked += 1
+        return self.now_ns
+
+
+def test_a_real_time_first_stamp_near_the_recorders_ros_clock_is_the_bags_clock() -> None:
+    bag, clock = Bag(), Clock(ROS_NOW + 3_000_000)  # the recorder reads its clock 3 ms later
+    led = RecordLedger(RECORDED, bag, ros_clock=clock)
+    drv = b"d" * 16
+    epoch = ROS_NOW // DT_NS * DT_NS
+    for k in range(1, 200):
+        led.take(topics.JOINT_STATES, js(epoch + k * DT_NS), source_ns=epoch + k * DT_NS + 1, gid=drv, now=k * DT)
+    assert bag.times(topics.JOINT_STATES) == [epoch + k * DT_NS for k in range(1, 200)]
+    assert clock.asked == 1  # once, for the first stamp: never per message
+    # /rosout and /diagnostics published between samples 10 and 11 are written at sample 10
+    mid = epoch + 10 * DT_NS + DT_NS // 2
+    led.take(topics.ROSOUT, b"log", source_ns=mid, seq=1, gid=b"s" * 16, now=1.0)
+    led.take(topics.DIAGNOSTICS, b"diag", source_ns=mid, seq=1, gid=b"s" * 16, now=1.0)
+    assert bag.times(topics.ROSOUT) == bag.times(topics.DIAGNOSTICS) == [epoch + 10 * DT_NS]
+    assert led.mixed() == {}  # rosout is every node's: not a per-sample topic
+
+
+def test_a_first_stamp_far_from_both_0_and_the_ros_clock_is_not_the_bags_clock() -> None:
+    bag = Bag()
+    led = RecordLedger(RECORDED, bag, ros_clock=Clock(ROS_NOW))
+    drv = b"d" * 16
+    led.take(topics.JOINT_STATES, js((2**31 - 1) * S), source_ns=1, gid=drv, now=0.0)  # a spoofed first
+    led.take(topics.JOINT_STATES, js(ROS_NOW - 2 * S), source_ns=2, gid=drv, now=0.0)  # 2 s off the clock
+    assert bag.times(topics.JOINT_STATES) == [0, 0] and led.t_ns == 0  # written at the current sample
+    led.take(topics.JOINT_STATES, js(ROS_NOW - 2 * S + DT_NS), source_ns=3, gid=drv, now=0.0)
+    assert led.t_ns == ROS_NOW - 2 * S + DT_NS  # a publisher that goes on from it is followed
+    lockstep = RecordLedger(RECORDED, Bag(), ros_clock=Clock(ROS_NOW))
+    lockstep.take(topics.JOINT_STATES, js(0), source_ns=1, gid=drv, now=0.0)
+    assert lockstep.t_ns == 0 and lockstep.samples == 1  # simulation time from 0 is a clock too
+
+
+# ------------------------------------------------------------------ the supervisor's run time
+def test_the_supervisors_run_time_counts_from_the_drivers_epoch(rotary_rig) -> None:
+    dt = rotary_rig.sample_period
+    loop = SupervisorLoop(rotary_rig, SupervisorConfig(reference_steps=((0.2, 0.3),), driver_timeout=0.1))
+    epoch = ROS_NOW // DT_NS * DT_NS
+    loop.set_epoch(epoch)
+    # this supervisor's first estimate is sample 30 (it joined late): run time is still 0.15 s
+    for k in (30, 40):
+        stamp = epoch + k * DT_NS
+        loop.estimate((stamp - loop.epoch_ns) / 1e9, stamp, (0.0, 0.0, 0.0, 0.0), 1.0)
+    assert loop.t_rel == pytest.approx(40 * dt) and loop.sample[3] == 0.3  # the step at 0.2 s run time
+    loop.liveness.joint_states(epoch + 40 * DT_NS, 1.0)
+    loop.liveness.tick(1.0)
+    reason = ""
+    for i in range(1, 40):
+        reason = loop.liveness.tick(1.0 + i * 0.005) or reason
+    assert reason.endswith("after the one at t=0.2000 s"), reason  # run time, not 1.75e9 s
+    # before the epoch is heard, run time counts from the first sample seen
+    early = SupervisorLoop(rotary_rig, SupervisorConfig())
+    early.estimate(ROS_NOW / 1e9, ROS_NOW, (0.0, 0.0, 0.0, 0.0), 1.0)
+    assert early.t_rel == 0.0
+    early.set_epoch(epoch)
+    early.estimate(5 * dt, epoch + 5 * DT_NS, (0.0, 0.0, 0.0, 0.0), 1.1)
+    assert early.t_rel == pytest.approx(5 * dt)
