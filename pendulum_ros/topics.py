@@ -5,8 +5,8 @@ graph run produce the same bag layout.
 
 The protocol (what the loop's nodes read): ``joint_states``, ``state_estimate``,
 ``<controller>/command_stamped``, ``command_stamped``, ``supervisor/mode`` (and its number,
-``supervisor/mode_id``), ``supervisor/reference``, ``driver/status``, ``driver/epoch``. The conveniences (per sample, for
-people, plots, bags and tests; published only while someone subscribes):
+``supervisor/mode_id``), ``supervisor/reference``, ``driver/status``, ``driver/epoch``. The conveniences
+(per sample, for people, plots, bags and tests; published only while someone subscribes):
 ``command``, ``lqr/command``, ``dynamic/command``, ``reference``,
 ``sim/ground_truth`` and, in lockstep, ``clock``.
 """

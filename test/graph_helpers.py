@@ -198,13 +198,9 @@ class Observer:
         self.node.create_subscription(Float64, "command", lambda m: self.commands.append(m.data), SAMPLE_QOS)
         from sensor_msgs.msg import JointState
 
-        self.last_stamp = None
-        self.node.create_subscription(
-            JointState,
-            "joint_states",
-            lambda m: setattr(self, "last_stamp", m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
-            SAMPLE_QOS,
-        )
+        self.last_stamp = None  # the newest joint_states stamp [s] (real time: the ROS clock)
+        self.first_stamp = None  # the first one this observer saw [s]
+        self.node.create_subscription(JointState, "joint_states", self._on_joint_states, SAMPLE_QOS)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.statuses: list[str] = []
@@ -216,6 +212,16 @@ class Observer:
         self._run = True
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
+
+    def _on_joint_states(self, m) -> None:
+        self.last_stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        if self.first_stamp is None:
+            self.first_stamp = self.last_stamp
+
+    def run_time(self) -> float:
+        """Seconds of samples seen: newest stamp less the first (0 before any; real-time stamps
+        carry the ROS clock, lockstep ones simulation time from 0)."""
+        return 0.0 if self.last_stamp is None else self.last_stamp - self.first_stamp
 
     def _spin(self) -> None:
         while self._run:

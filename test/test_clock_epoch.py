@@ -161,3 +161,64 @@ def test_the_supervisors_run_time_counts_from_the_drivers_epoch(rotary_rig) -> N
     early.set_epoch(epoch)
     early.estimate(5 * dt, epoch + 5 * DT_NS, (0.0, 0.0, 0.0, 0.0), 1.1)
     assert early.t_rel == pytest.approx(5 * dt)
+
+
+# ------------------------------------------------------------------ one recorded real-time run
+@pytest.mark.timeout(180)
+def test_a_recorded_real_time_run_lines_up_with_rosout_and_diagnostics(tmp_path, figure) -> None:
+    import time
+
+    import numpy as np
+    from graph_helpers import Graph
+
+    from pendulum_ros.analysis.bag import read_bag
+
+    bag_dir, dt = tmp_path / "bag", 0.005
+    args = ("supervisor", "--ros-args", "-p", "system:=rotary", "-p", "duration:=3.0", "-p", f"record:={bag_dir}")
+    wall_before = time.time()
+    with Graph(tmp_path) as g:
+        graph = g.start("graph", *args)
+        assert graph.wait(timeout=150) == 0, graph.output()[-3000:]
+    wall_after = time.time()
+    bag = read_bag(bag_dir)
+    js = bag["/joint_states"]
+    stamps = js.fields["stamp"]
+    # the samples carry the ROS clock of the run (system time), their bag time is their stamp
+    assert wall_before < stamps[0] and stamps[-1] < wall_after, (wall_before, stamps[[0, -1]], wall_after)
+    assert np.allclose(js.t, stamps, rtol=0, atol=1e-6)
+    assert 2.9 <= stamps[-1] - stamps[0] <= 3.0 + 1e-6  # 3 s of run: the duration in stamps
+    epoch = bag["/driver/epoch"].fields["data"][-1] * 1e-9
+    k = (stamps - epoch) / dt
+    assert np.all(np.abs(k - np.round(k)) < 1e-3) and np.round(k).min() >= 1  # epoch + k dt: on the grid
+    log = bag["/rosout"]
+    lines = list(zip(log.t, log.fields["stamp"], log.fields["name"], log.fields["msg"]))
+    start_line = next(ln for ln in lines if ln[2] == "driver" and "real time" in ln[3])
+    assert abs(start_line[1] - stamps[0]) < 1.0, start_line  # logged within a second of its first sample
+    modes = bag["/supervisor/mode"]
+    offsets = {}
+    for new in ("swingup", "catch"):
+        said = next(ln for ln in lines if ln[2] == "supervisor" and f"-> {new}" in ln[3])
+        mode_t = next(t for t, m in zip(modes.t, modes.fields["data"]) if m.startswith(new))
+        offsets[new] = said[0] - mode_t
+        assert abs(offsets[new]) <= 2 * dt + 1e-6, (new, said, mode_t)  # the same sample, give or take one
+        # the supervisor's run time from the epoch: the sample it was handling, at most a few samples
+        # before the newest one the driver had published when the line went out (its bag time)
+        run_t = float(said[3].split("t=")[1].split(":")[0])
+        assert -1e-3 <= (said[0] - epoch) - run_t <= 0.1, (said, epoch)
+        assert abs(said[1] - said[0]) < 0.5  # the line's own (wall) stamp beside its sample's
+    diag = bag["/diagnostics"]
+    d_stamp = diag.fields["stamp"]
+    assert len(diag) >= 3 and np.all(diag.t >= js.t[0]) and np.all(diag.t <= js.t[-1])  # in the bag's range
+    # published during the run: within half a second of their bag time (their sample); the ones
+    # before the first sample or after the last are written at that sample (recorder.md)
+    during = (d_stamp >= js.t[0]) & (d_stamp <= js.t[-1])
+    assert during.sum() >= 3 and np.all(np.abs(d_stamp[during] - diag.t[during]) < 0.5), d_stamp - diag.t
+    assert np.all((diag.t[~during] == js.t[0]) | (diag.t[~during] == js.t[-1]))
+    assert np.all(d_stamp >= wall_before) and np.all(d_stamp <= wall_after)
+    figure(
+        f"real-time rotary run, 3 s recorded: joint_states stamps {stamps[0]:.3f} .. {stamps[-1]:.3f} s (ROS "
+        f"clock; wall clock {wall_before:.3f} before the start, {wall_after:.3f} after the end); /rosout "
+        f"'-> swingup' and '-> catch' at {offsets['swingup'] * 1e3:+.1f} ms and {offsets['catch'] * 1e3:+.1f} ms "
+        f"bag time from their supervisor/mode messages; /diagnostics header stamps minus bag time: "
+        f"{np.abs(d_stamp[during] - diag.t[during]).max() * 1e3:.1f} ms at most over {during.sum()} messages"
+    )

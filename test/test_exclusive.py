@@ -27,7 +27,7 @@ def test_a_second_publisher_on_the_command_input_is_never_applied_and_latches_th
     with Graph(tmp_path) as g:
         graph = g.start("graph", *_graph("graph", 5.0, "-p", f"record:={bag_dir}"))
         with Observer(g.domain) as obs:
-            wait_for(lambda: (obs.last_stamp or 0.0) > 1.0, 60, "the swing-up under way")
+            wait_for(lambda: obs.run_time() > 1.0, 60, "the swing-up under way")
             pub = obs.node.create_publisher(JointState, "command_stamped", SAMPLE_QOS)
             wait_for(lambda: pub.get_subscription_count() > 0, 30, "the driver matched")
             sent, end = 0, time.monotonic() + 1.0

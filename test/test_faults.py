@@ -620,7 +620,11 @@ def _driver_on_a_fake_clock(monkeypatch, *params: str):
     with _node_on_a_fake_clock(monkeypatch, driver_module, "DriverNode", *params) as (node, clock):
 
         def answer(k: int, u: float) -> None:
-            node._on_command(serialize_message(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,))))
+            msg = joint_state(0.0, ["arm"], (), (), (u,))
+            # sample k's stamp: epoch + (k - lag) dt (real time: the ROS clock at the first tick; lockstep: 0)
+            stamp = node.ledger.epoch_ns + (k - node.lag) * round(node.dt * 1e9)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            node._on_command(serialize_message(msg))
 
         yield node, clock, answer
 

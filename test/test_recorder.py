@@ -99,9 +99,9 @@ def test_a_killed_recording_is_recovered_losing_at_most_a_second(tmp_path) -> No
     bag_dir = tmp_path / "bag"
     with Graph(tmp_path) as g:
         rec = g.start("recorder", "recorder", "--ros-args", "-p", f"record:={bag_dir}", "-p", "stamp_source:=rig")
-        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary")  # real time: rig time = wall time
+        g.start("graph", "supervisor", "--ros-args", "-p", "system:=rotary")  # real time: stamps on the ROS clock
         with Observer(g.domain) as obs:
-            wait_for(lambda: obs.last_stamp is not None and obs.last_stamp > 4.0, 60, "4 s of recording")
+            wait_for(lambda: obs.run_time() > 4.0, 60, "4 s of recording")
             rec.signal(signal.SIGKILL)
             killed_at = obs.last_stamp
             time.sleep(0.2)
@@ -111,7 +111,7 @@ def test_a_killed_recording_is_recovered_losing_at_most_a_second(tmp_path) -> No
     assert out.returncode == 0, out.stderr
     bag = read_bag(tmp_path / "bag_recovered")
     last = bag["/joint_states"].t[-1]
-    print(f"killed at rig time {killed_at:.3f} s, recovered up to {last:.3f} s")
+    print(f"killed at stamp {killed_at:.3f} s, recovered up to {last:.3f} s")
     assert killed_at - last <= 1.0 + 0.3
 
 

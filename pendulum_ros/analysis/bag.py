@@ -499,7 +499,10 @@ def read_bag(path: str | Path, topic_names: Iterable[str] | None = None) -> dict
     arrays, NaN where absent), ``stamp`` (header stamps [s]) and ``frame_id`` (list of str),
     Float64 ``data`` (n), String ``data`` (list of str),
     DiagnosticArray ``status`` (per message a list of dicts: name, level, message,
-    values).
+    values) and ``stamp`` (header stamps [s]), rcl_interfaces/Log (``/rosout``) ``stamp`` [s],
+    ``name``, ``msg``, ``level``, builtin_interfaces/Time (``driver/epoch``) ``data`` [ns].
+    Real-time bags carry the ROS clock (``t`` from 1970); the figures (``summarize_bag``,
+    ``plot``, ``identify``) show run time from the first joint_states.
     """
     from rosbags.rosbag2 import Reader
 
@@ -537,6 +540,13 @@ def _append_fields(rec: dict[str, list], msgtype: str, msg: Any) -> None:
         rec.setdefault("name", msg.name)
     elif msgtype == "diagnostic_msgs/msg/DiagnosticArray":
         rec.setdefault("status", []).append([_status(st) for st in msg.status])
+        rec.setdefault("stamp", []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    elif msgtype == topics.ROSOUT_TYPE:
+        rec.setdefault("stamp", []).append(msg.stamp.sec + msg.stamp.nanosec * 1e-9)
+        for key in ("name", "msg", "level"):
+            rec.setdefault(key, []).append(getattr(msg, key))
+    elif msgtype == "builtin_interfaces/msg/Time":
+        rec.setdefault("data", []).append(msg.sec * 1_000_000_000 + msg.nanosec)
     else:
         rec.setdefault("data", []).append(msg.data)
 

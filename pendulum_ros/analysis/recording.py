@@ -64,8 +64,8 @@ CONCURRENT_WINDOW = 1.0
 JS_HISTORY_MAX = 20_000
 JS_HISTORY_TRIM = 10_000
 #: The bag's clock (:meth:`RecordLedger._is_clock`): a first stamp within this of 0 (lockstep) or
-#: of the recorder's ROS clock (real time), later ones at most this far on [ns] (a farther one only when the next goes on from it), and a silent
-#: clock publisher handed over after this [s]
+#: of the recorder's ROS clock (real time), later ones at most this far on [ns] (a farther one
+#: only when the next goes on from it), and a silent clock publisher handed over after this [s]
 FIRST_STAMP_MAX = 1 * 10**9
 STAMP_JUMP_MAX = 10 * 10**9
 CLOCK_HANDOVER = 1.0

@@ -110,6 +110,13 @@ def _reader_qos(topic: str) -> QoSProfile:
     return RECORD_STATE_QOS if topic in topics.LATCHED else RECORD_QOS
 
 
+def _ledger(node: Node, cfg: RecorderConfig) -> RecordLedger:
+    """The ledger over the node's bag; its ROS clock judges a real-time run's first stamp (asked
+    then only, never per message)."""
+    clock = lambda: node.get_clock().now().nanoseconds  # noqa: E731
+    return RecordLedger(cfg.topics, node.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic(), clock)
+
+
 def _msg_class(msgtype: str):
     package, _, name = msgtype.split("/")  # "sensor_msgs/msg/JointState"
     return getattr(importlib.import_module(f"{package}.msg"), name)
@@ -157,11 +164,7 @@ class RecorderNode(Node):
         self.failure = ""  # why the recording stopped before the end ("" while it goes on)
         # BagError (a ValueError): exists, unknown storage, too little space, cannot be created
         self.bag = RecordingBag(cfg.record, cfg.storage, cfg.min_free_mb)
-        # its ROS clock judges a real-time run's first stamp (asked then only, not per message)
-        clock = lambda: self.get_clock().now().nanoseconds  # noqa: E731
-        self.ledger = RecordLedger(
-            cfg.topics, self.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic(), ros_clock=clock
-        )
+        self.ledger = _ledger(self, cfg)
         self.subscriptions_by_topic: dict[str, object] = {}
         self._subscribe(cfg.topics)
         self.report = ProgressReport()

@@ -273,6 +273,33 @@ def _exclusive_inputs(node: SupervisorNode) -> dict[str, ExclusiveSubscription]:
     }
 
 
+def _epoch_input(node: SupervisorNode) -> None:
+    """``driver/epoch`` (latched): the driver's run start; run time (``t=``, reference steps)
+    counts from it, however late this supervisor saw its first sample."""
+
+    def on_epoch(raw: bytes) -> None:
+        try:
+            epoch = stamp_ns(raw)
+        except CdrError:
+            return
+        if epoch != node.loop.epoch_ns or not node.loop.epoch_known:
+            node.loop.set_epoch(epoch)
+
+    node.create_subscription(Time, topics.DRIVER_EPOCH, on_epoch, STATE_QOS, raw=True)
+
+
+def _estimate_events(loop: SupervisorLoop, stamp: int, x: Any, now: float) -> list[str]:
+    """The estimate of the sample ``stamp`` [ns] at run time stamp - epoch: its events for the log,
+    with a change of mode named when the mode machine's update did not (autostart's swing-up
+    starts before it)."""
+    before = loop.core.mode
+    events = loop.estimate(t_from_ns(stamp - loop.epoch_ns), stamp, x, now)
+    after = loop.core.mode
+    if after is not before and not any(e.startswith("mode:") for e in events):
+        return [f"mode: {before.value} -> {after.value}", *events]
+    return events
+
+
 class SupervisorNode(Node):
     """The supervisor node: converts, calls :class:`~pendulum_ros.loop.supervision.SupervisorLoop`, publishes."""
 
@@ -289,7 +316,7 @@ class SupervisorNode(Node):
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
         self.inputs["state_estimate"] = self.exclusive[topics.STATE_ESTIMATE].sub
         self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
-        self.create_subscription(Time, topics.DRIVER_EPOCH, self._on_epoch, STATE_QOS, raw=True)
+        _epoch_input(self)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", partial(self._srv, self._rearm, "re-armed; idle"))
@@ -340,15 +367,6 @@ class SupervisorNode(Node):
             return  # the estimator counts and reports these
         self.liveness.joint_states(stamp, time.monotonic())
 
-    def _on_epoch(self, raw: bytes) -> None:
-        """``driver/epoch``: the run's start; run time (``t=``, reference steps) counts from it."""
-        try:
-            epoch = stamp_ns(raw)
-        except CdrError:
-            return
-        if epoch != self.loop.epoch_ns or not self.loop.epoch_known:
-            self.loop.set_epoch(epoch)
-
     def _on_driver_status(self, msg: String) -> None:
         self.loop.driver_status = msg.data
         if msg.data == "finished":
@@ -385,7 +403,7 @@ class SupervisorNode(Node):
         self._try_finish(force=True)  # the previous sample, if it still waits
         now = time.monotonic()
         self.health.stats.tick(now)
-        for ev in self.loop.estimate(t_from_ns(stamp - self.loop.epoch_ns), stamp, x, now):
+        for ev in _estimate_events(self.loop, stamp, x, now):
             self.get_logger().info(f"t={self.loop.t_rel:.3f}: {ev}")
         self.loop.wait(time.monotonic())
         self._try_finish()
