@@ -524,7 +524,7 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         end = time.monotonic() + 30
         while backend.samples < 40 and time.monotonic() < end:
             # a valid command before every tick, answering the newest sample
-            node._on_command(serialize_message(joint_state((node.k - node.lag) * node.dt, ["arm"], (), (), (0.5,))))
+            node._on_command(serialize_message(joint_state(node.ledger.stamp(node.k), ["arm"], (), (), (0.5,))))
             ex.spin_once(timeout_sec=0.01)
         assert backend.samples >= 40
         assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
