@@ -180,6 +180,9 @@ def test_a_recorded_real_time_run_lines_up_with_rosout_and_diagnostics(tmp_path,
         graph = g.start("graph", *args)
         assert graph.wait(timeout=150) == 0, graph.output()[-3000:]
     wall_after = time.time()
+    # the end waits for the recorder's last sample, compared in integer ns: a ROS-clock stamp
+    # through float seconds came back up to 128 ns off (above it for 3 in 8 stamps), never "written"
+    assert "had not written the last sample" not in graph.output(), graph.output()[-3000:]
     bag = read_bag(bag_dir)
     js = bag["/joint_states"]
     stamps = js.fields["stamp"]
@@ -210,15 +213,19 @@ def test_a_recorded_real_time_run_lines_up_with_rosout_and_diagnostics(tmp_path,
     d_stamp = diag.fields["stamp"]
     assert len(diag) >= 3 and np.all(diag.t >= js.t[0]) and np.all(diag.t <= js.t[-1])  # in the bag's range
     # published during the run: within half a second of their bag time (their sample); the ones
-    # before the first sample or after the last are written at that sample (recorder.md)
-    during = (d_stamp >= js.t[0]) & (d_stamp <= js.t[-1])
-    assert during.sum() >= 3 and np.all(np.abs(d_stamp[during] - diag.t[during]) < 0.5), d_stamp - diag.t
-    assert np.all((diag.t[~during] == js.t[0]) | (diag.t[~during] == js.t[-1]))
+    # published before the first sample went out or after the last are written at that sample
+    # (recorder.md). Which those are is not told by the stamps: a sample's stamp is its place on
+    # the sample grid, which falls behind the wall clock by the ticks the driver lost
+    # (msg_docs/driver.md), so a line stamped after the last sample's stamp may still be published
+    # before that sample, and is written at an earlier one.
+    near = np.abs(d_stamp - diag.t) < 0.5
+    at_an_end = (diag.t == js.t[0]) | (diag.t == js.t[-1])
+    assert near.sum() >= 3 and np.all(near | at_an_end), d_stamp - diag.t
     assert np.all(d_stamp >= wall_before) and np.all(d_stamp <= wall_after)
     figure(
         f"real-time rotary run, 3 s recorded: joint_states stamps {stamps[0]:.3f} .. {stamps[-1]:.3f} s (ROS "
         f"clock; wall clock {wall_before:.3f} before the start, {wall_after:.3f} after the end); /rosout "
         f"'-> swingup' and '-> catch' at {offsets['swingup'] * 1e3:+.1f} ms and {offsets['catch'] * 1e3:+.1f} ms "
         f"bag time from their supervisor/mode messages; /diagnostics header stamps minus bag time: "
-        f"{np.abs(d_stamp[during] - diag.t[during]).max() * 1e3:.1f} ms at most over {during.sum()} messages"
+        f"{np.abs(d_stamp[near] - diag.t[near]).max() * 1e3:.1f} ms at most over {near.sum()} messages"
     )

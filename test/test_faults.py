@@ -28,7 +28,7 @@ from graph_helpers import (
     wait_graph_connected,
 )
 
-from pendulum_ros.analysis.bag import read_bag
+from pendulum_ros.analysis.bag import read_bag, run_epoch
 from pendulum_ros.params import load_system
 
 LOCKSTEP = ["-p", "lockstep:=true"]
@@ -44,10 +44,11 @@ def last_before_gap(stamps: np.ndarray, after: float) -> float:
 
 
 def applied_u(bag) -> tuple[np.ndarray, np.ndarray]:
-    """(sample time k*dt, u the driver held over sample k) from the driver's joint_states."""
+    """(run time k*dt of sample k, u the driver held over sample k) from the driver's joint_states
+    (its stamps less the driver's epoch: real-time stamps carry the ROS clock, as the fault texts do not)."""
     js = bag["/joint_states"]
     mine = np.array([f != "fuzz" for f in js.fields["frame_id"]])
-    return js.fields["stamp"][mine] - DT, js.fields["effort"][mine, 0]
+    return js.fields["stamp"][mine] - run_epoch(bag) - DT, js.fields["effort"][mine, 0]
 
 
 def by_sample(stamps: np.ndarray, values: np.ndarray) -> dict[int, float]:

@@ -162,14 +162,16 @@ def test_live_view_serves_the_scene_and_plots_to_a_websocket_client():
 
     geom = RigGeometry.from_rig(load_system("linear"))
     view = LiveView(geom, port=0)
+    epoch = 1_797_352_362_875_000_000  # a real-time driver's run start on the ROS clock [ns]
+    view.set_epoch(epoch)
     stop = threading.Event()
 
     def feed():
         k = 0
-        while not stop.is_set():
-            view.show_joint_states(1_500_000_000 + k, 0.3, 2.0, -0.25)
-            view.show_estimate(1_500_000_000 + k, (0.1, 0.3, -0.2, 2.0))
-            view.show_command(1_500_000_000 + k, 0.125)
+        while not stop.is_set():  # stamps 1.5 s into the run: the plots' t is run time
+            view.show_joint_states(epoch + 1_500_000_000 + k, 0.3, 2.0, -0.25)
+            view.show_estimate(epoch + 1_500_000_000 + k, (0.1, 0.3, -0.2, 2.0))
+            view.show_command(epoch + 1_500_000_000 + k, 0.125)
             view.show_mode("balance lqr")
             k += 1
             time.sleep(0.02)
@@ -197,6 +199,7 @@ def test_live_view_serves_the_scene_and_plots_to_a_websocket_client():
     assert last["/joint_states"]["t"] == pytest.approx(1.5, abs=1e-3)
     assert last["/state_estimate"]["cart_velocity"] == 0.1 and last["/state_estimate"]["pendulum_velocity"] == -0.2
     assert last["/command"]["u"] == 0.125
+    assert last["/state_estimate"]["t"] == pytest.approx(1.5, abs=1e-3) == last["/command"]["t"]
     assert (last["/mode"]["mode"], last["/mode"]["number"], last["/mode"]["controller"]) == ("balance", 3, "lqr")
     tf = {t.child_frame_id: t for t in last["/tf"].transforms}
     assert (tf["cart"].parent_frame_id, tf["pendulum"].parent_frame_id) == ("world", "cart")

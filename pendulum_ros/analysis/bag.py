@@ -575,6 +575,14 @@ def _pad(values: Any) -> list[float]:
     return vals + [math.nan] * (2 - len(vals))
 
 
+def run_epoch(bag: dict[str, TopicData], namespace: str = "") -> float:
+    """The driver's run start [s] as the bag has it (its first ``driver/epoch``): a sample's run
+    time is its stamp less this (lockstep, or a bag without the topic: 0)."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    epoch = bag.get(f"{ns}/{topics.DRIVER_EPOCH}")
+    return epoch.fields["data"][0] * 1e-9 if epoch is not None and len(epoch) else 0.0
+
+
 def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
     """What happened in a recorded (or simulated) run, from its topics alone.
 

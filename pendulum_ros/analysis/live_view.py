@@ -17,7 +17,8 @@ channel                 schema (encoding)            what
 ======================  ===========================  ==============================================
 
 Messages are logged with the wall time of logging (so Foxglove's plots scroll live); ``t``
-in each is the sample's own stamp [s]. Nothing is encoded for a channel no client subscribes
+in each is the sample's run time [s]: its stamp less the driver's epoch (:meth:`LiveView.set_epoch`;
+real-time stamps carry the ROS clock, lockstep ones start at 0). Nothing is encoded for a channel no client subscribes
 to. The layout shipped as ``config/foxglove_layout.json`` is :func:`layout_json`.
 """
 
@@ -112,6 +113,11 @@ class LiveView:
             for topic, schema in plot_schemas(geom.joints[0]).items()
         }
         self._scene_msg = SceneUpdate(entities=[_entity(s) for s in rig_shapes(geom)])
+        self.epoch_ns = 0  # the driver's run start [ns]: the plots' t is stamp - this
+
+    def set_epoch(self, epoch_ns: int) -> None:
+        """The driver's run start (``driver/epoch``) [ns]: the plots show run time from it."""
+        self.epoch_ns = epoch_ns
 
     @property
     def port(self) -> int:
@@ -125,13 +131,13 @@ class LiveView:
             self.tf.log(FrameTransforms(transforms=[_transform(t) for t in rig_transforms(self.geom, p, phi)]))
         if self.scene.has_sinks():
             self.scene.log(self._scene_msg)
-        self._plot("/joint_states", joint_state_values(self.geom, stamp_ns, p, phi, u))
+        self._plot("/joint_states", joint_state_values(self.geom, stamp_ns - self.epoch_ns, p, phi, u))
 
     def show_estimate(self, stamp_ns: int, x: tuple[float, float, float, float]) -> None:
-        self._plot("/state_estimate", estimate_values(self.geom, stamp_ns, x))
+        self._plot("/state_estimate", estimate_values(self.geom, stamp_ns - self.epoch_ns, x))
 
     def show_command(self, stamp_ns: int, u: float) -> None:
-        self._plot("/command", {"t": stamp_ns * 1e-9, "u": u})
+        self._plot("/command", {"t": (stamp_ns - self.epoch_ns) * 1e-9, "u": u})
 
     def show_mode(self, text: str) -> None:
         """A ``supervisor/mode`` text (``"<mode> <active controller>"``)."""

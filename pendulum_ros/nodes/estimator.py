@@ -16,13 +16,15 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from .. import topics
+from ..cdr import CdrError, stamp_ns
 from ..loop.estimators import StateEstimator
 from ..params import ESTIMATOR_KINDS
-from .common import PUBLISH_QOS, SAMPLE_QOS, BadMessages, Health, run_nodes
+from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, estimate_layout, measurement_from, measurement_layout, t_from_ns
 from .exclusive import ExclusiveSubscription, report_only
 from .parameters import Param, declare
@@ -72,6 +74,8 @@ class EstimatorNode(Node):
         # serialized both ways, by the loop's fixed layouts (conversions)
         self.layout_in, self.layout_out = measurement_layout(self.names), estimate_layout(self.names)
         self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
+        self.epoch_ns = 0  # the driver's run start (driver/epoch, latched) [ns]: log lines give run time
+        self.create_subscription(Time, topics.DRIVER_EPOCH, self._on_epoch, STATE_QOS, raw=True)
         # from the driver alone: another publisher is logged as an ERROR (the supervisor faults on it)
         dt = self.rig.sample_period
         self.js_in = ExclusiveSubscription(
@@ -99,7 +103,7 @@ class EstimatorNode(Node):
             if abs(p) > self.plausible[0] or abs(phi) > self.plausible[1] or abs(u) > self.rig.input_limit + 1e-9:
                 raise BadMessage(f"joint_states out of any rig's range: p {p:g}, phi {phi:g}, u {u:g}")
             if not self.js_in.in_order(stamp):
-                raise BadMessage(f"stamp {stamp * 1e-9:.9g} s does not follow the driver's samples")
+                raise BadMessage(f"stamp {stamp * 1e-9:.9f} s does not follow the driver's samples")
         except BadMessage as exc:
             self.bad(topics.JOINT_STATES, exc)
             return
@@ -110,13 +114,19 @@ class EstimatorNode(Node):
         if not all(math.isfinite(v) for v in x):
             # the filter diverged: start it afresh from this measurement rather than publish garbage
             self.restarts += 1
-            t = t_from_ns(stamp)
+            t = t_from_ns(stamp - self.epoch_ns)
             self.get_logger().error(f"estimate diverged at t={t:.3f}; estimator restarted ({self.restarts} so far)")
             self.core = StateEstimator(self.rig, kind=self.kind)
             x = self.core.update(phi, p, u)
         # the estimate carries the sample's own stamp
         self.pub.publish(self.layout_out.encode(stamp, (x[1], x[3]), (x[0], x[2]), (u, 0.0)))
         self.health.stats.done(time.monotonic())
+
+    def _on_epoch(self, raw: bytes) -> None:
+        try:
+            self.epoch_ns = stamp_ns(raw)
+        except CdrError:  # a malformed epoch: the texts keep the last one
+            return
 
 
 def main(argv: Sequence[str] | None = None) -> int:

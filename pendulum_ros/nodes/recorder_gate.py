@@ -61,9 +61,20 @@ GATE_PARAMS = (
 class DriverRecorderGate:
     """``publish()`` of the driver's sample, now or once the recorder has caught up."""
 
-    def __init__(self, node: Node, dt: float, lockstep: bool, publish: Callable[[], None], stamp: Callable[[], float]):
+    def __init__(
+        self,
+        node: Node,
+        dt: float,
+        lockstep: bool,
+        publish: Callable[[], None],
+        stamp_ns: Callable[[], int],
+        epoch_ns: Callable[[], int] = lambda: 0,
+    ):
         values = declare(node, GATE_PARAMS)
-        self.node, self.publish, self.stamp, self.dt = node, publish, stamp, dt
+        self.node, self.publish, self.dt = node, publish, dt
+        # the next sample's stamp and the run's start [ns], integers: a real-time stamp carries the
+        # ROS clock (~1.8e18 ns), which a float in seconds holds only to ~0.2 us
+        self._stamp_ns, self._epoch_ns = stamp_ns, epoch_ns
         self.gate = RecorderGate(values["record_gate"] if lockstep else 0, dt, values["record_gate_timeout"])
         self.held = False
         self.last_ns: int | None = None  # the newest sample that went out
@@ -78,10 +89,8 @@ class DriverRecorderGate:
     def of(cls, driver) -> DriverRecorderGate:
         """The gate of a :class:`~pendulum_ros.nodes.driver.DriverNode` (``dt`` and its config known;
         its ledger is read when a sample goes out)."""
-        return cls(driver, driver.dt, driver.config.lockstep, driver._publish, lambda: driver.ledger.stamp(driver.k))
-
-    def _stamp_ns(self) -> int:
-        return int(round(self.stamp() * 1e9))
+        stamp, epoch = (lambda: driver.ledger.stamp_ns(driver.k)), (lambda: driver.ledger.epoch_ns)
+        return cls(driver, driver.dt, driver.config.lockstep, driver._publish, stamp, epoch)
 
     def open(self) -> bool:
         """Whether the next sample may go out now (the start: the recorder reported it is ready)."""
@@ -123,11 +132,13 @@ class DriverRecorderGate:
         return self.gate.caught_up(self.last_ns)
 
     def behind(self) -> str:
-        """What the recorder has not confirmed: for the warning when the graph stops waiting."""
-        last = (self.last_ns or 0) / 1e9
+        """What the recorder has not confirmed: for the warning when the graph stops waiting (run
+        times: stamps less the driver's epoch)."""
+        epoch = self._epoch_ns()
+        last = ((self.last_ns or epoch) - epoch) / 1e9
         if self.gate.written_ns is None:
             return f"it reported no sample written; the run's last sample was t = {last:.3f} s"
-        written = self.gate.written_ns / 1e9
+        written = (self.gate.written_ns - epoch) / 1e9
         missing = round(last / self.dt) - round(written / self.dt)
         return f"it confirmed t = {written:.3f} s of the run's last sample t = {last:.3f} s: {missing} samples"
 

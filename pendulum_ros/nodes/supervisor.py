@@ -396,7 +396,7 @@ class SupervisorNode(Node):
         try:
             stamp, x, _u = estimate_from(raw, self.layouts["est"])
             if not self.exclusive[topics.STATE_ESTIMATE].in_order(stamp):
-                raise BadMessage(f"stamp {stamp * 1e-9:.9g} s does not follow the samples")
+                raise BadMessage(f"stamp {stamp * 1e-9:.9f} s does not follow the samples")
         except BadMessage as exc:
             self.bad("state_estimate", exc)
             return

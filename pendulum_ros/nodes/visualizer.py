@@ -7,8 +7,8 @@ the loop's path: its subscriptions are raw (no message objects) and best effort 
 of 1 (the loop's writers neither wait for its acknowledgements nor resend to it) and no
 executor runs them (they belong to a second node, ``visualizer_taps``, that is never spun): DDS
 keeps the newest sample of each, and a ``rate`` Hz timer takes that one (``take_message``, as
-record_loop.py does), decodes and shows it. No Python runs per loop sample. The mode is
-latched (transient local). msg_docs/visualizer.md.
+record_loop.py does), decodes and shows it. No Python runs per loop sample. The mode and the
+driver's epoch (the plots show run time from it) are latched (transient local). msg_docs/visualizer.md.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 import sys
 from typing import Sequence
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -23,6 +24,7 @@ from std_msgs.msg import String
 
 from .. import topics
 from ..analysis.live_view import LiveView
+from ..cdr import CdrError, stamp_ns
 from ..plant.geometry import RigGeometry
 from .common import STATE_QOS, create_timer, run_node
 from .conversions import (
@@ -86,7 +88,8 @@ class VisualizerNode(Node):
         self.taps = {
             t: self.taps_node.create_subscription(JointState, t, _never, LATEST_QOS, raw=True) for t in self.layouts
         }
-        self.taps[topics.MODE] = self.taps_node.create_subscription(String, topics.MODE, _never, STATE_QOS, raw=True)
+        for latched, msg_type in ((topics.MODE, String), (topics.DRIVER_EPOCH, Time)):
+            self.taps[latched] = self.taps_node.create_subscription(msg_type, latched, _never, STATE_QOS, raw=True)
         self.timer = create_timer(self, 1.0 / cfg["rate"], self._show)
         self.get_logger().info(f"Foxglove WebSocket server on ws://{cfg['host']}:{self.view.port} ({cfg['rate']:g} Hz)")
 
@@ -100,6 +103,8 @@ class VisualizerNode(Node):
     def _show(self) -> None:
         latest = {t: raw for t in self.taps if (raw := self._take(t)) is not None}
         try:
+            if topics.DRIVER_EPOCH in latest:  # the plots' t: run time from the driver's start
+                self.view.set_epoch(stamp_ns(latest[topics.DRIVER_EPOCH]))
             if topics.MODE in latest:
                 self.view.show_mode(string_from(latest[topics.MODE]))
             if topics.JOINT_STATES in latest:
@@ -113,7 +118,7 @@ class VisualizerNode(Node):
                     latest[topics.COMMAND_STAMPED], self.layouts[topics.COMMAND_STAMPED]
                 )
                 self.view.show_command(stamp, u)
-        except BadMessage:
+        except (BadMessage, CdrError):
             self.bad += 1
 
     def close(self) -> None:
