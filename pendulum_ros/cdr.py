@@ -495,3 +495,19 @@ def decode_string(raw: bytes) -> str:
         return _string(raw, 4, "data")[0]
     except (struct.error, IndexError) as exc:
         raise CdrError(f"malformed String: {exc}") from None
+
+
+def decode_log_name(raw: bytes) -> str:
+    """``name`` (the logger's: ``<namespace with dots>.<node>``) of a serialized
+    ``rcl_interfaces/msg/Log`` (stamp, level, name, ...).
+
+    Raises
+    ------
+    CdrError
+        If ``raw`` is not little-endian CDR, truncated, or the name lacks the NUL or is not UTF-8.
+    """
+    _check_encapsulation(raw)
+    try:
+        return _string(raw, 13, "name")[0]  # after stamp (8 bytes) and level (1)
+    except (struct.error, IndexError) as exc:
+        raise CdrError(f"malformed Log: {exc}") from None

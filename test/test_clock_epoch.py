@@ -123,6 +123,28 @@ def test_a_real_time_first_stamp_near_the_recorders_ros_clock_is_the_bags_clock(
     assert led.mixed() == {}  # rosout is every node's: not a per-sample topic
 
 
+def test_a_namespaced_recorder_takes_only_its_namespaces_rosout_lines() -> None:
+    from rcl_interfaces.msg import Log
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    def line(name: str) -> bytes:
+        return serialize_message(Log(level=20, name=name, msg="x" * 7, file="f", function="g", line=1))
+
+    names = ["rig_a.driver", "rig_b.driver", "rig_a.sub.supervisor", "rig_ab.driver", "driver"]
+    for ns, want in (("/rig_a", names[0:3:2]), ("/", names), ("", names)):
+        bag = Bag()
+        led = RecordLedger(RECORDED, bag, namespace=ns)
+        led.take(topics.JOINT_STATES, js(0), source_ns=1, gid=b"d" * 16)
+        for i, name in enumerate(names):
+            led.take(topics.ROSOUT, line(name), source_ns=2 + i, seq=1, gid=name.encode().ljust(16, b"_"))
+        led.take(topics.ROSOUT, b"\x00\x01\x00\x00\x01", source_ns=9, seq=1, gid=b"m" * 16)  # truncated
+        led.take(topics.JOINT_STATES, js(DT_NS), source_ns=10, gid=b"d" * 16)
+        taken = [raw for tp, _, raw in bag.rows if tp == topics.ROSOUT]
+        assert [deserialize_message(raw, Log).name for raw in taken[: len(want)]] == want, ns
+        assert len(taken) == len(want) + (ns in ("/", ""))  # unfiltered, the malformed line is kept as it is
+        assert led.taken[topics.ROSOUT] == len(taken)  # another rig's lines are not even counted
+
+
 def test_a_first_stamp_far_from_both_0_and_the_ros_clock_is_not_the_bags_clock() -> None:
     bag = Bag()
     led = RecordLedger(RECORDED, bag, ros_clock=Clock(ROS_NOW))

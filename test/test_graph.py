@@ -224,7 +224,10 @@ def test_two_rigs_in_one_domain_under_namespaces(tmp_path) -> None:
             assert p.wait(timeout=240) == 0, p.output()
     for ns, joint, n in (("rig_a", "cart", 5001), ("rig_b", "arm", 1001)):
         bag = read_bag(tmp_path / ns)
-        assert all(topic.startswith(f"/{ns}/") for topic in bag)
+        # every topic under its namespace but /rosout (one for the domain), and of that only its own nodes' lines
+        assert all(topic.startswith(f"/{ns}/") for topic in bag if topic != "/rosout")
+        lines = bag["/rosout"].fields["name"]
+        assert lines and all(name.startswith(f"{ns}.") for name in lines), sorted(set(lines))
         assert bag[f"/{ns}/joint_states"].fields["name"] == [joint, "pendulum"]
         assert len(bag[f"/{ns}/joint_states"]) == n
         assert len(answers(bag, f"/{ns}")) == n  # one answer per sample, then the closing zeros

@@ -32,7 +32,7 @@ import math
 from typing import Any, Callable, Iterable, Sequence
 
 from .. import topics
-from ..cdr import LITTLE_ENDIAN, stamp_ns
+from ..cdr import LITTLE_ENDIAN, CdrError, decode_log_name, stamp_ns
 
 
 def _recorded_types() -> dict[str, str]:
@@ -139,6 +139,9 @@ class RecordLedger:
     ros_clock
         The recorder's ROS clock [ns] (system time, or /clock with use_sim_time), asked only when
         a clock publisher's first stamp is judged (never per message); None: only stamps from 0.
+    namespace
+        The recorder's namespace: under one, ``/rosout`` lines of nodes outside it (another
+        rig's, the domain shares the topic) are not taken.
     """
 
     def __init__(
@@ -149,9 +152,13 @@ class RecordLedger:
         flush_period: float = 1.0,
         now: float = 0.0,
         ros_clock: Callable[[], int] | None = None,
+        namespace: str = "/",
     ) -> None:
         self.write = write
         self.ros_clock = ros_clock
+        # /rosout is one topic for the whole domain: under a namespace only its nodes' lines
+        # (logger names "<ns with dots>.<node>") are this rig's
+        self._log_prefix = namespace.strip("/").replace("/", ".") + "." if namespace.strip("/") else ""
         self.wall = stamp_source == "wall"
         self.flush_period = flush_period
         self.received = 0  # messages written
@@ -196,6 +203,8 @@ class RecordLedger:
         clock [s], ``wall_ns`` the wall clock [ns]. True when the caller should flush the bag
         now: something was written and ``flush_period`` has passed since the last flush.
         """
+        if topic == topics.ROSOUT and self._log_prefix and not self._own_line(raw):
+            return False  # another namespace's node: another rig's line, not taken
         self.taken[topic] += 1
         if seq:
             self._count_gap(topic, gid, seq)
@@ -346,6 +355,13 @@ class RecordLedger:
         # a far stamp: taken only if the next one goes on from it (a recorder that joined late)
         self._clock_jump = stamp if stamp > (last or 0) else None
         return False
+
+    def _own_line(self, raw: bytes) -> bool:
+        """Whether a /rosout line comes from a node in this recorder's namespace (or below)."""
+        try:
+            return decode_log_name(raw).startswith(self._log_prefix)
+        except CdrError:
+            return False
 
     def _first_plausible(self, stamp: int) -> bool:
         """A first clock stamp near 0 (lockstep) or near the recorder's ROS clock (real time)."""

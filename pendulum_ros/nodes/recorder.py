@@ -112,9 +112,10 @@ def _reader_qos(topic: str) -> QoSProfile:
 
 def _ledger(node: Node, cfg: RecorderConfig) -> RecordLedger:
     """The ledger over the node's bag; its ROS clock judges a real-time run's first stamp (asked
-    then only, never per message)."""
+    then only, never per message), its namespace which /rosout lines are this rig's."""
     clock = lambda: node.get_clock().now().nanoseconds  # noqa: E731
-    return RecordLedger(cfg.topics, node.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic(), clock)
+    ns = node.get_namespace()  # /rosout: only this namespace's lines
+    return RecordLedger(cfg.topics, node.bag.write, cfg.stamp_source, cfg.flush_period, time.monotonic(), clock, ns)
 
 
 def _msg_class(msgtype: str):
