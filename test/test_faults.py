@@ -28,7 +28,7 @@ from graph_helpers import (
     wait_graph_connected,
 )
 
-from pendulum_ros.analysis.bag import read_bag
+from pendulum_ros.analysis.bag import read_bag, run_epoch
 from pendulum_ros.params import load_system
 
 LOCKSTEP = ["-p", "lockstep:=true"]
@@ -44,10 +44,11 @@ def last_before_gap(stamps: np.ndarray, after: float) -> float:
 
 
 def applied_u(bag) -> tuple[np.ndarray, np.ndarray]:
-    """(sample time k*dt, u the driver held over sample k) from the driver's joint_states."""
+    """(run time k*dt of sample k, u the driver held over sample k) from the driver's joint_states
+    (its stamps less the driver's epoch: real-time stamps carry the ROS clock, as the fault texts do not)."""
     js = bag["/joint_states"]
     mine = np.array([f != "fuzz" for f in js.fields["frame_id"]])
-    return js.fields["stamp"][mine] - DT, js.fields["effort"][mine, 0]
+    return js.fields["stamp"][mine] - run_epoch(bag) - DT, js.fields["effort"][mine, 0]
 
 
 def by_sample(stamps: np.ndarray, values: np.ndarray) -> dict[int, float]:
@@ -524,7 +525,7 @@ def test_an_exception_in_the_driver_latches_the_estop_with_u_zero(monkeypatch) -
         end = time.monotonic() + 30
         while backend.samples < 40 and time.monotonic() < end:
             # a valid command before every tick, answering the newest sample
-            node._on_command(serialize_message(joint_state((node.k - node.lag) * node.dt, ["arm"], (), (), (0.5,))))
+            node._on_command(serialize_message(joint_state(node.ledger.stamp(node.k), ["arm"], (), (), (0.5,))))
             ex.spin_once(timeout_sec=0.01)
         assert backend.samples >= 40
         assert node.safety.latched and "ZeroDivisionError" in node.safety.estop_reason
@@ -620,7 +621,11 @@ def _driver_on_a_fake_clock(monkeypatch, *params: str):
     with _node_on_a_fake_clock(monkeypatch, driver_module, "DriverNode", *params) as (node, clock):
 
         def answer(k: int, u: float) -> None:
-            node._on_command(serialize_message(joint_state((k - node.lag) * node.dt, ["arm"], (), (), (u,))))
+            msg = joint_state(0.0, ["arm"], (), (), (u,))
+            # sample k's stamp: epoch + (k - lag) dt (real time: the ROS clock at the first tick; lockstep: 0)
+            stamp = node.ledger.epoch_ns + (k - node.lag) * round(node.dt * 1e9)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            node._on_command(serialize_message(msg))
 
         yield node, clock, answer
 
