@@ -58,6 +58,11 @@ def create_timer(node: Node, period: float, callback: Callable[[], None]):
         from rclpy.clock import Clock, ClockType
 
         _PROCESS_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
+    from .intra import bus_of
+
+    bus = bus_of(node.context)
+    if bus is not None and bus.drive == "inline":  # in-process transport: the tick's messages delivered after it
+        callback = bus.after(callback)
     return node.create_timer(period, _known_signature(callback), clock=_PROCESS_CLOCK)
 
 
@@ -366,7 +371,12 @@ def spin(
     (the recorder) on a side executor, drained before returning. ``realtime`` is applied to
     this (the executor's) thread after the side executor's thread started, so that one stays
     SCHED_OTHER like the DDS threads (rclpy.init and the nodes created them already)."""
+    from .intra import bus_of
+
     executor = _main_executor()
+    bus = bus_of(nodes[0].context) if nodes else None
+    if bus is not None:
+        bus.start(executor)  # the in-process transport's drains run on this executor from now on
     side = [n for n in nodes if getattr(n, "needs_message_info", False)]
     main_nodes = [n for n in nodes if n not in side]
     _one_diagnostics_timer(main_nodes)

@@ -36,7 +36,7 @@ from .conversions import (
     string_from,
 )
 from .exclusive import ExclusiveSubscription, report_only
-from .outputs import OnDemand
+from .outputs import OnDemand, sample_publisher, state_subscription
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -70,11 +70,11 @@ class ControllerNode(Node):
         self.joint = [self.rig.joints[0]]
         # mode and reference first: when they and an estimate are ready together, they are taken first.
         # The reference is the supervisor's protocol topic (on change, latched), not its per-sample twin.
-        self.create_subscription(String, topics.MODE, self._on_mode, STATE_QOS, raw=True)
-        self.create_subscription(Float64, topics.SETPOINT, self._on_reference, STATE_QOS, raw=True)
+        state_subscription(self, String, topics.MODE, self._on_mode, STATE_QOS)
+        state_subscription(self, Float64, topics.SETPOINT, self._on_reference, STATE_QOS)
         self.layout_in, self.layout_out = estimate_layout(self.rig.joints), command_layout(self.joint[0])
         self.pub = OnDemand(self, Float64, f"{name}/command", PUBLISH_QOS)  # convenience
-        self.pub_stamped = self.create_publisher(JointState, f"{name}/command_stamped", PUBLISH_QOS)
+        self.pub_stamped = sample_publisher(self, JointState, f"{name}/command_stamped", PUBLISH_QOS)
         # from the estimator alone: another publisher is logged as an ERROR (the supervisor faults on it)
         self.sub_est = ExclusiveSubscription(
             self, JointState, topics.STATE_ESTIMATE, self._on_estimate, SAMPLE_QOS, "estimator", flow=report_only

@@ -74,7 +74,7 @@ from .conversions import (
     truth_layout,
 )
 from .exclusive import ExclusiveSubscription
-from .outputs import OnDemand
+from .outputs import OnDemand, sample_publisher
 from .parameters import Param, declare, watch
 from .recorder_gate import DriverRecorderGate
 from .rig_parameters import declare_rig
@@ -310,7 +310,7 @@ class DriverOutputs:
     def __init__(self, node: Node, names: list[str], lockstep: bool) -> None:
         self.names = names
         self.js_layout, self.truth_layout = measurement_layout(names), truth_layout(names)
-        self.js = node.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_QOS)
+        self.js = sample_publisher(node, JointState, topics.JOINT_STATES, PUBLISH_QOS)
         self.truth = OnDemand(node, JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.clock = OnDemand(node, Clock, "clock", PUBLISH_QOS) if lockstep else None
         self.status_pub = node.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)

@@ -25,6 +25,7 @@ from ..params import ESTIMATOR_KINDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, estimate_layout, measurement_from, measurement_layout, t_from_ns
 from .exclusive import ExclusiveSubscription, report_only
+from .outputs import sample_publisher
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -71,7 +72,7 @@ class EstimatorNode(Node):
         self.plausible = (10.0 * self.rig.travel_limit, 1e4)
         # serialized both ways, by the loop's fixed layouts (conversions)
         self.layout_in, self.layout_out = measurement_layout(self.names), estimate_layout(self.names)
-        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
+        self.pub = sample_publisher(self, JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         # from the driver alone: another publisher is logged as an ERROR (the supervisor faults on it)
         dt = self.rig.sample_period
         self.js_in = ExclusiveSubscription(

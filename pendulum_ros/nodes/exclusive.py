@@ -15,7 +15,9 @@ e-stopped, the supervisor in FAULT: u = 0 whatever the message says), so a locks
 keeps its pace instead of waiting for answers that never come; the estimator and the
 controllers only report (the supervisor faults on the same crowding, and the sample-stamp
 rule keeps a stranger's clock out). No ``MessageInfo`` is needed, so it
-runs on the EventsExecutor with raw (serialized) messages like every other input.
+runs on the EventsExecutor with raw (serialized) messages like every other input. With the
+in-process transport (nodes/intra.py) the messages of this process's publisher come over the bus
+and are judged the same way; DDS brings only the others' (and copies of this process's, dropped).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from rclpy.node import Node
 
 from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_name
 from .common import live_node_name
+from .intra import bus_of
 
 #: The node name the graph gives a publisher whose node it has not heard of yet
 UNKNOWN = "_NODE_NAME_UNKNOWN_"
@@ -67,7 +70,11 @@ class ExclusiveSubscription:
             expected = full_node_name(node.get_namespace(), live_node_name(node.context, expected))
         self.input = ExclusiveInput(full, expected)
         events = SubscriptionEventCallbacks(matched=self._on_matched)
-        self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True, event_callbacks=events)
+        bus = bus_of(node.context)
+        take = self._take if bus is None else self._take_dds
+        self.sub = node.create_subscription(msg_type, topic, take, qos, raw=True, event_callbacks=events)
+        if bus is not None:  # in-process transport: this process's publisher's messages come over the bus
+            bus.subscribe(full, self._take)
         self.reported = ""
         self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None
         self._stamped_by: Publisher | None = None
@@ -95,6 +102,19 @@ class ExclusiveSubscription:
         self._report()
         if self.flow is not None and self.flow():
             self.callback(raw)  # the owner is latched safe (u = 0): the loop keeps its pace
+
+    def _take_dds(self, raw: bytes) -> None:
+        """In-process transport: a DDS message. While the input is verified, its one publisher is
+        this process's (the composed graph's node of the role) and the bus delivered the message
+        already: dropped. Else it is judged as any message (counted, reported), and never handed
+        on: the bus carries the graph's own messages, also those a latched owner takes."""
+        if self.input.verified:
+            return
+        if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
+            return  # verified now: the copy of a message of this process
+        if self.on_unused is not None:
+            self.on_unused()
+        self._report()
 
     def _on_matched(self, info) -> None:
         """A publisher matched or left: judged now (the per-message path then costs one test)."""

@@ -65,6 +65,7 @@ class Composition:
     on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
     visualize: bool = False  # a visualizer process beside the graph (msg_docs/visualizer.md)
     visualize_port: int = 8765
+    transport: str = "dds"  # dds | intra: the composed nodes' messages in process (nodes/intra.py)
 
     @property
     def recorder_process(self) -> bool:
@@ -132,6 +133,22 @@ def _gated(make: Callable[..., Node]) -> NodeFactory:
     return lambda: make(parameter_overrides=[Parameter("record_gate", value=COMPOSED_GATE)])
 
 
+#: The environment variable that chooses how the in-process transport's drains run (nodes/intra.py DRIVES)
+DRIVE_VARIABLE = "PENDULUM_ROS_INTRA_DRIVE"
+
+
+def use_bus(context=None) -> None:
+    """``transport:=intra``: the nodes created from now on in this process's context talk over
+    its bus (nodes/intra.py); a recorder in this process reads over DDS, as one outside it."""
+    import os
+
+    import rclpy
+
+    from .intra import activate
+
+    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"))
+
+
 class Graph:
     """The nodes of this process by role, and the end-of-run rules between them."""
 
@@ -165,6 +182,8 @@ class Graph:
             from .visualizer import VisualizerProcess
 
             self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
+        if comp.transport == "intra" and not comp.standalone:
+            use_bus()
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
                 try:

@@ -54,6 +54,72 @@ class OnDemand:
         return self.pub.get_subscription_count()
 
 
+class BusPublisher(OnDemand):
+    """A publisher of the loop's protocol with the in-process transport (nodes/intra.py): each
+    message goes to the readers of this process over the bus, and to DDS while a reader outside
+    the process is matched (every message of a ``latched`` topic: a late joiner outside gets the
+    last value, as with DDS alone). The matched count includes the in-process DDS subscriptions
+    (the bus knows how many); while no reader outside is known, the middleware is asked every
+    ``POLL_EVERY`` messages (and at once by :func:`wait_matched`)."""
+
+    POLL_EVERY = 8
+
+    def __init__(self, node: Node, bus: Any, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> None:
+        super().__init__(node, msg_type, topic, qos)
+        self.bus, self.latched, self.full = bus, latched, node.resolve_topic_name(topic)
+        self.readers = bus.readers_of(self.full)
+        self._skip = 0
+
+    def wanted(self) -> bool:
+        """A reader outside the process is matched."""
+        if self.bus.outside(self.full, self.matched) > 0:
+            return True
+        self.matched = self.pub.get_subscription_count()
+        return self.bus.outside(self.full, self.matched) > 0
+
+    def publish(self, raw: bytes) -> None:
+        self.bus.publish(self.readers, raw)
+        if self.latched:
+            self.bus.latch(self.full, raw)
+            self.pub.publish(raw)
+        elif self.bus.outside(self.full, self.matched) > 0:
+            self.pub.publish(raw)
+        else:
+            self._skip += 1
+            if self._skip >= self.POLL_EVERY:
+                self._skip = 0
+                if self.wanted():
+                    self.pub.publish(raw)
+
+
+def sample_publisher(node: Node, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> Any:
+    """A publisher of the loop's protocol: rclpy's, or a :class:`BusPublisher` in a graph with the
+    in-process transport. ``latched``: a transient-local topic (mode, reference)."""
+    from .intra import bus_of
+
+    bus = bus_of(node.context)
+    if bus is None:
+        return node.create_publisher(msg_type, topic, qos)
+    return BusPublisher(node, bus, msg_type, topic, qos, latched)
+
+
+def _dropped(_raw: bytes) -> None:
+    """A DDS copy of what the bus delivered already."""
+
+
+def state_subscription(node: Node, msg_type: Any, topic: str, callback: Any, qos: Any) -> Any:
+    """A raw subscription to a latched state topic of the loop (mode, reference); with the
+    in-process transport, the bus delivers it (in order with the samples) and the DDS
+    subscription, kept for the graph's counts, drops its copies."""
+    from .intra import bus_of
+
+    bus = bus_of(node.context)
+    if bus is None:
+        return node.create_subscription(msg_type, topic, callback, qos, raw=True)
+    bus.subscribe(node.resolve_topic_name(topic), callback)
+    return node.create_subscription(msg_type, topic, _dropped, qos, raw=True)
+
+
 def wait_matched(nodes: Iterable[Node], topics: Sequence[str], timeout: float) -> list[str]:
     """Until every convenience publisher of ``nodes`` on one of ``topics`` (relative names) has
     a matched reader, at most ``timeout`` s (discovery runs on the middleware's threads, no

@@ -136,6 +136,13 @@ COMPOSITION = (
         "with record, when the recording fails during the run: stop (the run ends, u = 0) or continue unrecorded",
         choices=("stop", "continue"),
     ),
+    Param(
+        "transport",
+        "dds",
+        "the composed graph's nodes hand each other their messages over DDS, or in process (intra: "
+        "DDS only for readers outside the process; docs/benchmarks.md)",
+        choices=("dds", "intra"),
+    ),
     Param("visualize", False, "serve the run to Foxglove from a visualizer process (msg_docs/visualizer.md)"),
     Param(
         "visualize_port", 8765, "with visualize: the port of its Foxglove WebSocket server", unit="1", low=0, high=65535

@@ -74,7 +74,7 @@ from .conversions import (
     t_from_ns,
 )
 from .exclusive import ExclusiveSubscription
-from .outputs import OnDemand
+from .outputs import OnDemand, sample_publisher
 from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
 
@@ -211,8 +211,9 @@ class SupervisorOutputs:
 
     def __init__(self, node: Node, joint: str) -> None:
         pub = node.create_publisher
-        self.cmd_stamped = pub(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
-        self.setpoint, self.mode_pub = pub(Float64, topics.SETPOINT, STATE_QOS), pub(String, topics.MODE, STATE_QOS)
+        self.cmd_stamped = sample_publisher(node, JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
+        self.setpoint = sample_publisher(node, Float64, topics.SETPOINT, STATE_QOS, latched=True)
+        self.mode_pub = sample_publisher(node, String, topics.MODE, STATE_QOS, latched=True)
         self.mode_id_pub = pub(UInt8, topics.MODE_ID, STATE_QOS)
         self.cmd, self.ref = (
             OnDemand(node, Float64, topics.COMMAND, PUBLISH_QOS),

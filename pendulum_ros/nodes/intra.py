@@ -1,0 +1,136 @@
+"""The in-process transport of the composed graph (``transport:=intra``): the nodes of one process
+hand each other their serialized messages directly, and DDS carries a topic only while a reader
+outside the process is matched (the recorder process, a plot, ``ros2 topic echo``).
+
+:class:`Bus` is keyed by the resolved topic name. A publish queues ``(callback, bytes)`` for every
+in-process reader of the topic; the process's executor runs :meth:`Bus.drain`, which delivers the
+queue in publish order (a callback's own publishes go to the end of the queue, never into a nested
+call), at most ``BATCH`` messages per run, so a lockstep chain that never ends by itself still lets
+the executor run its timers and services in between. Who runs the drain (``drive``):
+
+- ``task``: the first publish into an empty queue schedules one executor task (the
+  EventsExecutor has no guard conditions; ``create_task`` is its cheapest wake-up here);
+- ``inline`` (the default): a timer callback of the process (``nodes/common.py`` ``create_timer``)
+  drains right after it returns, without an executor round trip; a publish outside a timer (a
+  service, a DDS callback) or a batch left over schedules a task as above.
+
+The in-process readers keep their DDS subscriptions (publisher counts, ``ros2 topic info`` and the
+exclusive-input rule see the same graph as with ``transport:=dds``; a foreign publisher in another
+process still arrives over DDS and is judged, nodes/exclusive.py). What reaches such a subscription
+from a publisher of this process is a copy of what the bus delivered, and is dropped.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any, Callable
+
+#: Messages one drain delivers before it lets the executor run something else
+BATCH = 64
+#: The ways of running the drain (module docstring)
+DRIVES = ("inline", "task")
+#: Where a context keeps its bus
+_KEY = "_pendulum_ros_bus"
+
+
+class Bus:
+    """The in-process readers of each topic, and the queue of what was published to them."""
+
+    def __init__(self, drive: str = "inline", batch: int = BATCH) -> None:
+        if drive not in DRIVES:
+            raise ValueError(f"in-process transport: drive must be one of {', '.join(DRIVES)}, got {drive!r}")
+        self.drive, self.batch = drive, batch
+        self.readers: dict[str, list[Callable[[bytes], None]]] = {}
+        self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
+        self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
+        self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.executor: Any = None  # set by start(); until then publishes only queue
+        self.pending = False  # a drain is due (scheduled, or the running timer callback drains after it)
+        self.delivered = 0
+        self.tasks = 0  # executor tasks scheduled (the cost of the drive)
+
+    def subscribe(self, topic: str, callback: Callable[[bytes], None], dds: bool = True) -> None:
+        """``callback(raw)`` for every message published to ``topic`` (resolved) in this process;
+        ``dds``: the reader keeps a DDS subscription on the topic too (counted, for :meth:`outside`)."""
+        self.readers.setdefault(topic, []).append(callback)
+        if dds:
+            self.dds_readers[topic] = self.dds_readers.get(topic, 0) + 1
+        if topic in self.latched:  # a late joiner of a latched topic gets its last value
+            self.queue.append((callback, self.latched[topic]))
+            self._due()
+
+    def readers_of(self, topic: str) -> list[Callable[[bytes], None]]:
+        """The (live) list of in-process readers of ``topic``."""
+        return self.readers.setdefault(topic, [])
+
+    def outside(self, topic: str, matched: int) -> int:
+        """Readers outside the process among a publisher's ``matched`` DDS subscriptions."""
+        return matched - self.dds_readers.get(topic, 0)
+
+    def publish(self, readers: list[Callable[[bytes], None]], raw: bytes) -> None:
+        """Queue ``raw`` for ``readers`` (:meth:`readers_of`); delivered by the next drain."""
+        if readers:
+            append = self.queue.append
+            for callback in readers:
+                append((callback, raw))
+            if not self.pending:
+                self._due()
+
+    def latch(self, topic: str, raw: bytes) -> None:
+        self.latched[topic] = raw
+
+    def _due(self) -> None:
+        if self.pending:
+            return
+        self.pending = True
+        if self.executor is not None:
+            self.tasks += 1
+            self.executor.create_task(self.drain)
+
+    def start(self, executor: Any) -> None:
+        """The executor that runs the drains from now on (what was queued before goes first)."""
+        self.executor = executor
+        if self.queue:
+            self.pending = False
+            self._due()
+
+    def drain(self) -> None:
+        """Deliver at most ``batch`` queued messages in publish order; what is left is scheduled."""
+        queue, left = self.queue, self.batch
+        try:
+            while queue and left:
+                callback, raw = queue.popleft()
+                left -= 1
+                callback(raw)
+        finally:
+            self.delivered += self.batch - left
+            self.pending = False
+            if queue:
+                self._due()
+
+    def after(self, callback: Callable[[], None]) -> Callable[[], None]:
+        """``callback`` as a timer callback that drains what it published right after it (``inline``)."""
+
+        def tick() -> None:
+            if self.pending:  # a drain is scheduled already: it delivers this tick's messages too
+                callback()
+                return
+            self.pending = True
+            try:
+                callback()
+            finally:
+                self.drain()
+
+        return tick
+
+
+def activate(context: Any, drive: str = "inline") -> Bus:
+    """Give ``context`` (the graph's) a bus: the nodes created in it from now on use it."""
+    bus = Bus(drive)
+    context.__dict__[_KEY] = bus
+    return bus
+
+
+def bus_of(context: Any) -> Bus | None:
+    """The bus of ``context`` (None: the nodes of that context talk over DDS only)."""
+    return context.__dict__.get(_KEY) if context is not None else None
