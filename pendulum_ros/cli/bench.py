@@ -88,6 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall seconds a process may take to come up",
     )
     p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
+    p.add_argument(
+        "--transport",
+        choices=("dds", "intra"),
+        default="dds",
+        help="the composed graphs' transport parameter (transport:=dds|intra; docs/benchmarks.md)",
+    )
     return p
 
 

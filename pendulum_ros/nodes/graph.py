@@ -135,6 +135,8 @@ def _gated(make: Callable[..., Node]) -> NodeFactory:
 
 #: The environment variable that chooses how the in-process transport's drains run (nodes/intra.py DRIVES)
 DRIVE_VARIABLE = "PENDULUM_ROS_INTRA_DRIVE"
+#: ... and how many messages one drain delivers at most (nodes/intra.py BATCH)
+BATCH_VARIABLE = "PENDULUM_ROS_INTRA_BATCH"
 
 
 def use_bus(context=None) -> None:
@@ -146,7 +148,8 @@ def use_bus(context=None) -> None:
 
     from .intra import activate
 
-    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"))
+    batch = int(os.environ.get(BATCH_VARIABLE, "0") or 0) or None
+    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"), batch)
 
 
 class Graph:

@@ -124,9 +124,9 @@ class Bus:
         return tick
 
 
-def activate(context: Any, drive: str = "inline") -> Bus:
+def activate(context: Any, drive: str = "inline", batch: int | None = None) -> Bus:
     """Give ``context`` (the graph's) a bus: the nodes created in it from now on use it."""
-    bus = Bus(drive)
+    bus = Bus(drive, batch or BATCH)
     context.__dict__[_KEY] = bus
     return bus
 

@@ -172,8 +172,12 @@ class Bench:
     def _window(self) -> list[str]:
         return ["-p", f"bench_window:={self.args.duration}", "-p", f"bench_warmup:={self.args.warmup}"]
 
+    def _transport(self) -> list[str]:
+        """The composed graph's ``transport`` parameter (``--transport``)."""
+        return ["-p", f"transport:={getattr(self.args, 'transport', 'dds')}"]
+
     def _rt(self, rig: str) -> list[str]:
-        return ["-p", f"system:={rig}", *self._window()]
+        return ["-p", f"system:={rig}", *self._window(), *self._transport()]
 
     def pingpong(self, rig: str, two: bool) -> Figures:
         period = ["-p", f"period:={PERIODS[rig]}", *self._window()]
@@ -228,7 +232,7 @@ class Bench:
 
     def lockstep(self, rig: str) -> Figures:
         d = self.args.lockstep_duration
-        params = ["-p", f"system:={rig}", "-p", "lockstep:=true", "-p", f"duration:={d}"]
+        params = ["-p", f"system:={rig}", "-p", "lockstep:=true", "-p", f"duration:={d}", *self._transport()]
         with FigureGroup(self) as g:
             p = g.start(f"{rig}_lockstep", "bench", "--worker", "composed", "--ros-args", *params)
             res, cpu, _w = g.run(p, self.args.startup_timeout + 60.0 * d + 30.0)
@@ -283,7 +287,7 @@ class Bench:
         for i in range(n):
             bag = self.log_dir / f"recorded_run_{i + 1}_{time.monotonic_ns()}"
             with FigureGroup(self) as g:
-                p = g.start(f"recorded_run_{i + 1}", *user_command(bag, d))
+                p = g.start(f"recorded_run_{i + 1}", *user_command(bag, d), *self._transport())
                 rc = p.wait(deadline)
                 walls.append(time.monotonic() - p.t_start)
             wait_for_metadata(bag, 30.0 if rc is not None else 0.0)
