@@ -324,21 +324,35 @@ def _print_help_if_asked(args: Sequence[str] | None, name: str | None) -> bool:
 PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
-def middleware_profile() -> str:
-    """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period)
-    for this process, unless the user names a profile file of their own; the file in effect
-    ("" when none). Called before ``rclpy.init``, which creates the process's participant."""
+#: Whether this process's participant ignores its own endpoints (config/fastdds_intra.xml)
+_LOCAL_IGNORED = False
+
+
+def local_endpoints_ignored() -> bool:
+    """Whether :func:`middleware_profile` gave this process the in-process transport's profile:
+    its DDS endpoints do not match each other (every in-process message goes over the bus)."""
+    return _LOCAL_IGNORED
+
+
+def middleware_profile(intra: bool = False) -> str:
+    """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period;
+    with ``intra``, config/fastdds_intra.xml: the same and a participant that ignores its own
+    endpoints, for a composed graph with ``transport:=intra``) for this process, unless the user
+    names a profile file of their own; the file in effect ("" when none). Called before
+    ``rclpy.init``, which creates the process's participant."""
+    global _LOCAL_IGNORED
     for var in PROFILE_VARIABLES:
         if os.environ.get(var):
             return os.environ[var]
-    path = config_dir() / "fastdds.xml"
+    path = config_dir() / ("fastdds_intra.xml" if intra else "fastdds.xml")
     if not path.is_file():
         return ""
     os.environ[PROFILE_VARIABLES[0]] = str(path)
+    _LOCAL_IGNORED = intra
     return str(path)
 
 
-def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
+def init_ros(args: Sequence[str] | None, name: str | None = None, intra: bool = False) -> bool:
     """rclpy.init with our own SIGINT/SIGTERM handling (the context stays up until the command
     is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file.
     ``-h``/``--help`` before ``--ros-args`` prints the parameters of the node ``name`` (default:
@@ -349,7 +363,7 @@ def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
         raise SystemExit(0)
 
     global _RENAMES_NODES
-    middleware_profile()
+    middleware_profile(intra)
     argv = ["pendulum_ros", *args] if args is not None else sys.argv
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -457,8 +471,10 @@ def run_process(
     until: Callable[[], bool] | None = None,
     on_exit: Callable[[], None] | None = None,
     realtime: RealtimeSource = None,
+    intra: bool = False,
 ) -> int:
-    """rclpy.init with ``args``, ``build(nodes)`` (appends the process's nodes as it creates
+    """rclpy.init with ``args`` (``intra``: the in-process transport's middleware profile,
+    :func:`middleware_profile`), ``build(nodes)`` (appends the process's nodes as it creates
     them), spin them until Ctrl-C / SIGTERM or ``until()``, ``on_exit()``, destroy, shut down.
 
     ``realtime`` (:func:`read_realtime`, before ``build``): the loop thread's SCHED_FIFO
@@ -471,7 +487,7 @@ def run_process(
     """
     if _print_help_if_asked(args, realtime if isinstance(realtime, str) else None):
         return 0
-    if not init_ros(args):
+    if not init_ros(args, intra=intra):
         return 2
     nodes: list[Node] = []
     stopped = [False]

@@ -313,7 +313,7 @@ class DriverOutputs:
         self.js = sample_publisher(node, JointState, topics.JOINT_STATES, PUBLISH_QOS)
         self.truth = OnDemand(node, JointState, topics.GROUND_TRUTH, PUBLISH_QOS)
         self.clock = OnDemand(node, Clock, "clock", PUBLISH_QOS) if lockstep else None
-        self.status_pub = node.create_publisher(String, topics.DRIVER_STATUS, STATE_QOS)
+        self.status_pub = sample_publisher(node, String, topics.DRIVER_STATUS, STATE_QOS, latched=True)
         self.status = ""
 
     def sample(self, stamp_t: float, measured: tuple[float, float], u_held: float, truth) -> None:

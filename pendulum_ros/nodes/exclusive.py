@@ -47,6 +47,17 @@ def report_only() -> bool:
     return True
 
 
+class GraphCounted:
+    """A subscription whose publisher count is the graph's (local endpoints ignored: its DDS count
+    leaves out the publishers of this process); everything else is the subscription's."""
+
+    def __init__(self, sub, count: Callable[[], int]) -> None:
+        self._sub, self.get_publisher_count = sub, count
+
+    def __getattr__(self, name: str):
+        return getattr(self._sub, name)
+
+
 class ExclusiveSubscription:
     """``callback(raw)`` for the messages of the one publisher on ``topic``."""
 
@@ -70,11 +81,15 @@ class ExclusiveSubscription:
             expected = full_node_name(node.get_namespace(), live_node_name(node.context, expected))
         self.input = ExclusiveInput(full, expected)
         events = SubscriptionEventCallbacks(matched=self._on_matched)
-        bus = bus_of(node.context)
+        self.bus = bus = bus_of(node.context)
         take = self._take if bus is None else self._take_dds
         self.sub = node.create_subscription(msg_type, topic, take, qos, raw=True, event_callbacks=events)
+        self._count = self.sub.get_publisher_count
         if bus is not None:  # in-process transport: this process's publisher's messages come over the bus
             bus.subscribe(full, self._take)
+            if bus.local_ignored:  # DDS matches no publisher of this process: the graph counts them all
+                self._count = lambda: node.count_publishers(full)
+                self.sub = GraphCounted(self.sub, self._count)
         self.reported = ""
         self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None
         self._stamped_by: Publisher | None = None
@@ -94,7 +109,7 @@ class ExclusiveSubscription:
         if self.input.verified:  # the count has not changed since (the matched event says when)
             self.callback(raw)
             return
-        if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
+        if self.input.message(self._count(), self.publishers, time.monotonic()):
             self.callback(raw)
             return
         if self.on_unused is not None:
@@ -107,10 +122,18 @@ class ExclusiveSubscription:
         """In-process transport: a DDS message. While the input is verified, its one publisher is
         this process's (the composed graph's node of the role) and the bus delivered the message
         already: dropped. Else it is judged as any message (counted, reported), and never handed
-        on: the bus carries the graph's own messages, also those a latched owner takes."""
+        on: the bus carries the graph's own messages, also those a latched owner takes. With the
+        process's own endpoints ignored (config/fastdds_intra.xml) every DDS message is another
+        process's: the input is judged afresh (the graph may have named that publisher since)."""
+        if self.bus.local_ignored:
+            self.input.unused += 1
+            self.poll()
+            if self.on_unused is not None:
+                self.on_unused()
+            return
         if self.input.verified:
             return
-        if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
+        if self.input.message(self._count(), self.publishers, time.monotonic()):
             return  # verified now: the copy of a message of this process
         if self.on_unused is not None:
             self.on_unused()
@@ -118,7 +141,8 @@ class ExclusiveSubscription:
 
     def _on_matched(self, info) -> None:
         """A publisher matched or left: judged now (the per-message path then costs one test)."""
-        self.input.poll(info.current_count, self.publishers, time.monotonic())
+        count = self._count() if isinstance(self.sub, GraphCounted) else info.current_count
+        self.input.poll(count, self.publishers, time.monotonic())
         self._report()
 
     def publishers(self) -> list[Publisher]:
@@ -128,7 +152,7 @@ class ExclusiveSubscription:
 
     def poll(self) -> None:
         """A tick of the owner: a changed publisher count is judged now, not at the next message."""
-        self.input.poll(self.sub.get_publisher_count(), self.publishers, time.monotonic())
+        self.input.poll(self._count(), self.publishers, time.monotonic())
         self._report()
 
     def ready(self) -> bool:

@@ -32,6 +32,7 @@ stops the motor and both print their reports, and the supervisor sends u = 0.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ from rclpy.node import Node
 
 from ..analysis.bag import start_problem
 from ..analysis.recording import RECORDED
-from .common import run_process
+from .common import local_endpoints_ignored, run_process
 from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess, RecorderRefused
@@ -133,23 +134,38 @@ def _gated(make: Callable[..., Node]) -> NodeFactory:
     return lambda: make(parameter_overrides=[Parameter("record_gate", value=COMPOSED_GATE)])
 
 
+#: The environment variable that, set, chooses the composed graph's transport over the parameter (tests, bench)
+TRANSPORT_VARIABLE = "PENDULUM_ROS_TRANSPORT"
 #: The environment variable that chooses how the in-process transport's drains run (nodes/intra.py DRIVES)
 DRIVE_VARIABLE = "PENDULUM_ROS_INTRA_DRIVE"
 #: ... and how many messages one drain delivers at most (nodes/intra.py BATCH)
 BATCH_VARIABLE = "PENDULUM_ROS_INTRA_BATCH"
 
 
+def transport(comp: Composition) -> str:
+    """``dds`` or ``intra``: $PENDULUM_ROS_TRANSPORT when set, else the ``transport`` parameter."""
+    import os
+
+    chosen = os.environ.get(TRANSPORT_VARIABLE) or comp.transport
+    if chosen not in ("dds", "intra"):
+        raise ValueError(f"{TRANSPORT_VARIABLE} must be dds or intra, got {chosen!r}")
+    return chosen
+
+
 def use_bus(context=None) -> None:
     """``transport:=intra``: the nodes created from now on in this process's context talk over
-    its bus (nodes/intra.py); a recorder in this process reads over DDS, as one outside it."""
+    its bus (nodes/intra.py); with the process's own DDS endpoints ignored (config/fastdds_intra.xml)
+    a recorder in the process would read nothing: refused."""
     import os
 
     import rclpy
 
+    from .common import local_endpoints_ignored
     from .intra import activate
 
     batch = int(os.environ.get(BATCH_VARIABLE, "0") or 0) or None
-    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"), batch)
+    ignored = local_endpoints_ignored()
+    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"), batch, ignored)
 
 
 class Graph:
@@ -185,7 +201,11 @@ class Graph:
             from .visualizer import VisualizerProcess
 
             self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
-        if comp.transport == "intra" and not comp.standalone:
+        if transport(comp) == "intra" and not comp.standalone:
+            if comp.record and comp.record_in_process and local_endpoints_ignored():
+                raise ValueError(
+                    "transport:=intra needs the recorder in a process of its own (record_in_process:=false)"
+                )
             use_bus()
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
@@ -284,7 +304,12 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
     graph = Graph(driver, args)
     rc = 1
     try:
-        rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor")
+        # the middleware profile is chosen before rclpy.init, which reads no parameter: only the
+        # environment variable gives the process's participant the in-process profile
+        intra = os.environ.get(TRANSPORT_VARIABLE) == "intra"
+        rc = run_process(
+            graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor", intra=intra
+        )
     except RecorderRefused as exc:  # it said why in one line; nothing ran
         rc = exc.status
     except RuntimeError as exc:  # the recorder process did not come up

@@ -36,10 +36,13 @@ _KEY = "_pendulum_ros_bus"
 class Bus:
     """The in-process readers of each topic, and the queue of what was published to them."""
 
-    def __init__(self, drive: str = "inline", batch: int = BATCH) -> None:
+    def __init__(self, drive: str = "inline", batch: int = BATCH, local_ignored: bool = False) -> None:
         if drive not in DRIVES:
             raise ValueError(f"in-process transport: drive must be one of {', '.join(DRIVES)}, got {drive!r}")
         self.drive, self.batch = drive, batch
+        #: the process's participant ignores its own endpoints (config/fastdds_intra.xml): no DDS
+        #: copies come back, and a DDS count holds only the endpoints of other processes
+        self.local_ignored = local_ignored
         self.readers: dict[str, list[Callable[[bytes], None]]] = {}
         self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
@@ -65,7 +68,11 @@ class Bus:
 
     def outside(self, topic: str, matched: int) -> int:
         """Readers outside the process among a publisher's ``matched`` DDS subscriptions."""
-        return matched - self.dds_readers.get(topic, 0)
+        return matched if self.local_ignored else matched - self.dds_readers.get(topic, 0)
+
+    def local_readers(self, topic: str) -> int:
+        """The in-process DDS subscriptions a publisher's matched count leaves out (local endpoints ignored)."""
+        return self.dds_readers.get(topic, 0) if self.local_ignored else 0
 
     def publish(self, readers: list[Callable[[bytes], None]], raw: bytes) -> None:
         """Queue ``raw`` for ``readers`` (:meth:`readers_of`); delivered by the next drain."""
@@ -124,9 +131,9 @@ class Bus:
         return tick
 
 
-def activate(context: Any, drive: str = "inline", batch: int | None = None) -> Bus:
+def activate(context: Any, drive: str = "inline", batch: int | None = None, local_ignored: bool = False) -> Bus:
     """Give ``context`` (the graph's) a bus: the nodes created in it from now on use it."""
-    bus = Bus(drive, batch or BATCH)
+    bus = Bus(drive, batch or BATCH, local_ignored)
     context.__dict__[_KEY] = bus
     return bus
 

@@ -70,6 +70,10 @@ class BusPublisher(OnDemand):
         self.readers = bus.readers_of(self.full)
         self._skip = 0
 
+    def get_subscription_count(self) -> int:
+        """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``)."""
+        return self.pub.get_subscription_count() + self.bus.local_readers(self.full)
+
     def wanted(self) -> bool:
         """A reader outside the process is matched."""
         if self.bus.outside(self.full, self.matched) > 0:
@@ -107,17 +111,25 @@ def _dropped(_raw: bytes) -> None:
     """A DDS copy of what the bus delivered already."""
 
 
-def state_subscription(node: Node, msg_type: Any, topic: str, callback: Any, qos: Any) -> Any:
-    """A raw subscription to a latched state topic of the loop (mode, reference); with the
-    in-process transport, the bus delivers it (in order with the samples) and the DDS
-    subscription, kept for the graph's counts, drops its copies."""
+def state_subscription(node: Node, msg_type: Any, topic: str, callback: Any, qos: Any, raw: bool = True) -> Any:
+    """A subscription to a latched state topic of the loop (mode, reference, driver status);
+    ``raw``: the callback takes bytes, else a message. With the in-process transport the bus
+    delivers it (in order with the samples) and the DDS subscription, kept for the graph's
+    counts, drops what it gets (copies of this process's messages)."""
     from .intra import bus_of
 
     bus = bus_of(node.context)
     if bus is None:
-        return node.create_subscription(msg_type, topic, callback, qos, raw=True)
-    bus.subscribe(node.resolve_topic_name(topic), callback)
+        return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+    bus.subscribe(node.resolve_topic_name(topic), callback if raw else _typed(msg_type, callback))
     return node.create_subscription(msg_type, topic, _dropped, qos, raw=True)
+
+
+def _typed(msg_type: Any, callback: Any) -> Any:
+    """``callback`` of a message, fed the bytes the bus carries."""
+    from rclpy.serialization import deserialize_message
+
+    return lambda raw: callback(deserialize_message(raw, msg_type))
 
 
 def wait_matched(nodes: Iterable[Node], topics: Sequence[str], timeout: float) -> list[str]:

@@ -74,7 +74,7 @@ from .conversions import (
     t_from_ns,
 )
 from .exclusive import ExclusiveSubscription
-from .outputs import OnDemand, sample_publisher
+from .outputs import OnDemand, sample_publisher, state_subscription
 from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
 
@@ -287,7 +287,7 @@ class SupervisorNode(Node):
         self.exclusive = _exclusive_inputs(self)
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
         self.inputs["state_estimate"] = self.exclusive[topics.STATE_ESTIMATE].sub
-        self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
+        state_subscription(self, String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS, raw=False)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
         self.create_service(Trigger, "rearm", partial(self._srv, self._rearm, "re-armed; idle"))

@@ -1,0 +1,181 @@
+"""The in-process transport of the composed graph (nodes/intra.py, ``transport:=intra``): the bus's
+delivery order and batches, a publisher that uses DDS only for readers outside its process, an
+exclusive input that takes its process's publisher over the bus and refuses a foreign one, and a
+lockstep graph over the bus that is the core simulation bit for bit."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from graph_helpers import Graph, ros_context
+
+from pendulum_ros.nodes.intra import Bus
+
+
+class _Tasks:
+    """An executor stand-in: the tasks the bus schedules, run by the test."""
+
+    def __init__(self) -> None:
+        self.tasks: list = []
+
+    def create_task(self, fn) -> None:
+        self.tasks.append(fn)
+
+    def run(self) -> int:
+        ran = 0
+        while self.tasks:
+            self.tasks.pop(0)()
+            ran += 1
+        return ran
+
+
+def test_the_bus_delivers_in_publish_order_never_nested_and_in_batches() -> None:
+    bus, ex = Bus(drive="task", batch=4), _Tasks()
+    got: list[tuple[str, bytes]] = []
+    a_readers, b_readers = bus.readers_of("/a"), bus.readers_of("/b")
+    depth = [0]
+
+    def on_a(raw: bytes) -> None:  # a hop of a chain: answers on /b from inside its callback
+        depth[0] += 1
+        got.append(("a", raw))
+        bus.publish(b_readers, raw + b"'")
+        assert depth[0] == 1, "a delivery inside a delivery"
+        depth[0] -= 1
+
+    bus.subscribe("/a", on_a)
+    bus.subscribe("/b", lambda raw: got.append(("b", raw)))
+    bus.publish(a_readers, b"0")  # before the executor: queued
+    assert got == [] and ex.tasks == []
+    bus.start(ex)
+    bus.publish(a_readers, b"1")
+    bus.publish(a_readers, b"2")
+    assert len(ex.tasks) == 1  # one drain scheduled for all of them
+    ex.run()
+    assert got == [("a", b"0"), ("a", b"1"), ("a", b"2"), ("b", b"0'"), ("b", b"1'"), ("b", b"2'")]
+    assert bus.tasks == 2 and bus.delivered == 6  # 4, then the 2 left over in a second drain
+    # a timer tick (drive inline) drains what it published right after it, without a task
+    inline = Bus(drive="inline")
+    inline.start(ex)
+    seen: list[bytes] = []
+    inline.subscribe("/a", seen.append)
+    tick = inline.after(lambda: inline.publish(inline.readers_of("/a"), b"t"))
+    tick()
+    assert seen == [b"t"] and ex.tasks == [] and inline.tasks == 0
+
+
+def test_a_latched_topic_reaches_a_late_reader_and_a_count_excludes_in_process_readers() -> None:
+    bus, ex = Bus(drive="task"), _Tasks()
+    bus.start(ex)
+    bus.latch("/mode", b"idle")
+    seen: list[bytes] = []
+    bus.subscribe("/mode", seen.append)
+    ex.run()
+    assert seen == [b"idle"]
+    bus.subscribe("/mode", seen.append, dds=False)
+    assert bus.outside("/mode", 1) == 0 and bus.outside("/mode", 3) == 2  # one in-process DDS reader
+
+
+def _spin(executors, until, limit: float = 30.0) -> bool:
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        for ex in executors:
+            ex.spin_once(timeout_sec=0.01)
+        if until():
+            return True
+    return until()
+
+
+def _sample(stamp: int) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    m = JointState(name=["cart", "pendulum"], position=[0.0, float(stamp)])
+    m.header.stamp.nanosec = stamp
+    return serialize_message(m)
+
+
+def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_readers_a_foreign_one_refused() -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from pendulum_ros.nodes.common import PUBLISH_QOS, SAMPLE_QOS
+    from pendulum_ros.nodes.exclusive import ExclusiveSubscription
+    from pendulum_ros.nodes.intra import activate
+    from pendulum_ros.nodes.outputs import BusPublisher, sample_publisher
+
+    with ros_context() as ctx:
+        bus = activate(ctx, "task")
+        reader = Node("estimator", context=ctx)
+        got: list[bytes] = []
+        violations: list[str] = []
+        # before the driver exists: the expected name's probe node (live_node_name) is gone by then
+        sub = ExclusiveSubscription(
+            reader, JointState, "joint_states", got.append, SAMPLE_QOS, "driver", on_violation=violations.append
+        )
+        driver = Node("driver", context=ctx)
+        pub = sample_publisher(driver, JointState, "joint_states", PUBLISH_QOS)
+        assert isinstance(pub, BusPublisher)
+        ex = EventsExecutor(context=ctx)
+        for n in (driver, reader):
+            ex.add_node(n)
+        bus.start(ex)
+        outside = Context()
+        rclpy.init(context=outside, domain_id=ctx.get_domain_id())
+        try:
+            assert _spin([ex], sub.ready), "the driver verified as the input's one publisher"
+            first = [_sample(k) for k in range(1, 6)]
+            for raw in first:
+                pub.publish(raw)
+            assert _spin([ex], lambda: len(got) == 5) and got == first
+            assert not pub.wanted()  # the in-process reader's DDS subscription is not a reader outside
+
+            other = Node("plot", context=outside)
+            theirs: list[bytes] = []
+            other.create_subscription(JointState, "joint_states", theirs.append, SAMPLE_QOS, raw=True)
+            ox = SingleThreadedExecutor(context=outside)
+            ox.add_node(other)
+            assert _spin([ex, ox], pub.wanted), "the reader outside matched"
+            second = [_sample(k) for k in range(6, 11)]
+            for raw in second:
+                pub.publish(raw)
+            assert _spin([ex, ox], lambda: len(theirs) == 5) and theirs == second
+            _spin([ex, ox], lambda: False, 0.3)  # the DDS copies of this process reach its own reader too
+            assert got == first + second  # ... and are dropped: each message once, in order
+
+            rogue = other.create_publisher(JointState, "joint_states", SAMPLE_QOS)
+            assert _spin([ex, ox], lambda: sub.poll() or bool(violations)), "the second publisher seen"
+            for _k in range(3):
+                rogue.publish(JointState(name=["cart", "pendulum"], position=[0.0, 99.0]))
+            pub.publish(_sample(11))
+            _spin([ex, ox], lambda: False, 0.3)
+            assert "2 publishers on /joint_states" in violations[0], violations
+            assert got == first + second, "a message passed while the input had two publishers"
+            assert sub.input.unused >= 1
+        finally:
+            ex.shutdown(timeout_sec=1.0)
+            for n in (driver, reader):
+                n.destroy_node()
+            rclpy.shutdown(context=outside)
+
+
+def test_a_lockstep_graph_over_the_bus_is_the_core_simulation_bit_for_bit(tmp_path) -> None:
+    from test_graph import answers, composed
+
+    from pendulum_ros.analysis.bag import read_bag
+    from pendulum_ros.loop.closed_loop import Experiment, run_experiment
+    from pendulum_ros.params import load_system
+
+    bag_dir = tmp_path / "bag"
+    with Graph(tmp_path) as g:
+        g.env["PENDULUM_ROS_TRANSPORT"] = "intra"  # before rclpy.init: the process ignores its own DDS endpoints
+        p = g.start("graph", *composed("rotary", 5.0, bag_dir))
+        assert p.wait(timeout=180) == 0, p.output()
+    u = answers(read_bag(bag_dir))
+    core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
+    assert len(u) == len(core.u) + 1  # the graph also answers the sample at t = 5.0
+    np.testing.assert_array_equal(u[: len(core.u)], core.u)
