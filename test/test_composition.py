@@ -77,3 +77,33 @@ def test_a_recording_graph_gates_its_lockstep_driver_on_the_recorder() -> None:
         finally:
             for n in built:
                 n.destroy_node()
+
+
+def test_transport_intra_puts_the_loops_topics_on_the_bus_and_dds_keeps_them_off_it(monkeypatch) -> None:
+    """``transport:=intra``: the composed nodes' protocol publishers hand their messages to the
+    process's bus (nodes/intra.py); the default (dds) builds no bus; a bad value is one error."""
+    from pendulum_ros.nodes.graph import TRANSPORT_VARIABLE
+    from pendulum_ros.nodes.intra import bus_of
+    from pendulum_ros.nodes.outputs import BusPublisher
+
+    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
+    for transport in ("intra", "dds"):
+        built: list = []
+        with ros("-p", "system:=rotary", "-p", "lockstep:=true", "-p", f"transport:={transport}", default=True):
+            graph = Graph()
+            try:
+                graph.build(built)
+                bus = bus_of(graph.nodes["driver"].context)
+                js = graph.nodes["driver"].out.js
+                if transport == "intra":
+                    assert isinstance(js, BusPublisher) and bus is not None
+                    # the estimator's and the supervisor's inputs, the controllers' mode and reference
+                    assert len(bus.readers_of("/joint_states")) == 2
+                    assert len(bus.readers_of("/supervisor/mode")) == 2
+                else:
+                    assert bus is None and not isinstance(js, BusPublisher)
+            finally:
+                for n in built:
+                    n.destroy_node()
+    with ros("-p", "transport:=udp") as ctx, pytest.raises(ValueError, match="transport"):
+        read_composition(ctx)

@@ -152,7 +152,7 @@ def transport(comp: Composition) -> str:
     return chosen
 
 
-def use_bus(context=None) -> None:
+def use_bus(context=None, off: bool = False) -> None:
     """``transport:=intra``: the nodes created from now on in this process's context talk over
     its bus (nodes/intra.py); with the process's own DDS endpoints ignored (config/fastdds_intra.xml)
     a recorder in the process would read nothing: refused."""
@@ -161,8 +161,11 @@ def use_bus(context=None) -> None:
     import rclpy
 
     from .common import local_endpoints_ignored
-    from .intra import activate
+    from .intra import activate, deactivate
 
+    if off:
+        deactivate(context or rclpy.get_default_context())
+        return
     batch = int(os.environ.get(BATCH_VARIABLE, "0") or 0) or None
     ignored = local_endpoints_ignored()
     activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"), batch, ignored)
@@ -207,6 +210,8 @@ class Graph:
                     "transport:=intra needs the recorder in a process of its own (record_in_process:=false)"
                 )
             use_bus()
+        else:
+            use_bus(off=True)  # a context reused (rclpy's default one) keeps no bus of an earlier graph
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
                 try:

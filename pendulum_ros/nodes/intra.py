@@ -138,6 +138,11 @@ def activate(context: Any, drive: str = "inline", batch: int | None = None, loca
     return bus
 
 
+def deactivate(context: Any) -> None:
+    """``context`` has no bus (its nodes talk over DDS only)."""
+    context.__dict__.pop(_KEY, None)
+
+
 def bus_of(context: Any) -> Bus | None:
     """The bus of ``context`` (None: the nodes of that context talk over DDS only)."""
     return context.__dict__.get(_KEY) if context is not None else None
