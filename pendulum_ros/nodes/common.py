@@ -334,6 +334,15 @@ def local_endpoints_ignored() -> bool:
     return _LOCAL_IGNORED
 
 
+def ordinary_profile_for_children() -> None:
+    """Once this process's participant exists (its first node): the processes it starts (the
+    recorder, the visualizer) get the ordinary profile, not the in-process transport's (a
+    recorder that ignored its own endpoints would never see its own ``diagnostics`` publisher
+    matched, and never report itself ready)."""
+    if _LOCAL_IGNORED:
+        os.environ[PROFILE_VARIABLES[0]] = str(config_dir() / "fastdds.xml")
+
+
 def middleware_profile(intra: bool = False) -> str:
     """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period;
     with ``intra``, config/fastdds_intra.xml: the same and a participant that ignores its own

@@ -42,7 +42,7 @@ from rclpy.node import Node
 
 from ..analysis.bag import start_problem
 from ..analysis.recording import RECORDED
-from .common import local_endpoints_ignored, run_process
+from .common import local_endpoints_ignored, ordinary_profile_for_children, run_process
 from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess, RecorderRefused
@@ -190,7 +190,8 @@ class Graph:
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
         recorder process, start it first and create the driver once it is discovered."""
-        self.composition = comp = read_composition()
+        self.composition = comp = read_composition()  # its node created this process's participant
+        ordinary_profile_for_children()
         if not comp.standalone:
             refuse_one_name_for_all()
         if comp.recorder_process:
