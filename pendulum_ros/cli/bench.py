@@ -88,12 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall seconds a process may take to come up",
     )
     p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
-    p.add_argument(
-        "--transport",
-        choices=("dds", "intra"),
-        default="dds",
-        help="the composed graphs' transport parameter (transport:=dds|intra; docs/benchmarks.md)",
-    )
+    p.add_argument("--transport", choices=("dds", "intra"), default="dds", help="the composed graphs' transport")
     return p
 
 

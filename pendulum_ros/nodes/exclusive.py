@@ -48,8 +48,8 @@ def report_only() -> bool:
 
 
 class GraphCounted:
-    """A subscription whose publisher count is the graph's (local endpoints ignored: its DDS count
-    leaves out the publishers of this process); everything else is the subscription's."""
+    """A subscription whose publisher count adds this process's publishers on the bus (local
+    endpoints ignored: its DDS count leaves them out); everything else is the subscription's."""
 
     def __init__(self, sub, count: Callable[[], int]) -> None:
         self._sub, self.get_publisher_count = sub, count
@@ -87,8 +87,9 @@ class ExclusiveSubscription:
         self._count = self.sub.get_publisher_count
         if bus is not None:  # in-process transport: this process's publisher's messages come over the bus
             bus.subscribe(full, self._take)
-            if bus.local_ignored:  # DDS matches no publisher of this process: the graph counts them all
-                self._count = lambda: node.count_publishers(full)
+            if bus.local_ignored:  # DDS matches no publisher of this process: the bus counts those
+                dds_count = self.sub.get_publisher_count  # ~1 us; the graph's count_publishers ~14 us (py-spy)
+                self._count = lambda: bus.publishers.get(full, 0) + dds_count()
                 self.sub = GraphCounted(self.sub, self._count)
         self.reported = ""
         self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None

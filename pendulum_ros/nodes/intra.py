@@ -46,6 +46,7 @@ class Bus:
         self.readers: dict[str, list[Callable[[bytes], None]]] = {}
         self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
+        self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
         self.executor: Any = None  # set by start(); until then publishes only queue
         self.pending = False  # a drain is due (scheduled, or the running timer callback drains after it)

@@ -68,6 +68,7 @@ class BusPublisher(OnDemand):
         super().__init__(node, msg_type, topic, qos)
         self.bus, self.latched, self.full = bus, latched, node.resolve_topic_name(topic)
         self.readers = bus.readers_of(self.full)
+        bus.publishers[self.full] = bus.publishers.get(self.full, 0) + 1
         self._skip = 0
 
     def get_subscription_count(self) -> int:
