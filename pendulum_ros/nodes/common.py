@@ -58,6 +58,11 @@ def create_timer(node: Node, period: float, callback: Callable[[], None]):
         from rclpy.clock import Clock, ClockType
 
         _PROCESS_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
+    from .intra import bus_of
+
+    bus = bus_of(node.context)
+    if bus is not None and bus.drive == "inline":  # in-process transport: the tick's messages delivered after it
+        callback = bus.after(callback)
     return node.create_timer(period, _known_signature(callback), clock=_PROCESS_CLOCK)
 
 
@@ -319,21 +324,44 @@ def _print_help_if_asked(args: Sequence[str] | None, name: str | None) -> bool:
 PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
-def middleware_profile() -> str:
-    """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period)
-    for this process, unless the user names a profile file of their own; the file in effect
-    ("" when none). Called before ``rclpy.init``, which creates the process's participant."""
+#: Whether this process's participant ignores its own endpoints (config/fastdds_intra.xml)
+_LOCAL_IGNORED = False
+
+
+def local_endpoints_ignored() -> bool:
+    """Whether :func:`middleware_profile` gave this process the in-process transport's profile:
+    its DDS endpoints do not match each other (every in-process message goes over the bus)."""
+    return _LOCAL_IGNORED
+
+
+def ordinary_profile_for_children() -> None:
+    """Once this process's participant exists (its first node): the processes it starts (the
+    recorder, the visualizer) get the ordinary profile, not the in-process transport's (a
+    recorder that ignored its own endpoints would never see its own ``diagnostics`` publisher
+    matched, and never report itself ready)."""
+    if _LOCAL_IGNORED:
+        os.environ[PROFILE_VARIABLES[0]] = str(config_dir() / "fastdds.xml")
+
+
+def middleware_profile(intra: bool = False) -> str:
+    """The package's Fast DDS profile (config/fastdds.xml: reliable writers' heartbeat period;
+    with ``intra``, config/fastdds_intra.xml: the same and a participant that ignores its own
+    endpoints, for a composed graph with ``transport:=intra``) for this process, unless the user
+    names a profile file of their own; the file in effect ("" when none). Called before
+    ``rclpy.init``, which creates the process's participant."""
+    global _LOCAL_IGNORED
     for var in PROFILE_VARIABLES:
         if os.environ.get(var):
             return os.environ[var]
-    path = config_dir() / "fastdds.xml"
+    path = config_dir() / ("fastdds_intra.xml" if intra else "fastdds.xml")
     if not path.is_file():
         return ""
     os.environ[PROFILE_VARIABLES[0]] = str(path)
+    _LOCAL_IGNORED = intra
     return str(path)
 
 
-def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
+def init_ros(args: Sequence[str] | None, name: str | None = None, intra: bool = False) -> bool:
     """rclpy.init with our own SIGINT/SIGTERM handling (the context stays up until the command
     is zeroed); False, with one line on stderr, for malformed ROS arguments or parameter file.
     ``-h``/``--help`` before ``--ros-args`` prints the parameters of the node ``name`` (default:
@@ -347,7 +375,7 @@ def init_ros(args: Sequence[str] | None, name: str | None = None) -> bool:
     from ..__main__ import enable_stack_dumps
 
     enable_stack_dumps()
-    middleware_profile()
+    middleware_profile(intra)
     argv = ["pendulum_ros", *args] if args is not None else sys.argv
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -369,7 +397,12 @@ def spin(
     (the recorder) on a side executor, drained before returning. ``realtime`` is applied to
     this (the executor's) thread after the side executor's thread started, so that one stays
     SCHED_OTHER like the DDS threads (rclpy.init and the nodes created them already)."""
+    from .intra import bus_of
+
     executor = _main_executor()
+    bus = bus_of(nodes[0].context) if nodes else None
+    if bus is not None:
+        bus.start(executor)  # the in-process transport's drains run on this executor from now on
     side = [n for n in nodes if getattr(n, "needs_message_info", False)]
     main_nodes = [n for n in nodes if n not in side]
     _one_diagnostics_timer(main_nodes)
@@ -450,8 +483,10 @@ def run_process(
     until: Callable[[], bool] | None = None,
     on_exit: Callable[[], None] | None = None,
     realtime: RealtimeSource = None,
+    intra: bool = False,
 ) -> int:
-    """rclpy.init with ``args``, ``build(nodes)`` (appends the process's nodes as it creates
+    """rclpy.init with ``args`` (``intra``: the in-process transport's middleware profile,
+    :func:`middleware_profile`), ``build(nodes)`` (appends the process's nodes as it creates
     them), spin them until Ctrl-C / SIGTERM or ``until()``, ``on_exit()``, destroy, shut down.
 
     ``realtime`` (:func:`read_realtime`, before ``build``): the loop thread's SCHED_FIFO
@@ -464,7 +499,7 @@ def run_process(
     """
     if _print_help_if_asked(args, realtime if isinstance(realtime, str) else None):
         return 0
-    if not init_ros(args):
+    if not init_ros(args, intra=intra):
         return 2
     nodes: list[Node] = []
     stopped = [False]

@@ -27,6 +27,7 @@ from ..params import ESTIMATOR_KINDS
 from .common import PUBLISH_QOS, SAMPLE_QOS, STATE_QOS, BadMessages, Health, run_nodes
 from .conversions import BadMessage, estimate_layout, measurement_from, measurement_layout, t_from_ns
 from .exclusive import ExclusiveSubscription, report_only
+from .outputs import sample_publisher, state_subscription
 from .parameters import Param, declare
 from .rig_parameters import declare_rig
 
@@ -73,9 +74,9 @@ class EstimatorNode(Node):
         self.plausible = (10.0 * self.rig.travel_limit, 1e4)
         # serialized both ways, by the loop's fixed layouts (conversions)
         self.layout_in, self.layout_out = measurement_layout(self.names), estimate_layout(self.names)
-        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
+        self.pub = sample_publisher(self, JointState, topics.STATE_ESTIMATE, PUBLISH_QOS)
         self.epoch_ns = 0  # the driver's run start (driver/epoch, latched) [ns]: log lines give run time
-        self.create_subscription(Time, topics.DRIVER_EPOCH, self._on_epoch, STATE_QOS, raw=True)
+        state_subscription(self, Time, topics.DRIVER_EPOCH, self._on_epoch, STATE_QOS)
         # from the driver alone: another publisher is logged as an ERROR (the supervisor faults on it)
         dt = self.rig.sample_period
         self.js_in = ExclusiveSubscription(

@@ -15,7 +15,9 @@ e-stopped, the supervisor in FAULT: u = 0 whatever the message says), so a locks
 keeps its pace instead of waiting for answers that never come; the estimator and the
 controllers only report (the supervisor faults on the same crowding, and the sample-stamp
 rule keeps a stranger's clock out). No ``MessageInfo`` is needed, so it
-runs on the EventsExecutor with raw (serialized) messages like every other input.
+runs on the EventsExecutor with raw (serialized) messages like every other input. With the
+in-process transport (nodes/intra.py) the messages of this process's publisher come over the bus
+and are judged the same way; DDS brings only the others' (and copies of this process's, dropped).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from rclpy.node import Node
 
 from ..loop.inputs import ExclusiveInput, Publisher, SampleStamps, full_node_name
 from .common import live_node_name
+from .intra import bus_of
 
 #: The node name the graph gives a publisher whose node it has not heard of yet
 UNKNOWN = "_NODE_NAME_UNKNOWN_"
@@ -42,6 +45,17 @@ def node_of(info) -> str:
 def report_only() -> bool:
     """``flow`` of an input whose owner only reports a violation (the estimator, the controllers)."""
     return True
+
+
+class GraphCounted:
+    """A subscription whose publisher count adds this process's publishers on the bus (local
+    endpoints ignored: its DDS count leaves them out); everything else is the subscription's."""
+
+    def __init__(self, sub, count: Callable[[], int]) -> None:
+        self._sub, self.get_publisher_count = sub, count
+
+    def __getattr__(self, name: str):
+        return getattr(self._sub, name)
 
 
 class ExclusiveSubscription:
@@ -67,7 +81,16 @@ class ExclusiveSubscription:
             expected = full_node_name(node.get_namespace(), live_node_name(node.context, expected))
         self.input = ExclusiveInput(full, expected)
         events = SubscriptionEventCallbacks(matched=self._on_matched)
-        self.sub = node.create_subscription(msg_type, topic, self._take, qos, raw=True, event_callbacks=events)
+        self.bus = bus = bus_of(node.context)
+        take = self._take if bus is None else self._take_dds
+        self.sub = node.create_subscription(msg_type, topic, take, qos, raw=True, event_callbacks=events)
+        self._count = self.sub.get_publisher_count
+        if bus is not None:  # in-process transport: this process's publisher's messages come over the bus
+            bus.subscribe(full, self._take)
+            if bus.local_ignored:  # DDS matches no publisher of this process: the bus counts those
+                dds_count = self.sub.get_publisher_count  # ~1 us; the graph's count_publishers ~14 us (py-spy)
+                self._count = lambda: bus.publishers.get(full, 0) + dds_count()
+                self.sub = GraphCounted(self.sub, self._count)
         self.reported = ""
         self.stamps = SampleStamps(int(round(sample_period * 1e9))) if sample_period else None
         self._stamped_by: Publisher | None = None
@@ -87,7 +110,7 @@ class ExclusiveSubscription:
         if self.input.verified:  # the count has not changed since (the matched event says when)
             self.callback(raw)
             return
-        if self.input.message(self.sub.get_publisher_count(), self.publishers, time.monotonic()):
+        if self.input.message(self._count(), self.publishers, time.monotonic()):
             self.callback(raw)
             return
         if self.on_unused is not None:
@@ -96,9 +119,31 @@ class ExclusiveSubscription:
         if self.flow is not None and self.flow():
             self.callback(raw)  # the owner is latched safe (u = 0): the loop keeps its pace
 
+    def _take_dds(self, raw: bytes) -> None:
+        """In-process transport: a DDS message. While the input is verified, its one publisher is
+        this process's (the composed graph's node of the role) and the bus delivered the message
+        already: dropped. Else it is judged as any message (counted, reported), and never handed
+        on: the bus carries the graph's own messages, also those a latched owner takes. With the
+        process's own endpoints ignored (config/fastdds_intra.xml) every DDS message is another
+        process's: the input is judged afresh (the graph may have named that publisher since)."""
+        if self.bus.local_ignored:
+            self.input.unused += 1
+            self.poll()
+            if self.on_unused is not None:
+                self.on_unused()
+            return
+        if self.input.verified:
+            return
+        if self.input.message(self._count(), self.publishers, time.monotonic()):
+            return  # verified now: the copy of a message of this process
+        if self.on_unused is not None:
+            self.on_unused()
+        self._report()
+
     def _on_matched(self, info) -> None:
         """A publisher matched or left: judged now (the per-message path then costs one test)."""
-        self.input.poll(info.current_count, self.publishers, time.monotonic())
+        count = self._count() if isinstance(self.sub, GraphCounted) else info.current_count
+        self.input.poll(count, self.publishers, time.monotonic())
         self._report()
 
     def publishers(self) -> list[Publisher]:
@@ -108,7 +153,7 @@ class ExclusiveSubscription:
 
     def poll(self) -> None:
         """A tick of the owner: a changed publisher count is judged now, not at the next message."""
-        self.input.poll(self.sub.get_publisher_count(), self.publishers, time.monotonic())
+        self.input.poll(self._count(), self.publishers, time.monotonic())
         self._report()
 
     def ready(self) -> bool:

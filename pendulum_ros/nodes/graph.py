@@ -32,6 +32,7 @@ stops the motor and both print their reports, and the supervisor sends u = 0.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ from rclpy.node import Node
 
 from ..analysis.bag import start_problem
 from ..analysis.recording import RECORDED
-from .common import run_process
+from .common import local_endpoints_ignored, ordinary_profile_for_children, run_process
 from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess, RecorderRefused
@@ -65,6 +66,7 @@ class Composition:
     on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
     visualize: bool = False  # a visualizer process beside the graph (msg_docs/visualizer.md)
     visualize_port: int = 8765
+    transport: str = "dds"  # dds | intra: the composed nodes' messages in process (nodes/intra.py)
 
     @property
     def recorder_process(self) -> bool:
@@ -132,6 +134,43 @@ def _gated(make: Callable[..., Node]) -> NodeFactory:
     return lambda: make(parameter_overrides=[Parameter("record_gate", value=COMPOSED_GATE)])
 
 
+#: The environment variable that, set, chooses the composed graph's transport over the parameter (tests, bench)
+TRANSPORT_VARIABLE = "PENDULUM_ROS_TRANSPORT"
+#: The environment variable that chooses how the in-process transport's drains run (nodes/intra.py DRIVES)
+DRIVE_VARIABLE = "PENDULUM_ROS_INTRA_DRIVE"
+#: ... and how many messages one drain delivers at most (nodes/intra.py BATCH)
+BATCH_VARIABLE = "PENDULUM_ROS_INTRA_BATCH"
+
+
+def transport(comp: Composition) -> str:
+    """``dds`` or ``intra``: $PENDULUM_ROS_TRANSPORT when set, else the ``transport`` parameter."""
+    import os
+
+    chosen = os.environ.get(TRANSPORT_VARIABLE) or comp.transport
+    if chosen not in ("dds", "intra"):
+        raise ValueError(f"{TRANSPORT_VARIABLE} must be dds or intra, got {chosen!r}")
+    return chosen
+
+
+def use_bus(context=None, off: bool = False) -> None:
+    """``transport:=intra``: the nodes created from now on in this process's context talk over
+    its bus (nodes/intra.py); with the process's own DDS endpoints ignored (config/fastdds_intra.xml)
+    a recorder in the process would read nothing: refused."""
+    import os
+
+    import rclpy
+
+    from .common import local_endpoints_ignored
+    from .intra import activate, deactivate
+
+    if off:
+        deactivate(context or rclpy.get_default_context())
+        return
+    batch = int(os.environ.get(BATCH_VARIABLE, "0") or 0) or None
+    ignored = local_endpoints_ignored()
+    activate(context or rclpy.get_default_context(), os.environ.get(DRIVE_VARIABLE, "inline"), batch, ignored)
+
+
 class Graph:
     """The nodes of this process by role, and the end-of-run rules between them."""
 
@@ -151,7 +190,8 @@ class Graph:
     def build(self, built: list[Node]) -> None:
         """Create every node of the composition (``built`` collects them for clean-up); with a
         recorder process, start it first and create the driver once it is discovered."""
-        self.composition = comp = read_composition()
+        self.composition = comp = read_composition()  # its node created this process's participant
+        ordinary_profile_for_children()
         if not comp.standalone:
             refuse_one_name_for_all()
         if comp.recorder_process:
@@ -165,6 +205,14 @@ class Graph:
             from .visualizer import VisualizerProcess
 
             self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
+        if transport(comp) == "intra" and not comp.standalone:
+            if comp.record and comp.record_in_process and local_endpoints_ignored():
+                raise ValueError(
+                    "transport:=intra needs the recorder in a process of its own (record_in_process:=false)"
+                )
+            use_bus()
+        else:
+            use_bus(off=True)  # a context reused (rclpy's default one) keeps no bus of an earlier graph
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
                 try:
@@ -262,7 +310,12 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
     graph = Graph(driver, args)
     rc = 1
     try:
-        rc = run_process(graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor")
+        # the middleware profile is chosen before rclpy.init, which reads no parameter: only the
+        # environment variable gives the process's participant the in-process profile
+        intra = os.environ.get(TRANSPORT_VARIABLE) == "intra"
+        rc = run_process(
+            graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor", intra=intra
+        )
     except RecorderRefused as exc:  # it said why in one line; nothing ran
         rc = exc.status
     except RuntimeError as exc:  # the recorder process did not come up

@@ -76,7 +76,7 @@ from .conversions import (
     t_from_ns,
 )
 from .exclusive import ExclusiveSubscription
-from .outputs import OnDemand
+from .outputs import OnDemand, sample_publisher, state_subscription
 from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
 
@@ -213,8 +213,9 @@ class SupervisorOutputs:
 
     def __init__(self, node: Node, joint: str) -> None:
         pub = node.create_publisher
-        self.cmd_stamped = pub(JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
-        self.setpoint, self.mode_pub = pub(Float64, topics.SETPOINT, STATE_QOS), pub(String, topics.MODE, STATE_QOS)
+        self.cmd_stamped = sample_publisher(node, JointState, topics.COMMAND_STAMPED, PUBLISH_QOS)
+        self.setpoint = sample_publisher(node, Float64, topics.SETPOINT, STATE_QOS, latched=True)
+        self.mode_pub = sample_publisher(node, String, topics.MODE, STATE_QOS, latched=True)
         self.mode_id_pub = pub(UInt8, topics.MODE_ID, STATE_QOS)
         self.cmd, self.ref = (
             OnDemand(node, Float64, topics.COMMAND, PUBLISH_QOS),
@@ -285,7 +286,7 @@ def _epoch_input(node: SupervisorNode) -> None:
         if epoch != node.loop.epoch_ns or not node.loop.epoch_known:
             node.loop.set_epoch(epoch)
 
-    node.create_subscription(Time, topics.DRIVER_EPOCH, on_epoch, STATE_QOS, raw=True)
+    state_subscription(node, Time, topics.DRIVER_EPOCH, on_epoch, STATE_QOS)
 
 
 def _estimate_events(loop: SupervisorLoop, stamp: int, x: Any, now: float) -> list[str]:
@@ -315,7 +316,7 @@ class SupervisorNode(Node):
         self.exclusive = _exclusive_inputs(self)
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
         self.inputs["state_estimate"] = self.exclusive[topics.STATE_ESTIMATE].sub
-        self.create_subscription(String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS)
+        state_subscription(self, String, topics.DRIVER_STATUS, self._on_driver_status, STATE_QOS, raw=False)
         _epoch_input(self)
         self.create_service(Trigger, "start", partial(self._srv, self.core.request_start, "swing-up started"))
         self.create_service(Trigger, "stop", partial(self._srv, self.core.stop, "stopped (u = 0)"))
