@@ -185,6 +185,20 @@ def test_the_supervisors_run_time_counts_from_the_drivers_epoch(rotary_rig) -> N
     assert early.t_rel == pytest.approx(5 * dt)
 
 
+def test_before_the_epoch_is_heard_texts_give_run_time_from_the_first_sample(rotary_rig) -> None:
+    # a loaded machine matched driver/epoch late: a fault before it said t=1797354627.0800 s
+    loop = SupervisorLoop(rotary_rig, SupervisorConfig(driver_timeout=0.1))
+    first = ROS_NOW // DT_NS * DT_NS
+    for k in (0, 10):
+        stamp = first + k * DT_NS
+        loop.estimate(stamp / 1e9, stamp, (0.0, 0.0, 0.0, 0.0), 1.0)
+    loop.liveness.joint_states(first + 10 * DT_NS, 1.0)
+    reason = ""
+    for i in range(40):
+        reason = loop.liveness.tick(1.0 + i * 0.005) or reason
+    assert reason.endswith("after the one at t=0.0500 s"), reason
+
+
 # ------------------------------------------------------------------ one recorded real-time run
 @pytest.mark.timeout(180)
 def test_a_recorded_real_time_run_lines_up_with_rosout_and_diagnostics(tmp_path, figure) -> None:

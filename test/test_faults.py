@@ -546,7 +546,9 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
     # as a rig PC would run them, so other load does not fault the graph before the freeze
     common = ["--ros-args", "-p", "system:=rotary", "-p", "thread_priority:=30"]
     with Graph(tmp_path) as g:
-        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=0.3", "-p", "stale_samples:=40")
+        # 1 s of silence, not 0.3: a loaded shared machine once stalled the delivery of samples
+        # (DDS threads are not SCHED_FIFO) for 0.3 s before the freeze, and the graph faulted early
+        procs = start_nodes(g, common, bag_dir, "-p", "driver_timeout:=1.0", "-p", "stale_samples:=40")
         with Observer(g.domain) as obs:
             wait_graph_connected(obs)
             drv = start_driver(g, common)
@@ -585,7 +587,7 @@ def test_frozen_driver_faults_the_supervisor_and_resumes_at_u_zero(tmp_path, fig
     assert np.all(u[resumed] == 0.0), u[resumed][:20]
     figure(
         f"driver SIGSTOP: supervisor in fault {(t_fault - t_stop) * 1e3:.0f} ms after the freeze "
-        f"(driver_timeout 0.3 s); after SIGCONT all {int(resumed.sum())} samples at u = 0"
+        f"(driver_timeout 1.0 s); after SIGCONT all {int(resumed.sum())} samples at u = 0"
     )
 
 

@@ -378,6 +378,8 @@ class SupervisorLoop:
         [s]: the mode machine's events (mode changes, swaps, faults) for the log."""
         self.liveness.estimate(stamp, now)  # an estimate is a sample the driver published, too
         if self.t0 is None:
+            if not self.epoch_known:  # until driver/epoch comes, texts give run time from this sample
+                self.answers.epoch_ns = self.liveness.epoch_ns = stamp
             self.t0 = 0.0 if self.epoch_known else t
             if self.autostart:
                 self.core.start(0.0)
