@@ -2,30 +2,14 @@
 <!--
   The Fast DDS profile of a composed graph with transport:=intra (nodes/common.py,
   middleware_profile): config/fastdds.xml's writer profile, and a participant that does not
-  match its own endpoints (fastdds.ignore_local_endpoints), on config/fastdds.xml's transports. The nodes of that process hand each
+  match its own endpoints (fastdds.ignore_local_endpoints). The nodes of that process hand each
   other their messages over the in-process bus (nodes/intra.py); DDS carries only what readers
   in other processes take, and nothing published in the process comes back to it as a copy.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
-    <transport_descriptors>
-      <transport_descriptor>
-        <transport_id>pendulum_ros_shm</transport_id>
-        <type>SHM</type>
-        <healthy_check_timeout_ms>15000</healthy_check_timeout_ms>
-      </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>pendulum_ros_udp</transport_id>
-        <type>UDPv4</type>
-      </transport_descriptor>
-    </transport_descriptors>
     <participant profile_name="pendulum_ros_intra_participant" is_default_profile="true">
       <rtps>
-        <userTransports>
-          <transport_id>pendulum_ros_shm</transport_id>
-          <transport_id>pendulum_ros_udp</transport_id>
-        </userTransports>
-        <useBuiltinTransports>false</useBuiltinTransports>
         <propertiesPolicy>
           <properties>
             <property>
