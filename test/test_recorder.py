@@ -164,8 +164,10 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
 
 def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
     """A composed lockstep linear graph (10 s) beside a recorder process that is frozen
-    (SIGSTOP) for 3 s wall from the catch on: longer than the publishers' 1000-sample
-    histories last at lockstep speed. The driver waits for the recorder when ``gate`` > 0."""
+    (SIGSTOP) for 0.8 s wall from the catch on: longer than the publishers' 1000-sample
+    histories last at lockstep speed (about 3 samples per ms). The driver waits for the recorder
+    when ``gate`` > 0. Not longer: a reader frozen past Fast DDS's 1 s shared-memory port health
+    check can stop receiving for good (msg_docs/recorder.md), as it did in CI with 3 s."""
     bag_dir = tmp_path / f"bag_{gate}"
     with Graph(tmp_path) as g:
         rec = g.start(f"recorder_{gate}", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
@@ -179,7 +181,7 @@ def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
         wait_for(lambda: "swingup -> catch" in graph.output(), 240, "the catch")
         os.kill(rec.p.pid, signal.SIGSTOP)
         try:
-            time.sleep(3.0)
+            time.sleep(0.8)
         finally:
             os.kill(rec.p.pid, signal.SIGCONT)
         rc = graph.wait(timeout=300)
