@@ -162,9 +162,14 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
     )
 
 
+#: Freezes of the recorder in :func:`_overrun` (one 0.8 s freeze once overran nothing: the
+#: writers blocked on the full shared-memory port instead)
+FREEZES = 4
+
+
 def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
     """A composed lockstep linear graph (10 s) beside a recorder process that is frozen
-    (SIGSTOP) for 0.8 s wall from the catch on: longer than the publishers' 1000-sample
+    (SIGSTOP) 4 times for 0.8 s wall from the catch on: longer than the publishers' 1000-sample
     histories last at lockstep speed (about 3 samples per ms). The driver waits for the recorder
     when ``gate`` > 0. Not longer: a reader frozen past Fast DDS's 1 s shared-memory port health
     check can stop receiving for good (msg_docs/recorder.md), as it did in CI with 3 s."""
@@ -179,11 +184,13 @@ def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
             *("-p", "start_readers:=3", "-p", f"record_gate:={gate}"),
         )
         wait_for(lambda: "swingup -> catch" in graph.output(), 240, "the catch")
-        os.kill(rec.p.pid, signal.SIGSTOP)
-        try:
-            time.sleep(0.8)
-        finally:
-            os.kill(rec.p.pid, signal.SIGCONT)
+        for _ in range(FREEZES):  # each freeze shorter than the 1 s port health check
+            os.kill(rec.p.pid, signal.SIGSTOP)
+            try:
+                time.sleep(0.8)
+            finally:
+                os.kill(rec.p.pid, signal.SIGCONT)
+            time.sleep(0.2)
         rc = graph.wait(timeout=300)
         if gate == 0 and rc != 0 and "cannot publish data" in graph.output():
             # seen in 2 of 4 runs here: Fast DDS refused a publish while the frozen reliable reader
