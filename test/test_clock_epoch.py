@@ -4,9 +4,8 @@ rule of an exclusive input, the recorder's clock rule, the supervisor's run time
 
 from __future__ import annotations
 
-import struct
-
 import pytest
+from test_recording import Bag, js  # the fake bag and JointState of the ledger's own tests
 
 from pendulum_ros import topics
 from pendulum_ros.analysis.recording import RECORDED, RecordLedger
@@ -18,12 +17,6 @@ S = 1_000_000_000
 DT, DT_NS = 0.005, 5_000_000
 #: a ROS clock reading of an afternoon in 2025, off the 5 ms grid by 1.7 ms
 ROS_NOW = 1_750_000_000 * S + 123_456_789 + 1_700_000
-
-
-def js(stamp_ns: int) -> bytes:
-    """The start of a serialized JointState (what the recorder's ledger reads: the stamp)."""
-    sec, nanosec = divmod(stamp_ns, S)
-    return b"\x00\x01\x00\x00" + struct.pack("<iII", sec, nanosec, 0)
 
 
 # ------------------------------------------------------------------ the driver's ledger
@@ -84,17 +77,6 @@ def test_without_a_verified_publisher_a_far_first_stamp_waits_for_its_continuati
 
 
 # ------------------------------------------------------------------ the recorder's clock rule
-class Bag:
-    def __init__(self) -> None:
-        self.rows: list[tuple[str, int, bytes]] = []
-
-    def __call__(self, topic: str, t: int, raw: bytes) -> None:
-        self.rows.append((topic, t, raw))
-
-    def times(self, topic: str) -> list[int]:
-        return [t for tp, t, _ in self.rows if tp == topic]
-
-
 class Clock:
     """The recorder's ROS clock, counting how often the ledger asks it."""
 
