@@ -12,12 +12,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pendulum_ros.cache import cache_dir
 from pendulum_ros.loop.closed_loop import Experiment, run_experiment, summarize
 from pendulum_ros.loop.optimal import OptimalSwingUp
 from pendulum_ros.loop.supervisor import Mode
 from pendulum_ros.loop.swingup import Interception, make_law
 from pendulum_ros.params import load_system
-from pendulum_ros.plant.planner import DEFAULT_TRAVEL, PlanOptions, cache_dir, plan_for_rig, plan_key
+from pendulum_ros.plant.planner import DEFAULT_TRAVEL, PlanOptions, plan_for_rig, plan_key
 from pendulum_ros.plant.sim import RigSimulator
 
 #: Time from start to BALANCE as a multiple of T*: issue 14's targets.

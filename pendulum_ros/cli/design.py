@@ -14,7 +14,8 @@ from .common import add_rig_arguments, load_from_args, parse, run_tool
 
 def optimal_report(rig: RigParams, cold: bool = False) -> dict:
     """T* of the minimum-time swing-up (plant/planner.py) and what planning it from a cold cache took."""
-    from ..plant.planner import PlanOptions, cache_dir, plan_for_rig, resolve_travel
+    from ..cache import cache_dir
+    from ..plant.planner import PlanOptions, plan_for_rig, resolve_travel
 
     opts = PlanOptions()
     t0 = time.perf_counter()

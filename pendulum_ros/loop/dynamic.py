@@ -21,6 +21,7 @@ import numpy.typing as npt
 
 from ..params import RigParams
 from ..plant.model import design_linearization
+from .design_cache import cached_design
 
 Array = npt.NDArray[np.float64]
 
@@ -103,6 +104,7 @@ def _catch_initialization(rig: RigParams, c_phi: DiscreteSS, c_x: DiscreteSS) ->
     return -np.linalg.solve(Pzz, Pzx)
 
 
+@cached_design(DynamicDesign)
 def dynamic_design(rig: RigParams) -> DynamicDesign:
     """Discretize C_phi, C_x, F from the YAML and compute the closed-loop poles on the design model."""
     import control

@@ -28,6 +28,7 @@ from scipy.linalg import expm
 
 from ..params import ESTIMATOR_KINDS, LINEAR_OBSERVERS, ModelCoefficients, RigParams
 from ..plant.model import C_OUT, design_linearization, wrap_upright
+from .design_cache import cached_design
 
 Array = npt.NDArray[np.float64]
 
@@ -67,6 +68,7 @@ class ObserverDesign:
     kind: str
 
 
+@cached_design(ObserverDesign)
 def observer_design(rig: RigParams, kind: str | None = None) -> ObserverDesign:
     """The linear observer of 4.1.2 (``kind`` "place" or "kalman"; default from the YAML).
 

@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from ..params import RigParams
 from ..plant.model import design_linearization, wrap_upright
+from .design_cache import cached_design
 
 Array = npt.NDArray[np.float64]
 
@@ -49,6 +50,7 @@ class LqrDesign:
 WEIGHT_SETS = ("standard", "conservative")
 
 
+@cached_design(LqrDesign)
 def lqr_design(rig: RigParams, weights: str = "standard") -> LqrDesign:
     """LQ gain of 4.1.1 from the YAML's weights (``"standard"`` or ``"conservative"``).
 

@@ -25,14 +25,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
+from ..cache import cache_dir, load_arrays, save_arrays
 from ..params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
@@ -199,12 +198,6 @@ def plan_swingup(c: ModelCoefficients, options: PlanOptions, travel: float) -> P
 
 
 # ----------------------------------------------------------------------------- cache
-def cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/pendulum_ros`` or ``~/.cache/pendulum_ros``."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "pendulum_ros"
-
-
 def plan_key(c: ModelCoefficients, options: PlanOptions, travel: float) -> str:
     """Hash of the model section and the planning options (the cache file's name)."""
     blob = json.dumps(
@@ -232,25 +225,19 @@ def plan_for_rig(rig: RigParams, options: PlanOptions | None = None, *, use_cach
         raise ValueError(f"planning u_max must be in (0, input_limit={rig.input_limit:g}], got {options.u_max!r}")
     travel = resolve_travel(rig, options)
     path = cache_dir() / f"plan_{rig.system}_{plan_key(rig.model, options, travel)}.npz"
-    if use_cache and path.is_file():
-        try:
-            with np.load(path) as z:
-                return Plan(
-                    float(z["T"]),
-                    z["x"].copy(),
-                    z["u"].copy(),
-                    rig.model,
-                    options,
-                    solve_time=float(z["solve_time"]),
-                    from_cache=True,
-                    status=str(z["status"]),
-                )
-        except (OSError, KeyError, ValueError):
-            pass  # unreadable: plan again and overwrite
-    plan = plan_swingup(rig.model, options, travel)
+    z = load_arrays(path) if use_cache else None
+    if z is not None and {"T", "x", "u", "solve_time", "status"} <= z.keys():
+        return Plan(
+            float(z["T"]),
+            z["x"],
+            z["u"],
+            rig.model,
+            options,
+            solve_time=float(z["solve_time"]),
+            from_cache=True,
+            status=str(z["status"]),
+        )
+    plan = plan_swingup(rig.model, options, travel)  # no file, or an unreadable one: plan and overwrite
     if use_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-        np.savez(tmp, T=plan.T, x=plan.x, u=plan.u, solve_time=plan.solve_time, status=plan.status)
-        os.replace(tmp, path)
+        save_arrays(path, T=plan.T, x=plan.x, u=plan.u, solve_time=plan.solve_time, status=plan.status)
     return plan

@@ -1,0 +1,43 @@
+"""The package's disk cache, ``$XDG_CACHE_HOME/pendulum_ros`` (else ``~/.cache/pendulum_ros``).
+
+What is kept there is a pure function of the rig YAML (and, for the designs, of the package's
+code): the optimal law's plans (``plant/planner.py``) and the controller and observer designs
+(``loop/design_cache.py``). One ``.npz`` per key; a file is written under a temporary name and renamed,
+so a reader never sees half of one, and a file that cannot be read is computed again.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/pendulum_ros`` or ``~/.cache/pendulum_ros``."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pendulum_ros"
+
+
+def save_arrays(path: Path, **arrays) -> None:
+    """Write ``arrays`` to ``path`` (an ``.npz``) atomically; a cache that cannot be written
+    (read-only home, full disk) is no error, the next run computes again."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def load_arrays(path: Path) -> dict[str, np.ndarray] | None:
+    """The arrays of ``path``, or None when it is missing or unreadable (no pickles are loaded)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k].copy() for k in z.files}
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
