@@ -112,6 +112,9 @@ def test_forged_frames_move_nothing_and_the_driver_names_the_writer(tmp_path: Pa
         theta0 = bridge.sim.state[1]
         written = _forge(bridge.link, 1000, 0.001, session=0x5EED5EED)
         assert _wait(lambda: drv.io.foreign_writers > 0, 5.0)
+        # the emulator reads the link on a thread of its own: its last frames may still be in
+        # the tty (999 of 1000 counted once, read right after the writes ended)
+        _wait(lambda: bridge.foreign_frames >= written, 5.0)
         theta1 = bridge.sim.state[1]
         moved = [u for _t, u in list(bridge.history) if u != 0.0]
         ignored = bridge.foreign_frames
