@@ -15,7 +15,6 @@ from pendulum_ros.loop.design_cache import code_fingerprint, flatten
 from pendulum_ros.loop.dynamic import dynamic_design
 from pendulum_ros.loop.estimators import observer_design
 from pendulum_ros.loop.lqr import lqr_design
-from pendulum_ros.params import load_system
 
 DESIGNS = [
     (lqr_design, ()),
