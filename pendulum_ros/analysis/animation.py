@@ -257,7 +257,7 @@ def animate(
     out: str | Path,
     speed: float = 1.0,
     fps: float = 20.0,
-    namespace: str = "",
+    namespace: str | None = None,
     config: str | Path | None = None,
     dpi: int = 80,
 ) -> tuple[Path, int]:

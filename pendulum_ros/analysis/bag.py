@@ -435,9 +435,29 @@ def offered_qos(latched: bool, depth: int) -> Any:
     )
 
 
+def ns_prefix(namespace: str) -> str:
+    """``"/rig_a"`` for the namespace ``rig_a`` or ``/rig_a/``; ``""`` for the root."""
+    return "/" + namespace.strip("/") if namespace.strip("/") else ""
+
+
 def full_name(namespace: str, topic: str) -> str:
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    return f"{ns}/{topic}"
+    return f"{ns_prefix(namespace)}/{topic}"
+
+
+def rig_prefix(topic_names: Iterable[str], namespace: str | None, path: str | Path) -> str:
+    """The namespace prefix of the rig's topics in a bag: the one given; else the root if the
+    bag has ``/joint_states``, else the one namespace that has ``joint_states`` (a graph recorded
+    under ``-r __ns:=/rig_a``). Several: BagError naming them (``--namespace`` chooses)."""
+    if namespace is not None:
+        return ns_prefix(namespace)
+    names = set(topic_names)
+    suffix = "/" + topics.JOINT_STATES
+    if suffix in names:
+        return ""
+    found = sorted(t[: -len(suffix)] for t in names if t.endswith(suffix))
+    if len(found) > 1:
+        raise BagError(f"{path}: the bag holds the rigs of {', '.join(found)}: choose one with --namespace")
+    return found[0] if found else ""
 
 
 def write_run(run: Any, path: str | Path, namespace: str = "", storage: str = "mcap") -> Path:
@@ -575,15 +595,16 @@ def _pad(values: Any) -> list[float]:
     return vals + [math.nan] * (2 - len(vals))
 
 
-def run_epoch(bag: dict[str, TopicData], namespace: str = "") -> float:
+def run_epoch(bag: dict[str, TopicData], namespace: str | None = None) -> float:
     """The driver's run start [s] as the bag has it (its first ``driver/epoch``): a sample's run
-    time is its stamp less this (lockstep, or a bag without the topic: 0)."""
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    time is its stamp less this (lockstep, or a bag without the topic: 0). ``namespace``: see
+    :func:`rig_prefix` (None: found from the bag)."""
+    ns = rig_prefix(bag, namespace, "bag")
     epoch = bag.get(f"{ns}/{topics.DRIVER_EPOCH}")
     return epoch.fields["data"][0] * 1e-9 if epoch is not None and len(epoch) else 0.0
 
 
-def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
+def summarize_bag(path: str | Path, namespace: str | None = None) -> dict[str, Any]:
     """What happened in a recorded (or simulated) run, from its topics alone.
 
     Keys: ``samples``, ``duration`` [s], ``modes`` (the sequence of distinct modes),
@@ -592,8 +613,8 @@ def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
     second, ground truth where recorded, else the measurement), ``final_position`` and
     ``final_reference`` (means over the last second).
     """
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     bag = read_bag(path)
+    ns = rig_prefix(bag, namespace, path)
     need = [f"{ns}/{topics.JOINT_STATES}", f"{ns}/{topics.MODE}"]
     missing = [t for t in need if t not in bag or len(bag[t]) == 0]
     if missing:
@@ -628,7 +649,12 @@ def summarize_bag(path: str | Path, namespace: str = "") -> dict[str, Any]:
 
 
 def write_record(
-    record: Any, rig: Any, path: str | Path, truth: np.ndarray | None = None, storage: str = "mcap"
+    record: Any,
+    rig: Any,
+    path: str | Path,
+    truth: np.ndarray | None = None,
+    storage: str = "mcap",
+    namespace: str = "",
 ) -> Path:
     """Write an identification record as the driver would publish it: joint_states
     (positions, ``effort[0]`` = u held), command, and sim/ground_truth where known."""
@@ -637,10 +663,14 @@ def write_record(
     m = _Serializer()
     names = list(rig.joints)
     with writer as w:
-        c_js = w.add_connection(f"/{topics.JOINT_STATES}", topics.TYPES[topics.JOINT_STATES], typestore=m.ts)
-        c_cmd = w.add_connection(f"/{topics.COMMAND}", topics.TYPES[topics.COMMAND], typestore=m.ts)
+        c_js = w.add_connection(
+            full_name(namespace, topics.JOINT_STATES), topics.TYPES[topics.JOINT_STATES], typestore=m.ts
+        )
+        c_cmd = w.add_connection(full_name(namespace, topics.COMMAND), topics.TYPES[topics.COMMAND], typestore=m.ts)
         c_gt = (
-            w.add_connection(f"/{topics.GROUND_TRUTH}", topics.TYPES[topics.GROUND_TRUTH], typestore=m.ts)
+            w.add_connection(
+                full_name(namespace, topics.GROUND_TRUTH), topics.TYPES[topics.GROUND_TRUTH], typestore=m.ts
+            )
             if truth is not None
             else None
         )
@@ -656,7 +686,7 @@ def write_record(
     return path
 
 
-def read_record(path: str | Path, namespace: str = "") -> Any:
+def read_record(path: str | Path, namespace: str | None = None) -> Any:
     """The identification record of a bag: the driver's ``joint_states`` positions and the
     input, re-aligned so ``u[k]`` is the u held after sample k (``effort[0]`` of sample k+1).
 
@@ -667,8 +697,6 @@ def read_record(path: str | Path, namespace: str = "") -> Any:
     from ..plant.identify import IdentificationError, Record
 
     path = Path(path)
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    topic = f"{ns}/{topics.JOINT_STATES}"
     if not path.exists():
         raise IdentificationError(f"{path}: no such bag")
     ts = _typestore()
@@ -678,6 +706,11 @@ def read_record(path: str | Path, namespace: str = "") -> Any:
     except Exception as exc:  # noqa: BLE001 - rosbags' own error types
         raise IdentificationError(f"{path}: not a readable rosbag2 bag: {exc}") from None
     with reader:
+        try:
+            ns = rig_prefix((c.topic for c in reader.connections), namespace, path)
+        except BagError as exc:
+            raise IdentificationError(str(exc)) from None
+        topic = f"{ns}/{topics.JOINT_STATES}"
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             have = ", ".join(sorted(c.topic for c in reader.connections)) or "none"

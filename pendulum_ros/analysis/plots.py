@@ -20,7 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import topics
-from .bag import BagError, read_bag
+from .bag import BagError, read_bag, rig_prefix
 
 MODE_COLORS = {"swingup": "#fde2b3", "catch": "#c6e2ff", "balance": "#d4f4d0", "fallen": "#f7c6c6", "fault": "#e0a0a0"}
 #: Modes whose samples set the balance zoom's range (the catch starts up to π/6 away: not a zoom).
@@ -55,9 +55,9 @@ def wrapped_trace(phi: Any) -> np.ndarray:
 class RunData:
     """The signals of one bag needed for plotting (times from the first measurement)."""
 
-    def __init__(self, path: str | Path, namespace: str = "") -> None:
-        ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    def __init__(self, path: str | Path, namespace: str | None = None) -> None:
         bag = read_bag(path)
+        ns = rig_prefix(bag, namespace, path)
         js_name = f"{ns}/{topics.JOINT_STATES}"
         if js_name not in bag or len(bag[js_name]) == 0:
             raise BagError(f"{path}: no messages on {js_name}; nothing to plot")
@@ -258,7 +258,7 @@ def _save_all(plt, figs: dict[str, Any], out: Path, prefix: str) -> list[Path]:
     return files
 
 
-def plot_run(path: str | Path, out: str | Path, namespace: str = "") -> list[Path]:
+def plot_run(path: str | Path, out: str | Path, namespace: str | None = None) -> list[Path]:
     """Write the figures of one run into ``out``; returns the files written."""
     plt = _mpl()
     run = RunData(path, namespace)
@@ -316,7 +316,7 @@ def compare_figures(plt, runs: Sequence[RunData], labels: Sequence[str]) -> dict
 
 
 def plot_compare(
-    paths: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None, namespace: str = ""
+    paths: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None, namespace: str | None = None
 ) -> list[Path]:
     """Overlay several runs: angle, position, control action (one figure each)."""
     plt = _mpl()

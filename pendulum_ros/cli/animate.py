@@ -20,7 +20,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--fps", type=number("--fps", 1.0, 60.0), default=20.0, help="frames per second of playback")
     p.add_argument("--dpi", type=number("--dpi", 30, 300, integer=True), default=80, help="pixels per inch")
-    p.add_argument("--namespace", default="", help="namespace of the rig's topics in the bag")
+    p.add_argument(
+        "--namespace", default=None, help="namespace of the rig's topics in the bag (default: the one the bag has)"
+    )
     p.add_argument("--config", default=None, help="rig YAML for the lengths (default: the packaged one)")
     args = parse(p, argv)
 

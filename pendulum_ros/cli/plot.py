@@ -17,7 +17,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="out/plots", help="folder for the PNG files")
     p.add_argument("--compare", action="store_true", help="overlay the bags in one set of figures")
     p.add_argument("--labels", default=None, help="comma-separated legend labels for --compare")
-    p.add_argument("--namespace", default="", help="namespace of the rig's topics in the bag")
+    p.add_argument(
+        "--namespace", default=None, help="namespace of the rig's topics in the bag (default: the one the bag has)"
+    )
     args = parse(p, argv)
 
     def body() -> int:
