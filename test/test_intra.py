@@ -179,3 +179,71 @@ def test_a_lockstep_graph_over_the_bus_is_the_core_simulation_bit_for_bit(tmp_pa
     core = run_experiment(load_system("rotary"), Experiment(law="energy", duration=5.0))
     assert len(u) == len(core.u) + 1  # the graph also answers the sample at t = 5.0
     np.testing.assert_array_equal(u[: len(core.u)], core.u)
+
+
+def test_a_reader_that_raises_in_a_drain_task_is_raised_by_the_spin_loop_not_lost() -> None:
+    bus, ex = Bus(drive="task"), _Tasks()
+    got: list[bytes] = []
+
+    def bad(raw: bytes) -> None:
+        raise RuntimeError(f"a reader failed on {raw!r}")
+
+    bus.subscribe("/a", bad, dds=False)
+    bus.subscribe("/b", got.append, dds=False)
+    bus.start(ex)
+    bus.publish(bus.readers_of("/a"), b"1")
+    ex.run()  # the executor's task returns: rclpy's EventsExecutor crashes on a task that raises
+    bus.publish(bus.readers_of("/b"), b"2")
+    ex.run()
+    assert got == []  # nothing is delivered past a failure
+    try:
+        bus.raise_failure()
+    except RuntimeError as exc:
+        assert "a reader failed on b'1'" in str(exc)
+    else:
+        raise AssertionError("the reader's exception was lost")
+    bus.raise_failure()  # raised once
+
+
+_SPIN_A_FAILING_READER = """
+import rclpy
+from pendulum_ros.nodes import intra
+from pendulum_ros.nodes.common import spin
+
+rclpy.init()
+bus = intra.activate(rclpy.get_default_context(), drive="task")
+node = rclpy.create_node("failing_reader")
+
+
+def bad(raw):
+    raise RuntimeError("a reader failed")
+
+
+bus.subscribe("/x", bad, dds=False)
+bus.publish(bus.readers_of("/x"), b"1")  # queued: spin's executor runs the drain as a task
+try:
+    spin([node], lambda: False, lambda: False)
+except RuntimeError as exc:
+    print("spin raised:", exc, flush=True)
+"""
+
+
+def test_the_real_executor_raises_a_drain_tasks_exception_instead_of_crashing(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from graph_helpers import new_domain, release_domain, ros_env
+
+    domain = new_domain()
+    try:
+        run = subprocess.run(
+            [sys.executable, "-c", _SPIN_A_FAILING_READER],
+            env=ros_env(domain),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        release_domain(domain)
+    assert run.returncode == 0, (run.returncode, run.stderr[-2000:])  # before: -11 (SIGSEGV)
+    assert "spin raised: a reader failed" in run.stdout

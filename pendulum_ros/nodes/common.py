@@ -414,6 +414,8 @@ def spin(
     done = Future()
 
     def check() -> None:
+        if bus is not None:
+            bus.raise_failure()  # a node callback's exception in a drain task (nodes/intra.py)
         if not done.done() and (stop() or (until is not None and until())):
             done.set_result(True)
 

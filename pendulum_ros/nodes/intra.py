@@ -52,6 +52,7 @@ class Bus:
         self.pending = False  # a drain is due (scheduled, or the running timer callback drains after it)
         self.delivered = 0
         self.tasks = 0  # executor tasks scheduled (the cost of the drive)
+        self.failure: BaseException | None = None  # a reader's exception in a drain task, not raised yet
 
     def subscribe(self, topic: str, callback: Callable[[bytes], None], dds: bool = True) -> None:
         """``callback(raw)`` for every message published to ``topic`` (resolved) in this process;
@@ -93,7 +94,7 @@ class Bus:
         self.pending = True
         if self.executor is not None:
             self.tasks += 1
-            self.executor.create_task(self.drain)
+            self.executor.create_task(self._drain_task)
 
     def start(self, executor: Any) -> None:
         """The executor that runs the drains from now on (what was queued before goes first)."""
@@ -115,6 +116,26 @@ class Bus:
             self.pending = False
             if queue:
                 self._due()
+
+    def _drain_task(self) -> None:
+        """:meth:`drain` as an executor task. rclpy's EventsExecutor ends the process with a
+        segmentation fault when a task raises (rclpy 9.1.2, ``test_intra.py``), before the driver
+        could stop the motor, so a reader's exception is kept instead: the next drain is not run,
+        and :meth:`raise_failure` raises it from the spin loop, where it ends the run as an
+        exception in a timer or a DDS callback does."""
+        if self.failure is not None:
+            self.pending = False
+            return
+        try:
+            self.drain()
+        except BaseException as exc:  # noqa: BLE001 - kept and raised by raise_failure
+            self.failure = exc
+
+    def raise_failure(self) -> None:
+        """Raise a reader's exception kept by a drain task (once)."""
+        if self.failure is not None:
+            exc, self.failure = self.failure, None
+            raise exc
 
     def after(self, callback: Callable[[], None]) -> Callable[[], None]:
         """``callback`` as a timer callback that drains what it published right after it (``inline``)."""
