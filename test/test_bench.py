@@ -525,3 +525,22 @@ def test_unanswered_latency_figures() -> None:
     assert "latency nan in linear.multiproc: no answer came back" in text and text.endswith(
         "recorded run 1/1: balanced"
     )
+
+
+def test_a_figure_that_fails_names_the_last_lines_of_each_of_its_processes(tmp_path) -> None:
+    from pendulum_ros.perf.harness import BenchError, FigureGroup
+
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    printing = "import sys, time; print(sys.argv[1]); time.sleep(30)"
+    with FigureGroup(Namespace()) as g:
+        for name, text in (("ping", "ping: waiting for an answer"), ("pong", "pong: could not open its port")):
+            child = ChildProcess(
+                [sys.executable, "-c", printing, text], env, tmp_path / f"{name}.log", name=name, lines=True
+            )
+            g.procs.append(child)
+        ping, _pong = g.procs
+        with pytest.raises(BenchError) as err:
+            g.wait_line(ping, "ready", timeout=3.0)
+    text = str(err.value)
+    assert text.startswith("ping: no 'ready' within 3 s\nping: waiting for an answer")
+    assert "--- pong (last lines)\npong: could not open its port" in text

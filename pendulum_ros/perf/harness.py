@@ -67,7 +67,8 @@ Figures = dict[str, float]
 
 
 class BenchError(RuntimeError):
-    """A measurement did not produce its result (the message carries the process's last lines)."""
+    """A measurement did not produce its result (the message carries the last lines of each of
+    its processes, the one that failed first)."""
 
 
 class FigureGroup:
@@ -97,7 +98,14 @@ class FigureGroup:
                 continue
             if text in line:
                 return
-        raise BenchError(f"{proc.name}: no {text!r} within {timeout:.0f} s\n{proc.tail()}")
+        raise BenchError(f"{proc.name}: no {text!r} within {timeout:.0f} s\n{self.tails(proc)}")
+
+    def tails(self, first: ChildProcess) -> str:
+        """The last lines of ``first``, then of every other process of the figure, each named: the
+        process that broke a figure is not always the one that noticed (a pong that died, a
+        recorder that could not open its bag)."""
+        others = [f"--- {p.name} (last lines)\n{p.tail()}" for p in self.procs if p is not first]
+        return "\n".join([first.tail(), *others])
 
     def _cpu(self, tree: bool) -> dict[str, object]:
         """CPU seconds of each process (``tree``: a snapshot of it and all its descendants)."""
@@ -136,10 +144,10 @@ class FigureGroup:
             elif line.startswith(RESULT):
                 result = json.loads(line[len(RESULT) :])
         if result is None:
-            raise BenchError(f"{primary.name}: no result within {timeout:.0f} s (killed)\n{primary.tail()}")
+            raise BenchError(f"{primary.name}: no result within {timeout:.0f} s (killed)\n{self.tails(primary)}")
         primary.wait(max(1.0, end - time.monotonic()))
         if primary.p.returncode not in (0, None) or result.get("failed") or result.get("samples", 1) == 0:
-            raise BenchError(f"{primary.name}: failed (exit {primary.p.returncode})\n{primary.tail()}")
+            raise BenchError(f"{primary.name}: failed (exit {primary.p.returncode})\n{self.tails(primary)}")
         return result, cpu, t1 - t0
 
     def __enter__(self) -> FigureGroup:
