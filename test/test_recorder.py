@@ -87,9 +87,11 @@ def test_recorder_closes_a_valid_bag_on_a_signal(tmp_path, sig) -> None:
         assert rec.wait(timeout=20) == 0, rec.output()
     bag = read_bag(bag_dir)
     assert (bag_dir / "metadata.yaml").exists()
+    # on failure: what each topic holds and the recorder's last lines (a reader that received nothing)
+    seen = f"{ {t: len(d) for t, d in bag.items()} }\n{rec.tail(30)}"
     assert len(bag["/joint_states"]) > 100 and "balance" in {
         m.split()[0] for m in bag["/supervisor/mode"].fields["data"]
-    }
+    }, seen
     assert _custom(bag_dir)["pendulum_ros.lost"] == "0"
 
 
