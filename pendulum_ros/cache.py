@@ -8,6 +8,8 @@ so a reader never sees half of one, and a file that cannot be read is computed a
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -18,6 +20,21 @@ def cache_dir() -> Path:
     """``$XDG_CACHE_HOME/pendulum_ros`` or ``~/.cache/pendulum_ros``."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "pendulum_ros"
+
+
+def _plain(value):
+    """What JSON cannot encode by itself: arrays as (exact) lists of floats, numpy scalars."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot key a cache entry on {type(value).__name__}")
+
+
+def content_key(doc: dict) -> str:
+    """A cache file's key: a hash of ``doc`` as sorted JSON, floats exactly."""
+    blob = json.dumps(doc, sort_keys=True, default=_plain)
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
 def save_arrays(path: Path, **arrays) -> None:

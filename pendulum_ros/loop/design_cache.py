@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import json
 import typing
 from collections.abc import Callable
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from ..cache import cache_dir, load_arrays, save_arrays
+from ..cache import cache_dir, content_key, load_arrays, save_arrays
 
 #: Bumped when what is stored changes: old cache files are not read.
 DESIGN_CACHE_VERSION = 1
@@ -57,28 +56,16 @@ def code_fingerprint() -> str:
     return h.hexdigest()
 
 
-def _plain(value):
-    """JSON for a rig: dataclasses as dicts, arrays as (exact) lists of floats."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"cannot key a design on {type(value).__name__}")
-
-
 def design_key(name: str, rig, args: tuple) -> str:
-    blob = json.dumps(
+    return content_key(
         {
             "v": DESIGN_CACHE_VERSION,
             "design": name,
             "args": list(args),
             "rig": dataclasses.asdict(rig),
             "code": code_fingerprint(),
-        },
-        sort_keys=True,
-        default=_plain,
+        }
     )
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
 def flatten(obj, prefix: str = "") -> dict[str, np.ndarray]:

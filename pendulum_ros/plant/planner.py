@@ -22,8 +22,6 @@ plan or plans and stores it.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -31,7 +29,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from ..cache import cache_dir, load_arrays, save_arrays
+from ..cache import cache_dir, content_key, load_arrays, save_arrays
 from ..params import ModelCoefficients, RigParams
 
 Array = npt.NDArray[np.float64]
@@ -200,10 +198,7 @@ def plan_swingup(c: ModelCoefficients, options: PlanOptions, travel: float) -> P
 # ----------------------------------------------------------------------------- cache
 def plan_key(c: ModelCoefficients, options: PlanOptions, travel: float) -> str:
     """Hash of the model section and the planning options (the cache file's name)."""
-    blob = json.dumps(
-        {"v": PLANNER_VERSION, "model": asdict(c), "options": asdict(options), "travel": travel}, sort_keys=True
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+    return content_key({"v": PLANNER_VERSION, "model": asdict(c), "options": asdict(options), "travel": travel})
 
 
 def resolve_travel(rig: RigParams, options: PlanOptions) -> float:
