@@ -6,6 +6,7 @@ lockstep graph over the bus that is the core simulation bit for bit."""
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 from graph_helpers import Graph, ros_context
@@ -62,6 +63,44 @@ def test_the_bus_delivers_in_publish_order_never_nested_and_in_batches() -> None
     tick = inline.after(lambda: inline.publish(inline.readers_of("/a"), b"t"))
     tick()
     assert seen == [b"t"] and ex.tasks == [] and inline.tasks == 0
+
+
+def test_what_leaves_the_process_waits_until_the_chain_is_delivered_and_keeps_its_order() -> None:
+    """``later`` (a DDS copy for a reader outside, a log line) runs at the end of the drain, after
+    every in-process delivery of that drain, in the order asked; with no drain due it runs at once."""
+    bus, ex = Bus(drive="inline"), _Tasks()
+    bus.start(ex)
+    events: list[str] = []
+    js, cmd = bus.readers_of("/joint_states"), bus.readers_of("/command_stamped")
+
+    def estimator_and_supervisor(raw: bytes) -> None:  # answers in the callback, as the chain does
+        events.append(f"in:{raw.decode()}")
+        bus.publish(cmd, raw + b"u")
+        bus.later(events.append, f"out:{raw.decode()}u")
+        bus.later(events.append, "log")
+
+    bus.subscribe("/joint_states", estimator_and_supervisor)
+    bus.subscribe("/command_stamped", lambda raw: events.append(f"driver:{raw.decode()}"))
+
+    def tick() -> None:  # the driver's timer: the sample in process, its DDS copy put off
+        bus.publish(js, b"k")
+        bus.later(events.append, "out:k")
+
+    bus.after(tick)()
+    assert events == ["in:k", "driver:ku", "out:k", "out:ku", "log"]
+    assert bus.outbox == deque() and ex.tasks == []
+    bus.later(events.append, "now")  # no drain due (e.g. the u = 0 sent on the way out)
+    assert events[-1] == "now"
+    # a chain longer than a batch: each drain writes out what its deliveries put off
+    small = Bus(drive="task", batch=2)
+    small.start(ex)
+    out: list[str] = []
+    readers = small.readers_of("/a")
+    small.subscribe("/a", lambda raw: (out.append(raw.decode()), small.later(out.append, "w" + raw.decode())))
+    for k in "123":
+        small.publish(readers, k.encode())
+    assert ex.run() == 2
+    assert out == ["1", "2", "w1", "w2", "3", "w3"]
 
 
 def test_a_latched_topic_reaches_a_late_reader_and_a_count_excludes_in_process_readers() -> None:

@@ -43,6 +43,7 @@ from rclpy.node import Node
 from ..analysis.bag import start_problem
 from ..analysis.recording import RECORDED
 from .common import local_endpoints_ignored, ordinary_profile_for_children, run_process
+from .intra import bus_of
 from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
 from .recorder_process import RecorderProcess, RecorderRefused
@@ -296,6 +297,9 @@ class Graph:
         if sup is not None:
             print(sup.report())
             sup.zero_command()
+            bus = bus_of(sup.context)
+            if bus is not None:  # what a drain that will not run any more put off (nodes/intra.py)
+                bus.flush()
         if self.recorder is not None and sup is not None:  # the graph ran (not refused while built)
             # while this process's publishers still exist: the recorder drains what they sent
             # (the last answers, the u = 0 just sent) before they go; once they are destroyed,

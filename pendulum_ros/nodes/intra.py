@@ -14,6 +14,14 @@ the executor run its timers and services in between. Who runs the drain (``drive
   drains right after it returns, without an executor round trip; a publish outside a timer (a
   service, a DDS callback) or a batch left over schedules a task as above.
 
+What leaves the process waits until the in-process readers had their messages: a DDS copy for
+readers outside (the recorder, ``topic echo``) and a log line go to the bus's outbox with
+:meth:`Bus.later`, written at the end of the drain. So a real-time sample's chain, driver to
+estimator to controllers to supervisor and back, runs without the middleware's writes in between
+(each a few tens of microseconds to a reader in another process, and an INFO line about a
+millisecond); the driver has its command before they start. Readers outside get every message, in
+publish order, a chain later.
+
 The in-process readers keep their DDS subscriptions (publisher counts, ``ros2 topic info`` and the
 exclusive-input rule see the same graph as with ``transport:=dds``; a foreign publisher in another
 process still arrives over DDS and is judged, nodes/exclusive.py). What reaches such a subscription
@@ -48,6 +56,7 @@ class Bus:
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
         self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.outbox: deque[tuple[Callable[..., Any], tuple]] = deque()  # work for after the drain (later)
         self.executor: Any = None  # set by start(); until then publishes only queue
         self.pending = False  # a drain is due (scheduled, or the running timer callback drains after it)
         self.delivered = 0
@@ -85,6 +94,22 @@ class Bus:
             if not self.pending:
                 self._due()
 
+    def later(self, fn: Callable[..., Any], *args: Any) -> None:
+        """``fn(*args)`` at the end of the drain that delivers what was published before it (a DDS
+        write for readers outside, a log line), in the order asked; at once when no drain is due
+        (nothing of this process waits to be delivered, e.g. on the way out)."""
+        if self.pending:
+            self.outbox.append((fn, args))
+        else:
+            fn(*args)
+
+    def flush(self) -> None:
+        """Run what :meth:`later` put off, in order."""
+        outbox = self.outbox
+        while outbox:
+            fn, args = outbox.popleft()
+            fn(*args)
+
     def latch(self, topic: str, raw: bytes) -> None:
         self.latched[topic] = raw
 
@@ -104,7 +129,8 @@ class Bus:
             self._due()
 
     def drain(self) -> None:
-        """Deliver at most ``batch`` queued messages in publish order; what is left is scheduled."""
+        """Deliver at most ``batch`` queued messages in publish order, then :meth:`flush` the
+        outbox; what is left is scheduled."""
         queue, left = self.queue, self.batch
         try:
             while queue and left:
@@ -113,9 +139,12 @@ class Bus:
                 callback(raw)
         finally:
             self.delivered += self.batch - left
-            self.pending = False
-            if queue:
-                self._due()
+            try:
+                self.flush()
+            finally:
+                self.pending = False
+                if queue:
+                    self._due()
 
     def _drain_task(self) -> None:
         """:meth:`drain` as an executor task. rclpy's EventsExecutor ends the process with a
@@ -163,6 +192,17 @@ def activate(context: Any, drive: str = "inline", batch: int | None = None, loca
 def deactivate(context: Any) -> None:
     """``context`` has no bus (its nodes talk over DDS only)."""
     context.__dict__.pop(_KEY, None)
+
+
+def _now(fn: Callable[..., Any], *args: Any) -> None:
+    fn(*args)
+
+
+def after_sample(context: Any) -> Callable[..., None]:
+    """``later(fn, *args)`` for the nodes of ``context``: :meth:`Bus.later` with the in-process
+    transport, else ``fn(*args)`` at once (over DDS the loop's messages went out already)."""
+    bus = bus_of(context)
+    return bus.later if bus is not None else _now
 
 
 def bus_of(context: Any) -> Bus | None:

@@ -30,8 +30,11 @@ class OnDemand:
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
+        from .intra import after_sample
+
         self.matched = 0
         self.topic = topic
+        self.later = after_sample(node.context)  # with the in-process transport: after the sample's chain
         _BY_NODE.setdefault(node, []).append(self)  # for wait_matched
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
@@ -48,7 +51,7 @@ class OnDemand:
         return self.matched > 0
 
     def publish(self, raw: bytes) -> None:
-        self.pub.publish(raw)
+        self.later(self.pub.publish, raw)
 
     def get_subscription_count(self) -> int:
         return self.pub.get_subscription_count()
@@ -56,10 +59,11 @@ class OnDemand:
 
 class BusPublisher(OnDemand):
     """A publisher of the loop's protocol with the in-process transport (nodes/intra.py): each
-    message goes to the readers of this process over the bus, and to DDS while a reader outside
-    the process is matched (every message of a ``latched`` topic: a late joiner outside gets the
-    last value, as with DDS alone). The matched count includes the in-process DDS subscriptions
-    (the bus knows how many); while no reader outside is known, the middleware is asked every
+    message goes to the readers of this process over the bus, and to DDS (after the drain that
+    delivers it: :meth:`~pendulum_ros.nodes.intra.Bus.later`) while a reader outside the process
+    is matched (every message of a ``latched`` topic: a late joiner outside gets the last value,
+    as with DDS alone). The matched count includes the in-process DDS subscriptions (the bus
+    knows how many); while no reader outside is known, the middleware is asked every
     ``POLL_EVERY`` messages (and at once by :func:`wait_matched`)."""
 
     POLL_EVERY = 8
@@ -83,18 +87,19 @@ class BusPublisher(OnDemand):
         return self.bus.outside(self.full, self.matched) > 0
 
     def publish(self, raw: bytes) -> None:
-        self.bus.publish(self.readers, raw)
+        bus = self.bus
+        bus.publish(self.readers, raw)
         if self.latched:
-            self.bus.latch(self.full, raw)
-            self.pub.publish(raw)
-        elif self.bus.outside(self.full, self.matched) > 0:
-            self.pub.publish(raw)
+            bus.latch(self.full, raw)
+            bus.later(self.pub.publish, raw)
+        elif bus.outside(self.full, self.matched) > 0:
+            bus.later(self.pub.publish, raw)
         else:
             self._skip += 1
             if self._skip >= self.POLL_EVERY:
                 self._skip = 0
                 if self.wanted():
-                    self.pub.publish(raw)
+                    bus.later(self.pub.publish, raw)
 
 
 def sample_publisher(node: Node, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> Any:

@@ -76,6 +76,7 @@ from .conversions import (
     t_from_ns,
 )
 from .exclusive import ExclusiveSubscription
+from .intra import after_sample
 from .outputs import OnDemand, sample_publisher, state_subscription
 from .parameters import COMPOSITION, REALTIME, Param, declare, watch
 from .rig_parameters import declare_rig
@@ -217,6 +218,7 @@ class SupervisorOutputs:
         self.setpoint = sample_publisher(node, Float64, topics.SETPOINT, STATE_QOS, latched=True)
         self.mode_pub = sample_publisher(node, String, topics.MODE, STATE_QOS, latched=True)
         self.mode_id_pub = pub(UInt8, topics.MODE_ID, STATE_QOS)
+        self.later = after_sample(node.context)
         self.cmd, self.ref = (
             OnDemand(node, Float64, topics.COMMAND, PUBLISH_QOS),
             OnDemand(node, Float64, topics.REFERENCE, PUBLISH_QOS),
@@ -241,7 +243,7 @@ class SupervisorOutputs:
     def mode(self, text: str, t: float, force: bool = False) -> None:
         if self.mode_repeat.due(text, t, force):
             self.mode_pub.publish(encode_string(text))
-            self.mode_id_pub.publish(UInt8(data=topics.mode_id(text)))  # the same, as a number
+            self.later(self.mode_id_pub.publish, UInt8(data=topics.mode_id(text)))  # the same, as a number
 
 
 def _health(node: SupervisorNode) -> Health:
@@ -312,6 +314,7 @@ class SupervisorNode(Node):
         self.loop = SupervisorLoop(self.rig, self.cfg, WATCH_PERIOD)
         self.core, self.answers, self.liveness = self.loop.core, self.loop.answers, self.loop.liveness
         self.bad, self.out = BadMessages(self), SupervisorOutputs(self, self.rig.joints[0])
+        self.later = self.out.later  # what waits until the sample's chain is done (nodes/intra.py)
         self.layouts = {"js": measurement_layout(self.rig.joints), "est": estimate_layout(self.rig.joints)}
         self.exclusive = _exclusive_inputs(self)
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
@@ -404,10 +407,11 @@ class SupervisorNode(Node):
         self._try_finish(force=True)  # the previous sample, if it still waits
         now = time.monotonic()
         self.health.stats.tick(now)
-        for ev in _estimate_events(self.loop, stamp, x, now):
-            self.get_logger().info(f"t={self.loop.t_rel:.3f}: {ev}")
+        lines = [f"t={self.loop.t_rel:.3f}: {ev}" for ev in _estimate_events(self.loop, stamp, x, now)]
         self.loop.wait(time.monotonic())
         self._try_finish()
+        for line in lines:  # after the command: an INFO line costs about a millisecond
+            self.later(self.get_logger().info, line)
         self.health.stats.done(time.monotonic())
 
     def _try_finish(self, force: bool = False) -> None:
@@ -415,15 +419,15 @@ class SupervisorNode(Node):
         if u is None:
             return  # nothing waiting, or still waiting for an answer
         stamp, t, _x, r = self.loop.sample
-        if self.loop.note:
-            self.get_logger().warning(f"t={t:.3f}: {self.loop.note}")
+        self.out.reference(r, t)
+        self._publish_mode()
+        self._send(u, stamp)
+        if self.loop.note:  # after the command, as the parameter event below
+            self.later(self.get_logger().warning, f"t={t:.3f}: {self.loop.note}")
         if self.loop.fallback:
             self._setting_active = True
             self.set_parameters([Parameter("active_controller", Parameter.Type.STRING, self.core.active)])
             self._setting_active = False
-        self.out.reference(r, t)
-        self._publish_mode()
-        self._send(u, stamp)
 
     def _send(self, u: float, stamp: int | None = None) -> None:
         """u to the driver and to people and bags; ``stamp``: the sample it answers [ns] (the newest seen)."""
