@@ -107,3 +107,40 @@ def test_transport_intra_puts_the_loops_topics_on_the_bus_and_dds_keeps_them_off
                     n.destroy_node()
     with ros("-p", "transport:=udp") as ctx, pytest.raises(ValueError, match="transport"):
         read_composition(ctx)
+
+
+def test_the_profile_read_before_rclpy_init_agrees_with_what_the_node_reads(tmp_path, monkeypatch) -> None:
+    """The middleware profile is chosen from the arguments before rclpy.init (nodes/preparse.py);
+    for every form of giving the supervisor's parameters, that choice is what rclpy's own parsing
+    gives the node: the in-process transport's profile only for the whole graph on the bus."""
+    from pendulum_ros.nodes.graph import TRANSPORT_VARIABLE, _profile_fits, in_process_profile
+
+    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
+    wild = tmp_path / "wild.yaml"
+    wild.write_text("/**:\n  ros__parameters:\n    transport: dds\n")
+    nested = tmp_path / "nested.yaml"
+    nested.write_text("rig_a:\n  supervisor:\n    ros__parameters:\n      standalone: true\n")
+    other = tmp_path / "other.yaml"
+    other.write_text("driver:\n  ros__parameters:\n    transport: dds\n")
+    cases = {
+        (): True,
+        ("-p", "transport:=dds"): False,
+        ("--param", "transport:=intra"): True,
+        ("-p", "standalone:=true"): False,
+        ("-p", "supervisor:transport:=dds"): False,
+        ("-p", "driver:transport:=dds"): True,  # another node's
+        ("-p", f"record:={tmp_path / 'bag'}", "-p", "record_in_process:=true"): False,
+        ("-p", "record_in_process:=true"): True,  # no recording: nothing in process
+        ("--params-file", str(wild)): False,
+        ("--params-file", str(wild), "-p", "transport:=intra"): True,  # the later one wins
+        ("-r", "__ns:=/rig_a", "--params-file", str(nested)): False,
+        ("--params-file", str(other)): True,
+    }
+    for args, expected in cases.items():
+        assert in_process_profile(["--ros-args", *args]) is expected, args
+        with ros(*args) as ctx:
+            assert _profile_fits(read_composition(ctx)) is expected, args
+    monkeypatch.setenv(TRANSPORT_VARIABLE, "dds")
+    assert in_process_profile(["--ros-args"]) is False
+    monkeypatch.setenv(TRANSPORT_VARIABLE, "intra")
+    assert in_process_profile(["--ros-args", "-p", "transport:=dds"]) is True  # the environment wins

@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall seconds a process may take to come up",
     )
     p.add_argument("--logs", default=None, help="keep the processes' logs in this folder")
-    p.add_argument("--transport", choices=("dds", "intra"), default="dds", help="the composed graphs' transport")
+    p.add_argument("--transport", choices=("intra", "dds"), default="intra", help="the composed graphs' transport")
     return p
 
 

@@ -67,7 +67,7 @@ class Composition:
     on_record_failure: str = "stop"  # stop | continue (msg_docs/recorder.md)
     visualize: bool = False  # a visualizer process beside the graph (msg_docs/visualizer.md)
     visualize_port: int = 8765
-    transport: str = "dds"  # dds | intra: the composed nodes' messages in process (nodes/intra.py)
+    transport: str = "intra"  # intra | dds: the composed nodes' messages in process (nodes/intra.py) or over DDS
 
     @property
     def recorder_process(self) -> bool:
@@ -145,20 +145,37 @@ BATCH_VARIABLE = "PENDULUM_ROS_INTRA_BATCH"
 
 def transport(comp: Composition) -> str:
     """``dds`` or ``intra``: $PENDULUM_ROS_TRANSPORT when set, else the ``transport`` parameter."""
-    import os
-
     chosen = os.environ.get(TRANSPORT_VARIABLE) or comp.transport
     if chosen not in ("dds", "intra"):
         raise ValueError(f"{TRANSPORT_VARIABLE} must be dds or intra, got {chosen!r}")
     return chosen
 
 
+def _profile_fits(comp: Composition) -> bool:
+    """Whether ``comp`` runs on the in-process transport with every node of the loop in this
+    process and no recorder in it: the case for config/fastdds_intra.xml (its own endpoints ignored)."""
+    return transport(comp) == "intra" and not comp.standalone and not (comp.record and comp.record_in_process)
+
+
+def in_process_profile(args: Sequence[str]) -> bool:
+    """Whether this process's participant should ignore its own endpoints (config/fastdds_intra.xml),
+    read from its ROS arguments before ``rclpy.init`` creates it (nodes/preparse.py): the composed
+    graph on the in-process transport (the default). Otherwise the ordinary profile; a graph on
+    the in-process transport then drops the DDS copies of its own messages instead."""
+    from .preparse import parameters_before_init
+
+    names = ("transport", "standalone", "record", "record_in_process")
+    given = {**vars(Composition()), **parameters_before_init(args, "supervisor", names)}
+    try:
+        return _profile_fits(Composition(**{k: given[k] for k in names}))
+    except ValueError:  # a bad transport: the node says so in one line
+        return False
+
+
 def use_bus(context=None, off: bool = False) -> None:
     """``transport:=intra``: the nodes created from now on in this process's context talk over
     its bus (nodes/intra.py); with the process's own DDS endpoints ignored (config/fastdds_intra.xml)
     a recorder in the process would read nothing: refused."""
-    import os
-
     import rclpy
 
     from .common import local_endpoints_ignored
@@ -206,11 +223,13 @@ class Graph:
             from .visualizer import VisualizerProcess
 
             self.visualizer = VisualizerProcess(self.ros_args, comp.visualize_port)
+        if local_endpoints_ignored() and not _profile_fits(comp):
+            raise ValueError(
+                "this process's middleware profile (chosen before rclpy.init from the arguments: the in-process "
+                "transport's) does not fit the supervisor's transport, standalone and record_in_process as read "
+                f"by its node; say which with {TRANSPORT_VARIABLE}=dds or =intra in the environment"
+            )
         if transport(comp) == "intra" and not comp.standalone:
-            if comp.record and comp.record_in_process and local_endpoints_ignored():
-                raise ValueError(
-                    "transport:=intra needs the recorder in a process of its own (record_in_process:=false)"
-                )
             use_bus()
         else:
             use_bus(off=True)  # a context reused (rclpy's default one) keeps no bus of an earlier graph
@@ -314,9 +333,9 @@ def run_graph(argv: Sequence[str] | None = None, *, driver: NodeFactory | None =
     graph = Graph(driver, args)
     rc = 1
     try:
-        # the middleware profile is chosen before rclpy.init, which reads no parameter: only the
-        # environment variable gives the process's participant the in-process profile
-        intra = os.environ.get(TRANSPORT_VARIABLE) == "intra"
+        # the middleware profile is chosen before rclpy.init creates the participant, from the
+        # arguments as rcl will read them; the node checks its own reading against it
+        intra = in_process_profile(args)
         rc = run_process(
             graph.build, args, until=graph.finished, on_exit=graph.on_exit, realtime="supervisor", intra=intra
         )

@@ -138,10 +138,10 @@ COMPOSITION = (
     ),
     Param(
         "transport",
-        "dds",
-        "the composed graph's nodes hand each other their messages over DDS, or in process (intra: "
-        "DDS only for readers outside the process; docs/benchmarks.md)",
-        choices=("dds", "intra"),
+        "intra",
+        "the composed graph's nodes hand each other their messages in process (intra: DDS only for "
+        "readers outside the process, msg_docs/graph.md) or over DDS",
+        choices=("intra", "dds"),
     ),
     Param("visualize", False, "serve the run to Foxglove from a visualizer process (msg_docs/visualizer.md)"),
     Param(

@@ -171,7 +171,7 @@ class Bench:
         env.pop("ROS_LOCALHOST_ONLY", None)
         # --transport: the composed graphs' (nodes/graph.py TRANSPORT_VARIABLE; before rclpy.init it
         # chooses the process's middleware profile too, which the parameter cannot)
-        env["PENDULUM_ROS_TRANSPORT"] = getattr(args, "transport", "dds")
+        env["PENDULUM_ROS_TRANSPORT"] = getattr(args, "transport", "intra")
         pkg_root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self.env = env
