@@ -411,7 +411,7 @@ class SupervisorNode(Node):
         self.loop.wait(time.monotonic())
         self._try_finish()
         for line in lines:  # after the command: an INFO line costs about a millisecond
-            self.later(self.get_logger().info, line)
+            self.later(self._log, False, line)
         self.health.stats.done(time.monotonic())
 
     def _try_finish(self, force: bool = False) -> None:
@@ -423,11 +423,18 @@ class SupervisorNode(Node):
         self._publish_mode()
         self._send(u, stamp)
         if self.loop.note:  # after the command, as the parameter event below
-            self.later(self.get_logger().warning, f"t={t:.3f}: {self.loop.note}")
+            self.later(self._log, True, f"t={t:.3f}: {self.loop.note}")
         if self.loop.fallback:
             self._setting_active = True
             self.set_parameters([Parameter("active_controller", Parameter.Type.STRING, self.core.active)])
             self._setting_active = False
+
+    def _log(self, warning: bool, text: str) -> None:
+        """A line put off until after the command (rclpy's logger wants one call site per severity)."""
+        if warning:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     def _send(self, u: float, stamp: int | None = None) -> None:
         """u to the driver and to people and bags; ``stamp``: the sample it answers [ns] (the newest seen)."""
