@@ -213,6 +213,10 @@ def test_bench_options() -> None:
     for bad in (*bad_args, ["--recorded-duration", "-1"]):
         assert "--rigs must be" in options(bad)
     assert "unknown measurement(s) nope" in options(["--only", "core,nope"])
+    two = options(["--recorded-param", "thread_priority:=50", "--recorded-param", "cpu_affinity:=[1]"])[0]
+    assert two.recorded_param == ["thread_priority:=50", "cpu_affinity:=[1]"] and full.recorded_param == []
+    for bad in ("thread_priority", ":=50"):
+        assert "--recorded-param takes NAME:=VALUE" in options(["--recorded-param", bad])
 
 
 class _FakeBench:

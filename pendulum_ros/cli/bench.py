@@ -71,6 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="duration of each recorded run [s of rig time]",
     )
     p.add_argument(
+        "--recorded-param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="a ROS parameter added to each recorded run's command (repeatable; e.g. thread_priority:=50)",
+    )
+    p.add_argument(
         "--quick",
         action="store_true",
         help="CI: 2 s windows, 2 s lockstep, 0.5 s warm-up, one run, one recorded run of 4 s",
@@ -103,6 +110,8 @@ def options(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str], set[str
         args.domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     rigs = [r for r in args.rigs.split(",") if r]
     bad = [r for r in rigs if r not in PERIODS]
+    if any(":=" not in p or p.startswith(":=") for p in args.recorded_param):
+        return f"--recorded-param takes NAME:=VALUE (got {args.recorded_param})"
     durations = (args.duration, args.lockstep_duration, args.recorded_duration)
     if bad or not rigs or args.runs < 1 or args.recorded_runs < 1 or min(durations) <= 0:
         return f"--rigs must be linear and/or rotary, --runs and --recorded-runs >= 1, durations > 0 (got {args.rigs})"

@@ -185,7 +185,7 @@ class Bench:
 
     def _transport(self) -> list[str]:
         """The composed graph's ``transport`` parameter (``--transport``)."""
-        return ["-p", f"transport:={getattr(self.args, 'transport', 'dds')}"]
+        return ["-p", f"transport:={getattr(self.args, 'transport', 'intra')}"]
 
     def _rt(self, rig: str) -> list[str]:
         return ["-p", f"system:={rig}", *self._window(), *self._transport()]
@@ -298,7 +298,8 @@ class Bench:
         for i in range(n):
             bag = self.log_dir / f"recorded_run_{i + 1}_{time.monotonic_ns()}"
             with FigureGroup(self) as g:
-                p = g.start(f"recorded_run_{i + 1}", *user_command(bag, d), *self._transport())
+                extra = [a for param in getattr(self.args, "recorded_param", []) for a in ("-p", param)]
+                p = g.start(f"recorded_run_{i + 1}", *user_command(bag, d), *extra, *self._transport())
                 rc = p.wait(deadline)
                 walls.append(time.monotonic() - p.t_start)
             wait_for_metadata(bag, 30.0 if rc is not None else 0.0)
@@ -419,7 +420,8 @@ def report(
         f"pendulum_ros bench: {info['cpu']}, {info['nproc']} cores, {info['memory_gib']} GiB, "
         f"Python {info['python']}; {args.runs} run(s), real-time windows {args.duration:g} s, "
         f"lockstep {args.lockstep_duration:g} s, recorded runs {getattr(args, 'recorded_runs', 0)} x "
-        f"{getattr(args, 'recorded_duration', 0.0):g} s (first run only); medians over runs; "
+        f"{getattr(args, 'recorded_duration', 0.0):g} s (first run only"
+        f"{''.join(f', -p {p}' for p in getattr(args, 'recorded_param', []))}); medians over runs; "
         "load1 = 1-min load average at the figure's start"
     )
     note = (
