@@ -31,6 +31,29 @@ def _count(what: str):
     return number(what, high=10_000, integer=True)
 
 
+def _recorded_options(p: argparse.ArgumentParser) -> None:
+    """The recorded runs' options (``recorded_runs``)."""
+    p.add_argument(
+        "--recorded-runs",
+        type=_count("--recorded-runs"),
+        default=RECORDED_RUNS,
+        help=f"recorded real-time linear runs as users start them (default {RECORDED_RUNS}, the issue's target)",
+    )
+    p.add_argument(
+        "--recorded-duration",
+        type=_seconds("--recorded-duration"),
+        default=12.0,
+        help="duration of each recorded run [s of rig time]",
+    )
+    p.add_argument(
+        "--recorded-param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="a ROS parameter added to each recorded run's command (repeatable; e.g. thread_priority:=50)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pendulum_ros bench", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -58,25 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated measurements to run (default all: {','.join(GROUPS)})",
     )
     p.add_argument("--json", default=None, metavar="PATH", help="write every figure (each run and the medians) here")
-    p.add_argument(
-        "--recorded-runs",
-        type=_count("--recorded-runs"),
-        default=RECORDED_RUNS,
-        help=f"recorded real-time linear runs as users start them (default {RECORDED_RUNS}, the issue's target)",
-    )
-    p.add_argument(
-        "--recorded-duration",
-        type=_seconds("--recorded-duration"),
-        default=12.0,
-        help="duration of each recorded run [s of rig time]",
-    )
-    p.add_argument(
-        "--recorded-param",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="a ROS parameter added to each recorded run's command (repeatable; e.g. thread_priority:=50)",
-    )
+    _recorded_options(p)
     p.add_argument(
         "--quick",
         action="store_true",

@@ -240,10 +240,24 @@ class SupervisorOutputs:
         if self.ref.wanted():
             self.ref.publish(encode_float64(r))
 
+    def log(self, logger: Any, warning: bool, *lines: str) -> None:
+        """``lines`` logged once the sample's chain is delivered (nodes/intra.py): an INFO line costs
+        about a millisecond, which the command must not wait for."""
+        for line in lines:
+            self.later(_write_line, logger, warning, line)
+
     def mode(self, text: str, t: float, force: bool = False) -> None:
         if self.mode_repeat.due(text, t, force):
             self.mode_pub.publish(encode_string(text))
             self.later(self.mode_id_pub.publish, UInt8(data=topics.mode_id(text)))  # the same, as a number
+
+
+def _write_line(logger: Any, warning: bool, line: str) -> None:
+    """One call site per severity: rclpy's logger refuses another severity from the same one."""
+    if warning:
+        logger.warning(line)
+    else:
+        logger.info(line)
 
 
 def _health(node: SupervisorNode) -> Health:
@@ -314,7 +328,6 @@ class SupervisorNode(Node):
         self.loop = SupervisorLoop(self.rig, self.cfg, WATCH_PERIOD)
         self.core, self.answers, self.liveness = self.loop.core, self.loop.answers, self.loop.liveness
         self.bad, self.out = BadMessages(self), SupervisorOutputs(self, self.rig.joints[0])
-        self.later = self.out.later  # what waits until the sample's chain is done (nodes/intra.py)
         self.layouts = {"js": measurement_layout(self.rig.joints), "est": estimate_layout(self.rig.joints)}
         self.exclusive = _exclusive_inputs(self)
         self.inputs = {n: self.exclusive[f"{n}/command_stamped"].sub for n in CONTROLLERS}
@@ -410,8 +423,7 @@ class SupervisorNode(Node):
         lines = [f"t={self.loop.t_rel:.3f}: {ev}" for ev in _estimate_events(self.loop, stamp, x, now)]
         self.loop.wait(time.monotonic())
         self._try_finish()
-        for line in lines:  # after the command: an INFO line costs about a millisecond
-            self.later(self._log, False, line)
+        self.out.log(self.get_logger(), False, *lines)  # after the command
         self.health.stats.done(time.monotonic())
 
     def _try_finish(self, force: bool = False) -> None:
@@ -423,18 +435,11 @@ class SupervisorNode(Node):
         self._publish_mode()
         self._send(u, stamp)
         if self.loop.note:  # after the command, as the parameter event below
-            self.later(self._log, True, f"t={t:.3f}: {self.loop.note}")
+            self.out.log(self.get_logger(), True, f"t={t:.3f}: {self.loop.note}")
         if self.loop.fallback:
             self._setting_active = True
             self.set_parameters([Parameter("active_controller", Parameter.Type.STRING, self.core.active)])
             self._setting_active = False
-
-    def _log(self, warning: bool, text: str) -> None:
-        """A line put off until after the command (rclpy's logger wants one call site per severity)."""
-        if warning:
-            self.get_logger().warning(text)
-        else:
-            self.get_logger().info(text)
 
     def _send(self, u: float, stamp: int | None = None) -> None:
         """u to the driver and to people and bags; ``stamp``: the sample it answers [ns] (the newest seen)."""
