@@ -101,8 +101,8 @@ def reference_at(exp: Experiment, t: float, steps: ReferenceSteps | None = None)
     return r
 
 
-def run_experiment(rig: RigParams, exp: Experiment) -> Run:
-    """Simulate ``exp`` on ``rig`` from the downward rest (or ``exp.x0``)."""
+def _loop_parts(rig: RigParams, exp: Experiment):
+    """The run's simulator, estimator, two balance runners (lqr, dynamic) and supervisor."""
     if exp.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {exp.controller!r}; expected one of {', '.join(CONTROLLERS)}")
     freq = exp.sine_frequency
@@ -113,38 +113,51 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     est = StateEstimator(rig, kind=exp.estimator)
     lqr = BalanceRunner(LqController(rig, exp.weights), rig.input_limit)
     dynamic = BalanceRunner(DynamicController(rig), rig.input_limit)
-    outputs: dict[str, float | None] = {"lqr": None, "dynamic": None}  # refilled every sample
     sup = Supervisor(rig, law, exp.interception, active=exp.controller)
+    return sim, est, lqr, dynamic, sup
+
+
+def _rows(values: list, n: int, width: int | None = None) -> Array:
+    """A signal's per-sample values as an (n, width) array, or (n,) without ``width``."""
+    return np.array(values, dtype=float).reshape((n, width) if width else (n,))
+
+
+def run_experiment(rig: RigParams, exp: Experiment) -> Run:
+    """Simulate ``exp`` on ``rig`` from the downward rest (or ``exp.x0``). The signals are
+    collected as Python tuples and floats and made arrays once at the end: a numpy row store
+    per signal and sample cost more than the plant's step."""
+    sim, est, lqr, dynamic, sup = _loop_parts(rig, exp)
+    outputs: dict[str, float | None] = {"lqr": None, "dynamic": None}  # refilled every sample
     n = int(round(exp.duration / rig.sample_period))
     dt = rig.sample_period
-    T = np.arange(n) * dt
-    X, Y, XH = np.empty((n, 4)), np.empty((n, 2)), np.empty((n, 4))
-    U, R, AL = np.empty(n), np.empty(n), np.empty(n)
+    X, Y, XH, U, R, AL = [], [], [], [], [], []
     modes: list[Mode] = []
     active: list[str] = []
     events: list[tuple[float, str]] = []
-    swaps = sorted(exp.swaps)
-    kicks = sorted(exp.disturbances)
+    swaps, kicks = sorted(exp.swaps), sorted(exp.disturbances)
     sup.start(0.0)
     u_prev = 0.0
     mode_prev, r_prev = sup.mode, 0.0
     meas = sim.measure()
     ref_steps = ReferenceSteps(exp.steps)
+    estimate, lqr_step, dynamic_step, update, command = est.update, lqr.step, dynamic.step, sup.update, sup.command
     for k in range(n):
         t = k * dt
         while swaps and swaps[0][0] <= t + 1e-12:
             sup.select(swaps.pop(0)[1])
-        X[k] = sim.state
-        Y[k] = (meas.angle, meas.position)
-        xh = est.update(meas.angle, meas.position, u_prev)
-        outputs["lqr"] = lqr.step(xh, u_prev, mode_prev, r_prev)
-        outputs["dynamic"] = dynamic.step(xh, u_prev, mode_prev, r_prev)
+        X.append(sim.state_values)
+        Y.append((meas.angle, meas.position))
+        xh = estimate(meas.angle, meas.position, u_prev)
+        outputs["lqr"] = lqr_step(xh, u_prev, mode_prev, r_prev)
+        outputs["dynamic"] = dynamic_step(xh, u_prev, mode_prev, r_prev)
         r = reference_at(exp, t, ref_steps)
-        for ev in sup.update(t, xh).events:
+        for ev in update(t, xh).events:
             events.append((t, ev))
-        u = sup.command(t, xh, outputs)
-        XH[k], U[k], R[k] = xh, u, r
-        AL[k] = sup.alpha(xh[3])
+        u = command(t, xh, outputs)
+        XH.append(tuple(xh))
+        U.append(u)
+        R.append(r)
+        AL.append(sup.alpha(xh[3]))
         modes.append(sup.mode)
         active.append(sup.active)
         while kicks and kicks[0][0] <= t + 1e-12:
@@ -152,7 +165,9 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
         meas = sim.step(u)
         u_prev = sim.last_u
         mode_prev, r_prev = sup.mode, r
-    return Run(rig, exp, T, X, Y, XH, U, R, modes, AL, active, events)
+    T = np.arange(n) * dt
+    x, y, x_hat = _rows(X, n, 4), _rows(Y, n, 2), _rows(XH, n, 4)
+    return Run(rig, exp, T, x, y, x_hat, _rows(U, n), _rows(R, n), modes, _rows(AL, n), active, events)
 
 
 @dataclass(frozen=True)

@@ -96,6 +96,12 @@ class RigSimulator:
         """True state [p', p, phi', phi] (the ground truth)."""
         return np.array(self._x)
 
+    @property
+    def state_values(self) -> tuple[float, float, float, float]:
+        """:attr:`state` as a tuple of floats (no array built: the per-sample record of a run)."""
+        pd, p, phid, phi = self._x
+        return pd, p, phid, phi
+
     def saturate(self, u: float) -> float:
         """Clip u to the input limit; a non-finite u is treated as 0 (never moves the rig)."""
         return saturate(u, self.rig.input_limit) if math.isfinite(u) else 0.0
