@@ -3,7 +3,9 @@
 What is kept there is a pure function of the rig YAML (and, for the designs, of the package's
 code): the optimal law's plans (``plant/planner.py``) and the controller and observer designs
 (``loop/design_cache.py``). One ``.npz`` per key; a file is written under a temporary name and renamed,
-so a reader never sees half of one, and a file that cannot be read is computed again.
+so a reader never sees half of one, and a file that cannot be read is computed again. The
+folder keeps the ``KEEP`` files used last (a hit marks its file used): each edit of the package's
+code gives every design a new key, and what the old code stored is never read again.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+#: The cache files kept after a write: the most recently used (written or read) ones
+KEEP = 256
 
 
 def cache_dir() -> Path:
@@ -45,8 +50,30 @@ def save_arrays(path: Path, **arrays) -> None:
         tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
+        prune(path.parent)
     except OSError:
         pass
+
+
+def prune(folder: Path, keep: int | None = None) -> list[Path]:
+    """Delete all but the ``keep`` (default ``KEEP``) most recently used ``.npz`` files of
+    ``folder``; the files deleted. One that vanishes meanwhile (another process pruned) is no error."""
+    keep = KEEP if keep is None else keep
+    files = []
+    for f in folder.glob("*.npz"):
+        try:
+            files.append((f.stat().st_mtime_ns, f))
+        except OSError:
+            continue
+    files.sort(reverse=True)
+    gone = []
+    for _, f in files[keep:]:
+        try:
+            f.unlink()
+            gone.append(f)
+        except OSError:
+            continue
+    return gone
 
 
 def load_arrays(path: Path) -> dict[str, np.ndarray] | None:
@@ -55,6 +82,11 @@ def load_arrays(path: Path) -> dict[str, np.ndarray] | None:
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k].copy() for k in z.files}
+            arrays = {k: z[k].copy() for k in z.files}
     except (OSError, KeyError, ValueError, EOFError):
         return None
+    try:
+        os.utime(path)  # used now: kept by prune
+    except OSError:
+        pass
+    return arrays

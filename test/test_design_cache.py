@@ -118,3 +118,31 @@ def test_edited_design_code_changes_the_key(tmp_path, monkeypatch, linear_rig) -
         monkeypatch.undo()
         code_fingerprint.cache_clear()
     assert before != after
+
+
+def test_the_cache_keeps_the_files_used_last_and_prunes_the_rest(cache, monkeypatch, linear_rig) -> None:
+    """Every edit of the code gives each design a new key: the folder keeps the ``KEEP`` files
+    written or read last, so what old code stored does not pile up."""
+    import os
+
+    from pendulum_ros import cache as disk
+
+    cache.mkdir(parents=True)
+    paths = [cache / f"design_x_{i}.npz" for i in range(4)]
+    for i, p in enumerate(paths):
+        disk.save_arrays(p, a=np.arange(3.0) + i)
+        os.utime(p, ns=(10**18 + i * 10**12, 10**18 + i * 10**12))  # oldest first, distinct times
+    assert disk.load_arrays(paths[0])["a"][0] == 0.0  # a hit: used now
+    gone = disk.prune(cache, keep=2)
+    assert sorted(gone) == sorted(paths[1:3])
+    assert sorted(cache.glob("*.npz")) == sorted([paths[0], paths[3]])
+    # through the designs: with KEEP = 2, a third design's write leaves the two used last
+    monkeypatch.setattr(disk, "KEEP", 2)
+    for p in cache.glob("*.npz"):
+        p.unlink()
+    lqr_design(linear_rig)
+    observer_design(linear_rig, "place")
+    dynamic_design(linear_rig)
+    left = sorted(p.name.split("_")[1] for p in cache.glob("design_*.npz"))
+    assert len(left) == 2, left
+    assert same(lqr_design(linear_rig), lqr_design.compute(linear_rig))  # pruned: designed again, the same
