@@ -61,6 +61,8 @@ def prune(folder: Path, keep: int | None = None) -> list[Path]:
     keep = KEEP if keep is None else keep
     files = []
     for f in folder.glob("*.npz"):
+        if ".tmp" in f.name:  # another process's write in progress
+            continue
         try:
             files.append((f.stat().st_mtime_ns, f))
         except OSError:
