@@ -174,8 +174,8 @@ def in_process_profile(args: Sequence[str]) -> bool:
 
 def use_bus(context=None, off: bool = False) -> None:
     """``transport:=intra``: the nodes created from now on in this process's context talk over
-    its bus (nodes/intra.py); with the process's own DDS endpoints ignored (config/fastdds_intra.xml)
-    a recorder in the process would read nothing: refused."""
+    its bus (nodes/intra.py), told whether the process's own DDS endpoints are ignored
+    (config/fastdds_intra.xml; never with a recorder in the process: :func:`in_process_profile`)."""
     import rclpy
 
     from .common import local_endpoints_ignored
