@@ -137,6 +137,7 @@ def _sample(stamp: int) -> bytes:
 def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_readers_a_foreign_one_refused() -> None:
     import rclpy
     from rclpy.context import Context
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
@@ -175,10 +176,19 @@ def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_reader
 
             other = Node("plot", context=outside)
             theirs: list[bytes] = []
-            other.create_subscription(JointState, "joint_states", theirs.append, SAMPLE_QOS, raw=True)
+            matched: list[int] = []  # the reader's side of the match (else DDS drops what comes first)
+            events = SubscriptionEventCallbacks(matched=lambda info: matched.append(info.current_count))
+            other.create_subscription(
+                JointState, "joint_states", theirs.append, SAMPLE_QOS, raw=True, event_callbacks=events
+            )
             ox = SingleThreadedExecutor(context=outside)
             ox.add_node(other)
-            assert _spin([ex, ox], pub.wanted), "the reader outside matched"
+            # matched both ways, the publisher's matched event not delivered yet (ex does not spin):
+            # between two polls it would send nothing to DDS, so the driver's rematch before a run's
+            # first sample asks again, and the reader gets every message from there on
+            assert _spin([ox], lambda: bool(matched) and pub.pub.get_subscription_count() > 0), "matched"
+            pub.matched = 0  # as the publisher last knew it
+            bus.rematch()
             second = [_sample(k) for k in range(6, 11)]
             for raw in second:
                 pub.publish(raw)

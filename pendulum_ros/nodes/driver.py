@@ -74,6 +74,7 @@ from .conversions import (
     truth_layout,
 )
 from .exclusive import ExclusiveSubscription
+from .intra import bus_of
 from .outputs import OnDemand, sample_publisher
 from .parameters import Param, declare, watch
 from .recorder_gate import DriverRecorderGate
@@ -447,6 +448,9 @@ class DriverNode(Node):
             and self.cmd_in.ready()
         ):
             self._ready = True
+            bus = bus_of(self.context)
+            if bus is not None:  # readers outside matched since the last poll get sample 0 on (Bus.rematch)
+                bus.rematch()
             self.record_gate.publish_or_hold()
             if self.probe is not None:
                 self.probe.on_start()

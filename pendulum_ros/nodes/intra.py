@@ -55,6 +55,7 @@ class Bus:
         self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
         self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
+        self.senders: list[Any] = []  # those publishers, for rematch
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
         self.outbox: deque[tuple[Callable[..., Any], tuple]] = deque()  # work for after the drain (later)
         self.executor: Any = None  # set by start(); until then publishes only queue
@@ -84,6 +85,14 @@ class Bus:
     def local_readers(self, topic: str) -> int:
         """The in-process DDS subscriptions a publisher's matched count leaves out (local endpoints ignored)."""
         return self.dds_readers.get(topic, 0) if self.local_ignored else 0
+
+    def rematch(self) -> None:
+        """Each publisher asks the middleware now whether a reader outside is matched. Between
+        two polls a publisher that knows of none sends nothing to DDS, so a reader matched since
+        would miss those messages without a sequence gap to count them by: the driver calls this
+        before the first sample of a run goes out (nodes/outputs.py, ``BusPublisher``)."""
+        for sender in self.senders:
+            sender.wanted()
 
     def publish(self, readers: list[Callable[[bytes], None]], raw: bytes) -> None:
         """Queue ``raw`` for ``readers`` (:meth:`readers_of`); delivered by the next drain."""

@@ -64,7 +64,10 @@ class BusPublisher(OnDemand):
     is matched (every message of a ``latched`` topic: a late joiner outside gets the last value,
     as with DDS alone). The matched count includes the in-process DDS subscriptions (the bus
     knows how many); while no reader outside is known, the middleware is asked every
-    ``POLL_EVERY`` messages (and at once by :func:`wait_matched`)."""
+    ``POLL_EVERY`` messages, and at once by :func:`wait_matched`, by a count
+    (:meth:`get_subscription_count`) and by :meth:`~pendulum_ros.nodes.intra.Bus.rematch`, which the
+    driver calls before a run's first sample: a reader already matched then gets every message
+    from the first on."""
 
     POLL_EVERY = 8
 
@@ -73,11 +76,14 @@ class BusPublisher(OnDemand):
         self.bus, self.latched, self.full = bus, latched, node.resolve_topic_name(topic)
         self.readers = bus.readers_of(self.full)
         bus.publishers[self.full] = bus.publishers.get(self.full, 0) + 1
+        bus.senders.append(self)
         self._skip = 0
 
     def get_subscription_count(self) -> int:
-        """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``)."""
-        return self.pub.get_subscription_count() + self.bus.local_readers(self.full)
+        """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``); the
+        middleware's answer also tells :meth:`publish` whether a reader outside is matched now."""
+        self.matched = self.pub.get_subscription_count()
+        return self.matched + self.bus.local_readers(self.full)
 
     def wanted(self) -> bool:
         """A reader outside the process is matched."""
