@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import fcntl
 import os
 import random
@@ -184,6 +185,10 @@ class Observer:
 
         from pendulum_ros.nodes.common import STATE_QOS
 
+        # the latched topics' last value on joining, then every change: two graphs' drivers (or
+        # supervisors) that publish within a millisecond must not replace each other in a depth-1 queue
+        watch_qos = copy.copy(STATE_QOS)
+        watch_qos.depth = 100
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain)
@@ -194,7 +199,7 @@ class Observer:
 
         self.modes: list[str] = []
         self.commands: list[float] = []
-        self.node.create_subscription(String, "supervisor/mode", lambda m: self.modes.append(m.data), STATE_QOS)
+        self.node.create_subscription(String, "supervisor/mode", lambda m: self.modes.append(m.data), watch_qos)
         self.node.create_subscription(Float64, "command", lambda m: self.commands.append(m.data), SAMPLE_QOS)
         from sensor_msgs.msg import JointState
 
@@ -205,7 +210,7 @@ class Observer:
 
         self.statuses: list[str] = []
         self.diagnostics: dict[str, object] = {}  # node name -> its latest DiagnosticStatus
-        self.node.create_subscription(String, "driver/status", lambda m: self.statuses.append(m.data), STATE_QOS)
+        self.node.create_subscription(String, "driver/status", lambda m: self.statuses.append(m.data), watch_qos)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, 10)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
