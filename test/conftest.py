@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from graph_helpers import remove_stale_fastdds_files
 
 from pendulum_ros.params import SYSTEMS, load_system
 
@@ -78,45 +79,6 @@ def _plan_cache(tmp_path_factory):
         os.environ.pop("XDG_CACHE_HOME", None)
     else:
         os.environ["XDG_CACHE_HOME"] = old
-
-
-def _mapped_shm() -> set[str]:
-    """Files in /dev/shm that some process maps or holds open now."""
-    used: set[str] = set()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps") as maps:
-                used.update(line.split(None, 5)[-1].strip() for line in maps if "/dev/shm/" in line)
-            for fd in os.listdir(f"/proc/{pid}/fd"):
-                target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                if target.startswith("/dev/shm/"):
-                    used.add(target)
-        except OSError:
-            continue
-    return used
-
-
-def remove_stale_fastdds_files(shm: Path = Path("/dev/shm")) -> int:
-    """Fast DDS's shared-memory segments and ports left by processes that were SIGKILLed (the
-    suite kills hundreds): files no process maps or holds open. A stale port that a new
-    participant of the same domain reuses is a suspect in runs where readers got nothing
-    (msg_docs/recorder.md); Fast DDS's own `fastdds shm clean` does the same. Returns how many."""
-    if not shm.is_dir():
-        return 0
-    used = _mapped_shm()
-    removed = 0
-    for path in shm.iterdir():
-        name = path.name
-        if not (name.startswith("fastdds_") or name.startswith("sem.fastdds_")) or str(path) in used:
-            continue
-        try:
-            path.unlink()
-            removed += 1
-        except OSError:
-            pass
-    return removed
 
 
 def pytest_sessionstart(session) -> None:

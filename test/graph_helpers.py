@@ -29,6 +29,47 @@ def ros_env(domain: int) -> dict[str, str]:
     return env
 
 
+def _mapped_shm() -> set[str]:
+    """Files in /dev/shm that some process maps or holds open now."""
+    used: set[str] = set()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/maps") as maps:
+                used.update(line.split(None, 5)[-1].strip() for line in maps if "/dev/shm/" in line)
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                if target.startswith("/dev/shm/"):
+                    used.add(target)
+        except OSError:
+            continue
+    return used
+
+
+def remove_stale_fastdds_files(shm: Path = Path("/dev/shm")) -> int:
+    """Fast DDS's shared-memory segments and ports left by processes that were SIGKILLed (the
+    suite kills hundreds): files no process maps or holds open. A stale port that a new
+    participant of the same domain reuses is a suspect in runs where readers got nothing
+    (msg_docs/recorder.md; Fast-DDS issues #5053, #5469); Fast DDS's own `fastdds shm clean` does
+    the same. The suite removes them at its start and after each Graph's processes have ended.
+    Returns how many."""
+    if not shm.is_dir():
+        return 0
+    used = _mapped_shm()
+    removed = 0
+    for path in shm.iterdir():
+        name = path.name
+        if not (name.startswith("fastdds_") or name.startswith("sem.fastdds_")) or str(path) in used:
+            continue
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:
+            pass
+    return removed
+
+
 def new_domain() -> int:
     """A ROS domain no other test session on this machine is using (a lock file per domain),
     so two test runs at once (or a benchmark) never see each other's topics."""
@@ -93,6 +134,7 @@ class Graph:
             self.report(TAIL_LINES)
         for p in self.procs:
             p.stop()
+        remove_stale_fastdds_files()  # its killed processes' ports, before another test reuses the domain
         release_domain(self.domain)
 
     def report(self, lines: int) -> None:
