@@ -43,6 +43,7 @@ from rclpy.node import Node
 from ..analysis.bag import start_problem
 from ..analysis.recording import RECORDED
 from .common import local_endpoints_ignored, ordinary_profile_for_children, run_process
+from .feed import ACK_TIMEOUT, RecordFeed
 from .intra import bus_of
 from .outputs import wait_matched
 from .parameters import COMPOSITION, declare
@@ -172,6 +173,19 @@ def in_process_profile(args: Sequence[str]) -> bool:
         return False
 
 
+def open_feed(context=None) -> RecordFeed:
+    """The recorder feed of this process's bus, on a node of its own created before the others
+    (their publishers register with it as they are made)."""
+    import rclpy
+
+    from .intra import bus_of
+
+    node = Node("recorder_feed", context=context, start_parameter_services=False, enable_rosout=False)
+    feed = RecordFeed(node)
+    bus_of(context or rclpy.get_default_context()).feed = feed
+    return feed
+
+
 def use_bus(context=None, off: bool = False) -> None:
     """``transport:=intra``: the nodes created from now on in this process's context talk over
     its bus (nodes/intra.py), told whether the process's own DDS endpoints are ignored
@@ -197,6 +211,7 @@ class Graph:
         self.ros_args = list(ros_args)
         self.nodes: dict[str, Node] = {}
         self.recorder: RecorderProcess | None = None
+        self.feed: RecordFeed | None = None  # with a recorder process and the in-process transport
         self.visualizer = None  # VisualizerProcess with visualize:=true
         self.composition = Composition()
         self.failure = ""  # why the run stopped early
@@ -218,7 +233,7 @@ class Graph:
             problem = start_problem(comp.record, 0.0)
             if problem:
                 raise ValueError(problem)
-            self.recorder = RecorderProcess(self.ros_args, comp.record)
+            self.recorder = RecorderProcess(self.ros_args, comp.record, feed=transport(comp) == "intra")
         if comp.visualize and not comp.standalone:
             from .visualizer import VisualizerProcess
 
@@ -231,24 +246,35 @@ class Graph:
             )
         if transport(comp) == "intra" and not comp.standalone:
             use_bus()
+            if self.recorder is not None:  # its recorder takes the messages in batches (nodes/feed.py)
+                self.feed = open_feed()
+                built.append(self.feed.node)
         else:
             use_bus(off=True)  # a context reused (rclpy's default one) keeps no bus of an earlier graph
         for role, make in factories(comp, self.driver_factory):
             if role == "driver" and self.recorder is not None:
-                try:
-                    self.recorder.wait_discovered(self.nodes["supervisor"])
-                except RecorderRefused:
-                    self.nodes.clear()  # no run: no reports on the way out
-                    raise
+                self._wait_for_recorder()
             node = make()
             built.append(node)
             self.nodes[role] = node
-        if comp.record and not comp.standalone:
+        if comp.record and not comp.standalone and self.feed is None:
             # before the first sample: every convenience topic the recorder takes has it matched
             # on the writer's side too (else its first samples would not be published at all)
             missing = wait_matched(self.nodes.values(), RECORDED, MATCH_LIMIT)
             if missing:
                 print(f"warning: no recorder matched on {', '.join(missing)} after {MATCH_LIMIT:g} s", file=sys.stderr)
+
+    def _wait_for_recorder(self) -> None:
+        """Before the driver: the recorder process is discovered and, with a feed, has
+        acknowledged the feed's publisher table (RuntimeError when not)."""
+        try:
+            self.recorder.wait_discovered(self.nodes["supervisor"])
+        except RecorderRefused:
+            self.nodes.clear()  # no run: no reports on the way out
+            raise
+        problem = self.feed.handshake() if self.feed is not None else ""
+        if problem:
+            raise RuntimeError(f"{problem} within {ACK_TIMEOUT:g} s")
 
     def finished(self) -> bool:
         if not self.record_failure:
@@ -319,6 +345,8 @@ class Graph:
             bus = bus_of(sup.context)
             if bus is not None:  # what a drain that will not run any more put off (nodes/intra.py)
                 bus.flush()
+            if self.feed is not None:
+                self.feed.send()
         if self.recorder is not None and sup is not None:  # the graph ran (not refused while built)
             # while this process's publishers still exist: the recorder drains what they sent
             # (the last answers, the u = 0 just sent) before they go; once they are destroyed,

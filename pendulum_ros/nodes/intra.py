@@ -56,6 +56,7 @@ class Bus:
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
         self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
         self.senders: list[Any] = []  # those publishers, for rematch
+        self.feed: Any = None  # the recorder feed (nodes/feed.py) of a graph with a recorder process
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
         self.outbox: deque[tuple[Callable[..., Any], tuple]] = deque()  # work for after the drain (later)
         self.executor: Any = None  # set by start(); until then publishes only queue
@@ -113,11 +114,13 @@ class Bus:
             fn(*args)
 
     def flush(self) -> None:
-        """Run what :meth:`later` put off, in order."""
+        """Run what :meth:`later` put off, in order; then the recorder feed's batch, once full."""
         outbox = self.outbox
         while outbox:
             fn, args = outbox.popleft()
             fn(*args)
+        if self.feed is not None:
+            self.feed.maybe_send()
 
     def latch(self, topic: str, raw: bytes) -> None:
         self.latched[topic] = raw

@@ -27,31 +27,68 @@ class OnDemand:
     attribute test per sample; while the count is 0 it is asked of the middleware on every call
     (about half a publish without readers), so the first message after a reader matched goes out
     as soon as the middleware knows of the reader, however late the event arrives.
+
+    With a recorder feed (nodes/feed.py) a recorded topic is always wanted: each message goes
+    into the feed, and to DDS only while a reader other than the recorder's is matched.
     """
 
-    def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
-        from .intra import after_sample
+    #: With a feed: the recorder's readers among the matched are counted again this often [messages]
+    RECOUNT_EVERY = 1000
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any, fed: bool = True) -> None:
+        from .intra import after_sample, bus_of
 
         self.matched = 0
         self.topic = topic
         self.later = after_sample(node.context)  # with the in-process transport: after the sample's chain
+        bus = bus_of(node.context)
+        self.feed = bus.feed if bus is not None else None
+        self.fed = self.feed.register(topic, node) if self.feed is not None and fed else None  # index in the feed
+        self.theirs = 0  # of the matched, the readers of processes that take the feed
+        self._recount = 0
         _BY_NODE.setdefault(node, []).append(self)  # for wait_matched
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
         )
 
     def _on_matched(self, info: Any) -> None:
-        self.matched = info.current_count
+        self._set_matched(info.current_count)
+
+    def _set_matched(self, count: int) -> None:
+        if count != self.matched:
+            self.matched = count
+            self._count_theirs()
+
+    def _count_theirs(self) -> None:
+        if self.fed is not None:
+            self.theirs = self.feed.recorder_readers(self.pub.topic_name) if self.matched else 0
+
+    def _outside_now(self) -> bool:
+        """A reader that does not take the feed is matched (counted again now and then: the graph
+        may learn of a reader's process after its match)."""
+        if self.fed is not None:
+            self._recount += 1
+            if self._recount >= self.RECOUNT_EVERY:
+                self._recount = 0
+                self._count_theirs()
+        return self.matched - self.theirs > 0
 
     def wanted(self) -> bool:
-        """Someone subscribes: build and :meth:`publish` the message."""
-        if self.matched > 0:
+        """Someone subscribes (or the recorder's feed takes the topic): build and :meth:`publish` it."""
+        if self.matched > 0 or self.fed is not None:
             return True
-        self.matched = self.pub.get_subscription_count()
+        self._set_matched(self.pub.get_subscription_count())
         return self.matched > 0
 
     def publish(self, raw: bytes) -> None:
-        self.later(self.pub.publish, raw)
+        if self.fed is None:
+            self.later(self.pub.publish, raw)
+            return
+        # after the drain, as a DDS write would be: the recorder orders a latched topic's messages
+        # (over DDS) and the fed ones by their source times
+        self.later(self.feed.add, self.fed, raw)
+        if self._outside_now():
+            self.later(self.pub.publish, raw)
 
     def get_subscription_count(self) -> int:
         return self.pub.get_subscription_count()
@@ -67,12 +104,14 @@ class BusPublisher(OnDemand):
     ``POLL_EVERY`` messages, and at once by :func:`wait_matched`, by a count
     (:meth:`get_subscription_count`) and by :meth:`~pendulum_ros.nodes.intra.Bus.rematch`, which the
     driver calls before a run's first sample: a reader already matched then gets every message
-    from the first on."""
+    from the first on. With a recorder feed (nodes/feed.py) each message of a recorded topic that
+    is not latched also goes into the feed, and the recorder's readers do not count as outside."""
 
     POLL_EVERY = 8
 
     def __init__(self, node: Node, bus: Any, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> None:
-        super().__init__(node, msg_type, topic, qos)
+        # latched: over DDS to every reader, the recorder's too (transient local: the last value on joining)
+        super().__init__(node, msg_type, topic, qos, fed=not latched)
         self.bus, self.latched, self.full = bus, latched, node.resolve_topic_name(topic)
         self.readers = bus.readers_of(self.full)
         bus.publishers[self.full] = bus.publishers.get(self.full, 0) + 1
@@ -82,23 +121,33 @@ class BusPublisher(OnDemand):
     def get_subscription_count(self) -> int:
         """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``); the
         middleware's answer also tells :meth:`publish` whether a reader outside is matched now."""
-        self.matched = self.pub.get_subscription_count()
+        self._set_matched(self.pub.get_subscription_count())
         return self.matched + self.bus.local_readers(self.full)
 
+    def _outside_now(self) -> bool:
+        if self.fed is not None:
+            self._recount += 1
+            if self._recount >= self.RECOUNT_EVERY:
+                self._recount = 0
+                self._count_theirs()
+        return self.bus.outside(self.full, self.matched) - self.theirs > 0
+
     def wanted(self) -> bool:
-        """A reader outside the process is matched."""
-        if self.bus.outside(self.full, self.matched) > 0:
+        """A reader outside the process (other than the recorder's, which takes the feed) is matched."""
+        if self._outside_now():
             return True
-        self.matched = self.pub.get_subscription_count()
-        return self.bus.outside(self.full, self.matched) > 0
+        self._set_matched(self.pub.get_subscription_count())
+        return self._outside_now()
 
     def publish(self, raw: bytes) -> None:
         bus = self.bus
         bus.publish(self.readers, raw)
+        if self.fed is not None:  # after the drain, in order with the DDS writes (OnDemand.publish)
+            bus.later(self.feed.add, self.fed, raw)
         if self.latched:
             bus.latch(self.full, raw)
             bus.later(self.pub.publish, raw)
-        elif bus.outside(self.full, self.matched) > 0:
+        elif self._outside_now():
             bus.later(self.pub.publish, raw)
         else:
             self._skip += 1

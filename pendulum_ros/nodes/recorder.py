@@ -47,6 +47,7 @@ from ..analysis.recording import (
 )
 from .common import PUBLISH_DEPTH, Health, create_timer
 from .exclusive import node_of
+from .feed import FEED, FeedTaker
 from .parameters import Param, declare
 
 #: deep reader queue: bursts are absorbed, not dropped
@@ -82,6 +83,7 @@ PARAMS = (
     Param(
         "min_free_mb", MIN_FREE_MB, "free space the bag's file system needs at the start", unit="MB", low=0.0, high=1e6
     ),
+    Param("feed", False, "take the composed graph's messages from its recorder feed (the graph sets it for its own)"),
 )
 
 
@@ -95,11 +97,14 @@ class RecorderConfig:
     flush_period: float  # between two flushed MCAP chunks [wall s]
     topics: tuple[str, ...]  # relative names; all of RECORDED when none was given
     min_free_mb: float = MIN_FREE_MB  # free space needed at the start [MB]
+    feed: bool = False  # the graph's messages come in its recorder feed (analysis/feed.py)
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> RecorderConfig:
         wanted = tuple(t for t in v["topics"] if t) or tuple(RECORDED)
-        return cls(Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted, v["min_free_mb"])
+        return cls(
+            Path(v["record"]), v["storage"], v["stamp_source"], v["flush_period"], wanted, v["min_free_mb"], v["feed"]
+        )
 
 
 def _reader_qos(topic: str) -> QoSProfile:
@@ -141,6 +146,8 @@ def _message_info(info) -> tuple[int, int, bytes]:
 def _diagnostic_values(node: RecorderNode) -> dict:
     led = node.ledger
     values = {"received": led.received, "lost": led.lost, "superseded": led.superseded, "bag": str(node.path)}
+    if node.feed is not None:
+        values.update(node.feed.counts())
     return {**values, "error": node.failure} if node.failure else values
 
 
@@ -167,6 +174,7 @@ class RecorderNode(Node):
         self.bag = RecordingBag(cfg.record, cfg.storage, cfg.min_free_mb)
         self.ledger = _ledger(self, cfg)
         self.subscriptions_by_topic: dict[str, object] = {}
+        self.feed = FeedTaker(self) if cfg.feed else None  # first: its messages are taken before the others
         self._subscribe(cfg.topics)
         self.report = ProgressReport()
         self._matched_since: float | None = None
@@ -220,9 +228,15 @@ class RecorderNode(Node):
         if self.failure:
             return
         src, seq, gid = _message_info(info)
+        feed = self.feed
+        if feed is not None and (topic == FEED or feed.is_copy(topic, gid)):
+            messages = feed.take(raw, gid) if topic == FEED else ()
+        else:
+            messages = ((topic, raw, src, seq, gid),)
         try:
-            if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
-                self._flush_due = True
+            for topic, raw, src, seq, gid in messages:
+                if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
+                    self._flush_due = True
         except WRITE_ERRORS as exc:
             self._fail(exc)
 
@@ -292,6 +306,8 @@ class RecorderNode(Node):
         led = self.ledger
         log = self.get_logger()
         (log.error if self.failure else log.warning if led.lost or led.mixed() else log.info)(line)
+        if self.feed is not None:
+            log.info(self.feed.summary())
         return self.failure
 
     def destroy_node(self) -> None:

@@ -89,8 +89,9 @@ class SideProcess:
 class RecorderProcess(SideProcess):
     """``python -m pendulum_ros recorder`` beside the composed graph."""
 
-    def __init__(self, ros_args: Sequence[str], record: str) -> None:
-        super().__init__("recorder", ros_args, "-p", f"record:={record}")
+    def __init__(self, ros_args: Sequence[str], record: str, feed: bool = False) -> None:
+        # feed: the graph's messages come in its recorder feed (nodes/feed.py)
+        super().__init__("recorder", ros_args, "-p", f"record:={record}", "-p", f"feed:={str(feed).lower()}")
 
     def wait_discovered(self, node, timeout: float = START_TIMEOUT) -> None:
         """Until ``node`` sees the recorder's ``joint_states`` reader in the graph (discovery), so

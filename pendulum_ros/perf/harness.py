@@ -71,6 +71,13 @@ class BenchError(RuntimeError):
     its processes, the one that failed first)."""
 
 
+def _root_cpu(before: Mapping[int, float], after: Mapping[int, float], pid: int | None) -> float:
+    """CPU seconds the root ``pid`` of two tree snapshots used between them (NaN if unknown)."""
+    if pid is None or pid not in before or pid not in after:
+        return math.nan
+    return after[pid] - before[pid]
+
+
 class FigureGroup:
     """Processes of one figure; the primary prints the window markers and the result."""
 
@@ -78,6 +85,7 @@ class FigureGroup:
         self.bench = bench
         self.procs: list[ChildProcess] = []
         self.tree_size: Figures = {}  # processes in each tree at the window's end (``run(tree=True)``)
+        self.descendants_pct: Figures = {}  # CPU of each tree less its root over the window (``run(tree=True)``)
 
     def start(self, name: str, *args: str) -> ChildProcess:
         # a namespace of our own: another graph that happens to share the ROS domain cannot talk to ours
@@ -116,6 +124,11 @@ class FigureGroup:
         if tree:
             self.tree_size = {name: float(len(snap)) for name, snap in after.items()}  # type: ignore[arg-type]
             used = {n: tree_cpu_between(before.get(n) or {}, snap) for n, snap in after.items()}  # type: ignore[arg-type]
+            roots = {p.name: p.p.pid for p in self.procs}
+            self.descendants_pct = {  # each tree less its root process: a graph's recorder process
+                n: 100.0 * (used[n] - _root_cpu(before.get(n) or {}, snap, roots.get(n))) / window  # type: ignore[arg-type]
+                for n, snap in after.items()
+            }
         else:
             used = {n: v - before.get(n, math.nan) for n, v in after.items()}  # type: ignore[operator]
         return {n: 100.0 * v / window for n, v in used.items()}
@@ -219,6 +232,7 @@ class Bench:
             res, cpu, _w = g.run(p, self.deadline, tree=True)
         res["cpu_pct"] = cpu.get(p.name, math.nan)
         res["processes"] = g.tree_size.get(p.name, math.nan)
+        res["recorder_cpu_pct"] = g.descendants_pct.get(p.name, math.nan)
         wait_for_metadata(bag, 30.0)
         try:
             res["lost"] = float(bag_custom_data(bag).get("pendulum_ros.lost", "nan"))
