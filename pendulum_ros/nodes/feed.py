@@ -32,8 +32,8 @@ FEED_BATCH = 100
 FEED_PERIOD = 0.01
 #: The writer's history: 100 feed messages hold about 1,000 samples, as the publishers' own do
 FEED_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-#: How long the graph waits for its recorder to acknowledge the first feed message [s]
-ACK_TIMEOUT = 10.0
+#: How long the graph waits for its recorder to acknowledge the first feed message [s] (a loaded machine)
+ACK_TIMEOUT = 30.0
 
 
 def prefix(gid: Any) -> bytes:
