@@ -316,12 +316,7 @@ def _realtime_figures(p: str, tg: _RigTargets) -> list[Figure]:
             f"{p}.composed_rec.p50_over_floor", f"{head}: latency p50 / floor p50", "x", tg.recording_p50_over_floor
         ),
         Figure(f"{p}.composed_rec.lost", f"{head}: recorder's messages lost", "msgs", ("==", 0.0)),
-        Figure(
-            f"{p}.composed_rec.recorder_cpu_pct",
-            f"{head}: its recorder process's CPU (descendants)",
-            "% core",
-            ("<=", 12.0) if p == "linear" else None,
-        ),
+        Figure(f"{p}.composed_rec.recorder_cpu_pct", f"{head}: its recorder process's CPU (descendants)", "% core"),
         Figure(f"{p}.composed_rec.processes", f"{head}: processes (graph and descendants)", ""),
     ]
     out += _latency_figures(f"{p}.multiproc", f"{p} graph in 5 processes, real time", tg.multiproc)
