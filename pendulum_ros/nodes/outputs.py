@@ -64,14 +64,20 @@ class OnDemand:
             self.theirs = self.feed.recorder_readers(self.pub.topic_name) if self.matched else 0
 
     def _outside_now(self) -> bool:
-        """A reader that does not take the feed is matched (counted again now and then: the graph
-        may learn of a reader's process after its match)."""
-        if self.fed is not None:
+        """A reader that does not take the feed is matched."""
+        return self._recounted(self.matched - self.theirs > 0)
+
+    def _recounted(self, outside: bool) -> bool:
+        """``outside``; while it holds with a feed, the recorder's readers are counted again now
+        and then (the graph may learn of a reader's process after its match: the recorder's
+        copies then cost a DDS write each), after the sample's chain: asking the ROS graph takes
+        longer than a sample's chain, and on the chain it made late answers."""
+        if outside and self.fed is not None:
             self._recount += 1
             if self._recount >= self.RECOUNT_EVERY:
                 self._recount = 0
-                self._count_theirs()
-        return self.matched - self.theirs > 0
+                self.later(self._count_theirs)
+        return outside
 
     def wanted(self) -> bool:
         """Someone subscribes (or the recorder's feed takes the topic): build and :meth:`publish` it."""
@@ -125,12 +131,7 @@ class BusPublisher(OnDemand):
         return self.matched + self.bus.local_readers(self.full)
 
     def _outside_now(self) -> bool:
-        if self.fed is not None:
-            self._recount += 1
-            if self._recount >= self.RECOUNT_EVERY:
-                self._recount = 0
-                self._count_theirs()
-        return self.bus.outside(self.full, self.matched) - self.theirs > 0
+        return self._recounted(self.bus.outside(self.full, self.matched) - self.theirs > 0)
 
     def wanted(self) -> bool:
         """A reader outside the process (other than the recorder's, which takes the feed) is matched."""
