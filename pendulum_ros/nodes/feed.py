@@ -13,7 +13,7 @@ a feed message with the publisher table and waits until the recorder has acknowl
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Sequence
 
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
@@ -153,6 +153,13 @@ class FeedTaker:
         if copy:
             self.copies += 1
         return copy
+
+    def messages(self, topic: str, raw: bytes, gid: bytes, one: tuple) -> Sequence[tuple]:
+        """What the ledger takes of a message on ``topic`` from ``gid``: a feed message's messages,
+        nothing for a copy of a fed one, else ``one`` (the message itself)."""
+        if topic == FEED:
+            return self.take(raw, gid)
+        return () if self.is_copy(topic, gid) else one
 
     def take(self, raw: bytes, gid: bytes) -> list[tuple[str, bytes, int, int, bytes]]:
         """The messages of one feed message from ``gid`` as (topic, raw, source ns, seq, gid) for

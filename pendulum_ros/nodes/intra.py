@@ -88,10 +88,8 @@ class Bus:
         return self.dds_readers.get(topic, 0) if self.local_ignored else 0
 
     def rematch(self) -> None:
-        """Each publisher asks the middleware now whether a reader outside is matched. Between
-        two polls a publisher that knows of none sends nothing to DDS, so a reader matched since
-        would miss those messages without a sequence gap to count them by: the driver calls this
-        before the first sample of a run goes out (nodes/outputs.py, ``BusPublisher``)."""
+        """Each publisher asks the middleware now whether a reader outside is matched (before a
+        run's first sample: between two polls it sends nothing to DDS; nodes/outputs.py)."""
         for sender in self.senders:
             sender.wanted()
 

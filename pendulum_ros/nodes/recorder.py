@@ -47,7 +47,7 @@ from ..analysis.recording import (
 )
 from .common import PUBLISH_DEPTH, Health, create_timer
 from .exclusive import node_of
-from .feed import FEED, FeedTaker
+from .feed import FeedTaker
 from .parameters import Param, declare
 
 #: deep reader queue: bursts are absorbed, not dropped
@@ -155,6 +155,13 @@ def _diagnostic_values(node: RecorderNode) -> dict:
 MATCH_SETTLE = 0.3
 
 
+def _name_publishers(node: RecorderNode) -> None:
+    """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
+    for topic in node.ledger.unnamed_topics():
+        infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+        node.ledger.name((bytes(i.endpoint_gid), node_of(i) or "(unnamed)") for i in infos)
+
+
 class RecorderNode(Node):
     """The ``recorder`` node: subscriptions, the bag and the progress report around the
     ledger. In its own process :func:`pendulum_ros.nodes.record_loop.run_recorder` takes the
@@ -228,11 +235,8 @@ class RecorderNode(Node):
         if self.failure:
             return
         src, seq, gid = _message_info(info)
-        feed = self.feed
-        if feed is not None and (topic == FEED or feed.is_copy(topic, gid)):
-            messages = feed.take(raw, gid) if topic == FEED else ()
-        else:
-            messages = ((topic, raw, src, seq, gid),)
+        one = ((topic, raw, src, seq, gid),)
+        messages = one if self.feed is None else self.feed.messages(topic, raw, gid, one)
         try:
             for topic, raw, src, seq, gid in messages:
                 if self.ledger.take(topic, raw, src, seq, gid, now, wall_ns):
@@ -261,15 +265,9 @@ class RecorderNode(Node):
             msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
             self.progress_pub.publish(msg)
         if led.unnamed:
-            self._name_publishers()
+            _name_publishers(self)
         for line in self.alerts.due(led, self.path, now):
             self.get_logger().warning(line)
-
-    def _name_publishers(self) -> None:
-        """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
-        for topic in self.ledger.unnamed_topics():
-            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-            self.ledger.name((bytes(i.endpoint_gid), node_of(i) or "(unnamed)") for i in infos)
 
     def _all_matched(self, now: float) -> bool:
         """Ready (a gated driver may then start) once joint_states and every other recorded topic
@@ -300,7 +298,7 @@ class RecorderNode(Node):
         if bag is None:  # closed already, or never opened
             return self.failure
         if self.ledger.unnamed:
-            self._name_publishers()
+            _name_publishers(self)
         self.bag = None
         self.failure, line = close_recording(self.ledger, bag, self.path, error)
         led = self.ledger
