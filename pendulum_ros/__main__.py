@@ -38,10 +38,13 @@ STACKS_SIGNAL = signal.SIGUSR1
 def enable_stack_dumps() -> None:
     """``kill -USR1 PID`` prints every thread's Python stack to the process's stderr (from the
     signal handler, so also while the main thread is blocked in C); the test harness asks for
-    it before it kills a process that did not end in time. Called by ``python -m pendulum_ros``
-    and by every ROS process (``nodes.common.init_ros``, so the console scripts too); a no-op
-    where the process has no real stderr."""
+    it before it kills a process that did not end in time. A crash (SIGSEGV, SIGBUS, SIGFPE,
+    SIGABRT, SIGILL: a fault in C code, rclpy's or the middleware's) prints them too, so a
+    process that dies of one says where instead of exiting silently. Called by ``python -m
+    pendulum_ros`` and by every ROS process (``nodes.common.init_ros``, so the console scripts
+    too); a no-op where the process has no real stderr."""
     try:
+        faulthandler.enable(file=sys.__stderr__, all_threads=True)
         faulthandler.register(STACKS_SIGNAL, file=sys.__stderr__, all_threads=True)
     except (AttributeError, ValueError, OSError):  # no stderr, or one without a file descriptor
         pass

@@ -3,6 +3,8 @@ teardown does (common.teardown_deadline): the motor is at u = 0 and the bag clos
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -47,3 +49,20 @@ def test_a_teardown_in_time_leaves_no_trace() -> None:
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert (done.returncode, done.stdout.strip(), done.stderr) == (0, "after", "")
+
+
+def test_a_crash_in_c_code_prints_the_python_stacks() -> None:
+    """A process of the package that dies of SIGSEGV (a fault in rclpy's or the middleware's C
+    code) names where it was: every executable and ROS process calls ``enable_stack_dumps``."""
+    script = (
+        "import ctypes\n"
+        "from pendulum_ros.__main__ import enable_stack_dumps\n"
+        "enable_stack_dumps()\n"
+        "def crash_here():\n"
+        "    ctypes.string_at(0)\n"
+        "crash_here()\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONFAULTHANDLER"}  # the package's own doing
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == -signal.SIGSEGV, (done.returncode, done.stderr)
+    assert "Segmentation fault" in done.stderr and "crash_here" in done.stderr, done.stderr
