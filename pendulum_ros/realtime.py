@@ -28,6 +28,7 @@ import ctypes
 import errno
 import os
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -189,6 +190,31 @@ def threads() -> list[tuple[int, str, str, int]]:
             continue
         rows.append((tid, name, POLICIES.get(policy, str(policy)), priority))
     return rows
+
+
+def batch_other_threads() -> list[str]:
+    """Every other thread of this process that runs SCHED_OTHER now (the middleware's, a side
+    executor's) to SCHED_BATCH; the names of the threads moved. A batch thread keeps its fair
+    share of the CPU, but its wake-up never preempts a thread that is running (Linux's fair
+    scheduler: batch tasks are preempted and placed by the tick only), so the DDS threads that
+    wake for the recorder feed's acknowledgements, parameter and service traffic no longer take
+    the loop's CPU in the middle of a sample. Threads the caller creates later inherit the
+    caller's policy; real-time threads are left as they are; needs no privilege. Linux only
+    (elsewhere nothing is moved)."""
+    batch = getattr(os, "SCHED_BATCH", None)
+    if batch is None or not Path("/proc/self/task").is_dir():
+        return []
+    me = threading.get_native_id()
+    moved = []
+    for tid, name, policy, _priority in threads():
+        if tid == me or policy != "OTHER":
+            continue
+        try:
+            os.sched_setscheduler(tid, batch, os.sched_param(0))
+        except OSError:  # ended meanwhile
+            continue
+        moved.append(name)
+    return moved
 
 
 def _refused(what: str, exc: OSError, hint: str) -> str:

@@ -9,7 +9,7 @@ import time
 from collections import deque
 
 import numpy as np
-from graph_helpers import Graph, ros_context
+from graph_helpers import Graph, ros_context, wait_for
 
 from pendulum_ros.nodes.intra import Bus
 
@@ -145,7 +145,7 @@ def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_reader
 
     from pendulum_ros.nodes.common import PUBLISH_QOS, SAMPLE_QOS
     from pendulum_ros.nodes.exclusive import ExclusiveSubscription
-    from pendulum_ros.nodes.intra import activate
+    from pendulum_ros.nodes.intra import activate, rematch
     from pendulum_ros.nodes.outputs import BusPublisher, sample_publisher
 
     with ros_context() as ctx:
@@ -167,7 +167,12 @@ def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_reader
         outside = Context()
         rclpy.init(context=outside, domain_id=ctx.get_domain_id())
         try:
-            assert _spin([ex], sub.ready), "the driver verified as the input's one publisher"
+            # the driver's rematch before a run's first sample looks every input's publisher up (a
+            # graph query that would otherwise fall in sample 0's chain); the executor delivers no
+            # matched event meanwhile (ex does not spin)
+            assert not sub.input.verified
+            wait_for(lambda: rematch(bus) or sub.input.verified, 10, "the driver verified by the rematch")
+            assert sub.ready(), "the driver verified as the input's one publisher"
             first = [_sample(k) for k in range(1, 6)]
             for raw in first:
                 pub.publish(raw)
@@ -188,7 +193,7 @@ def test_an_in_process_reader_gets_each_message_once_dds_only_for_outside_reader
             # first sample asks again, and the reader gets every message from there on
             assert _spin([ox], lambda: bool(matched) and pub.pub.get_subscription_count() > 0), "matched"
             pub.matched = 0  # as the publisher last knew it
-            bus.rematch()
+            rematch(bus)
             second = [_sample(k) for k in range(6, 11)]
             for raw in second:
                 pub.publish(raw)

@@ -287,3 +287,93 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
         seen["pid"] in fifo and len(fifo) <= 3
     )  # the main thread, the executor's timer thread(s): created after apply
     assert seen["values"]["thread_sched"] == "FIFO 1" and seen["values"]["thread_cpus"] == str(cpu)
+
+
+# ------------------------------------------------------------------------------ threads below the loop
+def test_batch_other_threads_moves_every_other_thread_and_later_ones_inherit_the_callers() -> None:
+    """The composed graph's rule: the threads that exist when the loop starts (the middleware's,
+    a side executor's) go to SCHED_BATCH; the caller, and a thread it starts afterwards, do not."""
+    script = (
+        "import json, os, threading, time\n"
+        "from pendulum_ros.realtime import batch_other_threads, in_force, name_thread\n"
+        "stop = threading.Event()\n"
+        "def older():\n"
+        "    name_thread('older')\n"
+        "    stop.wait()\n"
+        "threads = [threading.Thread(target=older) for _ in range(2)]\n"
+        "[t.start() for t in threads]\n"
+        "time.sleep(0.2)\n"
+        "moved = batch_other_threads()\n"
+        "seen = {}\n"
+        "def later():\n"
+        "    seen['later'] = in_force().policy\n"
+        "t = threading.Thread(target=later); t.start(); t.join()\n"
+        "from pendulum_ros.realtime import threads as table\n"
+        "print(json.dumps({'moved': moved, 'me': in_force().policy, 'later': seen['later'],\n"
+        "                  'table': [(n, p) for _tid, n, p, _pr in table()]}))\n"
+        "stop.set()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert sorted(out["moved"]) == ["older", "older"], out
+    assert (out["me"], out["later"]) == ("OTHER", "OTHER"), out
+    assert sorted(p for n, p in out["table"] if n == "older") == ["BATCH", "BATCH"], out
+
+
+def _policies(pid: int) -> dict[str, set[str]]:
+    """Thread name -> the scheduling policies of its threads, of process ``pid`` (from /proc)."""
+    out: dict[str, set[str]] = {}
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{task}/comm") as f:
+                name = f.read().strip()
+            policy = realtime.POLICIES.get(os.sched_getscheduler(int(task)), "?")
+        except OSError:  # the thread ended meanwhile
+            continue
+        out.setdefault(name, set()).add(policy)
+    return out
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                kids += [int(c) for c in f.read().split()]
+        except OSError:
+            continue
+    return kids
+
+
+@pytest.mark.timeout(240)
+def test_the_recorded_composed_graph_runs_every_thread_but_the_loop_below_it(tmp_path) -> None:
+    """``supervisor record:=DIR`` in real time: in the graph's process the middleware's threads are
+    SCHED_BATCH and the loop's thread (the main one) is not; the recorder process is SCHED_BATCH
+    throughout (their wake-ups never preempt the loop in the middle of a sample)."""
+    from graph_helpers import Graph, wait_for
+
+    with Graph(tmp_path) as g:
+        graph = g.start(
+            "graph",
+            "supervisor",
+            "--ros-args",
+            "-p",
+            "system:=rotary",
+            "-p",
+            "duration:=3.0",
+            "-p",
+            f"record:={tmp_path / 'bag'}",
+        )
+        wait_for(lambda: "swingup" in graph.output(), 180, "the run's start")
+        pid = graph.p.pid
+        main = _policies(pid)
+        with open(f"/proc/{pid}/comm") as f:
+            main_name = f.read().strip()
+        recorders = _children(pid)
+        recorder = _policies(recorders[0]) if recorders else {}
+        assert graph.wait(timeout=120) == 0, graph.output()[-3000:]
+    assert "OTHER" in main[main_name], main  # the loop's thread
+    dds = {n: p for n, p in main.items() if n.startswith("dds.")}
+    assert dds and all(p == {"BATCH"} for p in dds.values()), main
+    assert len(recorders) == 1 and recorder and all(p == {"BATCH"} for p in recorder.values()), recorder

@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 
 from ..params import ConfigError, config_dir
-from ..realtime import RealtimeConfig
+from ..realtime import RealtimeConfig, batch_other_threads
 
 #: Per-sample data, subscribers: reliable (lockstep must not lose a sample), shallow.
 SAMPLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -228,7 +228,8 @@ def _one_diagnostics_timer(nodes: Sequence[Node]) -> None:
     create_timer(healths[0].node, DIAGNOSTICS_PERIOD, publish_all)
 
 
-#: The OS name of the side executor's thread (it stays SCHED_OTHER whatever the loop's priority).
+#: The OS name of the side executor's thread (below the loop whatever its priority: SCHED_OTHER, or SCHED_BATCH
+#: in the composed graph).
 SIDE_THREAD_NAME = "pr-side-exec"
 
 
@@ -396,7 +397,8 @@ def spin(
     """Spin ``nodes`` until ``stop()`` (a signal) or ``until()``; nodes that need MessageInfo
     (the recorder) on a side executor, drained before returning. ``realtime`` is applied to
     this (the executor's) thread after the side executor's thread started, so that one stays
-    SCHED_OTHER like the DDS threads (rclpy.init and the nodes created them already)."""
+    below it like the DDS threads (rclpy.init and the nodes created them already); with the
+    in-process transport those other threads go to SCHED_BATCH first."""
     from .intra import bus_of
 
     executor = _main_executor()
@@ -409,6 +411,8 @@ def spin(
     for n in main_nodes:
         executor.add_node(n)
     side_loop = _SideExecutor(side) if side else None
+    if bus is not None:  # composed: this thread carries every sample, the others run below it
+        batch_other_threads()
     if realtime is not None and realtime.enabled:
         enter_realtime(realtime)
     done = Future()

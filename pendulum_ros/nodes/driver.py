@@ -74,7 +74,7 @@ from .conversions import (
     truth_layout,
 )
 from .exclusive import ExclusiveSubscription
-from .intra import bus_of
+from .intra import bus_of, rematch
 from .outputs import OnDemand, sample_publisher
 from .parameters import Param, declare, watch
 from .recorder_gate import DriverRecorderGate
@@ -448,9 +448,7 @@ class DriverNode(Node):
             and self.cmd_in.ready()
         ):
             self._ready = True
-            bus = bus_of(self.context)
-            if bus is not None:  # readers outside matched since the last poll get sample 0 on (Bus.rematch)
-                bus.rematch()
+            _before_sample_0(self)
             self.record_gate.publish_or_hold()
             if self.probe is not None:
                 self.probe.on_start()
@@ -473,6 +471,7 @@ class DriverNode(Node):
         if not self.io.available(time.monotonic()):  # a failed backend: reconnecting
             return
         if not self.ledger.started:  # the run starts now: stamps carry the ROS clock from here on
+            _before_sample_0(self)
             self.out.epoch(self.ledger.start(self.get_clock().now().nanoseconds, self.k + 1))
         # wall clock too: after a freeze of this process the held command is stale however few ticks ran
         self._advance(self.safety.output(self.ledger.expired(time.monotonic())))
@@ -485,6 +484,14 @@ class DriverNode(Node):
         if self.probe is not None:
             self.probe.on_report()
         return report_text(self.io, self.lockstep_timeouts, self.out.status)
+
+
+def _before_sample_0(node: DriverNode) -> None:
+    """In-process transport: readers outside matched since the last poll get sample 0 on, and
+    every input of the graph knows its publisher before sample 0's chain (intra.rematch)."""
+    bus = bus_of(node.context)
+    if bus is not None:
+        rematch(bus)
 
 
 def _exit(node: DriverNode) -> None:

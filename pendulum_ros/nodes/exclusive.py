@@ -87,6 +87,7 @@ class ExclusiveSubscription:
         self._count = self.sub.get_publisher_count
         if bus is not None:  # in-process transport: this process's publisher's messages come over the bus
             bus.subscribe(full, self._take)
+            bus.inputs.append(self)
             if bus.local_ignored:  # DDS matches no publisher of this process: the bus counts those
                 dds_count = self.sub.get_publisher_count  # ~1 us; the graph's count_publishers ~14 us (py-spy)
                 self._count = lambda: bus.publishers.get(full, 0) + dds_count()

@@ -55,7 +55,8 @@ class Bus:
         self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
         self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
-        self.senders: list[Any] = []  # those publishers, for rematch
+        self.senders: list[Any] = []  # those publishers, for rematch()
+        self.inputs: list[Any] = []  # the exclusive inputs (nodes/exclusive.py), for rematch()
         self.feed: Any = None  # the recorder feed (nodes/feed.py) of a graph with a recorder process
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
         self.outbox: deque[tuple[Callable[..., Any], tuple]] = deque()  # work for after the drain (later)
@@ -86,12 +87,6 @@ class Bus:
     def local_readers(self, topic: str) -> int:
         """The in-process DDS subscriptions a publisher's matched count leaves out (local endpoints ignored)."""
         return self.dds_readers.get(topic, 0) if self.local_ignored else 0
-
-    def rematch(self) -> None:
-        """Each publisher asks the middleware now whether a reader outside is matched (before a
-        run's first sample: between two polls it sends nothing to DDS; nodes/outputs.py)."""
-        for sender in self.senders:
-            sender.wanted()
 
     def publish(self, readers: list[Callable[[bytes], None]], raw: bytes) -> None:
         """Queue ``raw`` for ``readers`` (:meth:`readers_of`); delivered by the next drain."""
@@ -190,6 +185,16 @@ class Bus:
                 self.drain()
 
         return tick
+
+
+def rematch(bus: Bus) -> None:
+    """Before a run's first sample: each publisher asks the middleware whether a reader outside
+    is matched (between two polls it sends nothing to DDS; nodes/outputs.py), and each
+    exclusive input looks its publisher up (a graph query, else in sample 0's chain)."""
+    for sender in bus.senders:
+        sender.wanted()
+    for exclusive in bus.inputs:
+        exclusive.poll()
 
 
 def activate(context: Any, drive: str = "inline", batch: int | None = None, local_ignored: bool = False) -> Bus:

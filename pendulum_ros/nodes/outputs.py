@@ -108,7 +108,7 @@ class BusPublisher(OnDemand):
     as with DDS alone). The matched count includes the in-process DDS subscriptions (the bus
     knows how many); while no reader outside is known, the middleware is asked every
     ``POLL_EVERY`` messages, and at once by :func:`wait_matched`, by a count
-    (:meth:`get_subscription_count`) and by :meth:`~pendulum_ros.nodes.intra.Bus.rematch`, which the
+    (:meth:`get_subscription_count`) and by :func:`~pendulum_ros.nodes.intra.rematch`, which the
     driver calls before a run's first sample: a reader already matched then gets every message
     from the first on. With a recorder feed (nodes/feed.py) each message of a recorded topic that
     is not latched also goes into the feed, and the recorder's readers do not count as outside."""

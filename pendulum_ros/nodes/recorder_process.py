@@ -3,8 +3,9 @@
 In the graph's process the recorder shared the loop's GIL (87 % of a core at 9,000 msg/s on a
 side thread). Here it is ``python -m pendulum_ros recorder`` with the graph's own ROS arguments
 (namespace, remaps, ``--params-file``, ``-p``) plus ``record:=DIR``, so it records the same
-topics under the same names. It runs at a lower priority than the loop: SCHED_OTHER (even when
-the graph runs under a real-time policy) and niceness ``NICENESS``; in its own process group
+topics under the same names. It runs at a lower priority than the loop: SCHED_BATCH (its
+wake-ups never preempt the loop; also when the graph runs under a real-time policy) and
+niceness ``NICENESS``; in its own process group
 (a Ctrl-C in the terminal reaches only the graph, which stops the recorder after its last
 message), with the parent-death signal SIGINT (a killed graph still leaves a closed bag).
 Its output goes to the graph's stdout/stderr.
@@ -32,7 +33,8 @@ _PR_SET_PDEATHSIG = 1
 
 def _lower_priority() -> None:  # pragma: no cover - runs in the child between fork and exec
     try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        # batch: its wake-ups (a feed message each 10 ms) never preempt the loop (realtime.batch_other_threads)
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
         pass
     try:
