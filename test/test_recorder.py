@@ -148,12 +148,27 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
             "-p",
             "topics:=['joint_states', 'supervisor/mode']",
         )
+        # without joint_states: no progress to report (it crashed on its missing joint_states reader)
+        no_js_dir = tmp_path / "no_js"
+        no_js = g.start(
+            "no_js",
+            "recorder",
+            "--ros-args",
+            "-p",
+            f"record:={no_js_dir}",
+            "-p",
+            "topics:=['reference', 'supervisor/mode']",
+        )
         with Observer(g.domain) as obs:
             wait_for(lambda: obs.mode.startswith("balance"), 120, "balance")
         assert rec.stop(RECORDER_GRACE) == 0, rec.output()
+        assert no_js.stop(RECORDER_GRACE) == 0, no_js.output()
+        assert "Traceback" not in no_js.output(), no_js.output()
         bad = g.start("bad", "recorder", "--ros-args", "-p", f"record:={tmp_path / 'b2'}", "-p", "topics:=['odom']")
         assert bad.wait(timeout=30) == 2 and "unknown topic(s) odom" in bad.output()
     assert sorted(read_bag(bag_dir)) == ["/joint_states", "/supervisor/mode"]
+    no_js_bag = read_bag(no_js_dir)
+    assert sorted(no_js_bag) == ["/reference", "/supervisor/mode"] and len(no_js_bag["/reference"].t) > 0
     meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     qos = {
         t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
@@ -169,12 +184,13 @@ def test_recorder_topic_list_and_qos_metadata(tmp_path) -> None:
 FREEZES = 4
 
 
-def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
+def _overrun(tmp_path, gate: int) -> tuple[dict, dict, dict, str]:
     """A composed lockstep linear graph (10 s) beside a recorder process that is frozen
     (SIGSTOP) 4 times for 0.8 s wall from the catch on: longer than the publishers' 1000-sample
     histories last at lockstep speed (about 3 samples per ms). The driver waits for the recorder
-    when ``gate`` > 0. Not longer: a reader frozen past Fast DDS's 1 s shared-memory port health
-    check can stop receiving for good (msg_docs/recorder.md), as it did in CI with 3 s."""
+    when ``gate`` > 0; gate or none, sample 0 waits for the recorder to report it is ready.
+    Not longer: a reader frozen past Fast DDS's 1 s shared-memory port health check can stop
+    receiving for good (msg_docs/recorder.md), as it did in CI with 3 s."""
     bag_dir = tmp_path / f"bag_{gate}"
     with Graph(tmp_path) as g:
         rec = g.start(f"recorder_{gate}", "recorder", "--ros-args", "-p", f"record:={bag_dir}")
@@ -202,7 +218,8 @@ def _overrun(tmp_path, gate: int) -> tuple[dict, dict, str]:
         assert rec.stop(grace=30) == 0, rec.output()
         out = rec.output()
     custom = _custom(bag_dir)
-    return json.loads(custom["pendulum_ros.per_topic"]), json.loads(custom["pendulum_ros.lost_per_topic"]), out
+    counts = ("per_topic", "lost_per_topic", "before_first_per_topic")
+    return (*(json.loads(custom[f"pendulum_ros.{c}"]) for c in counts), out)
 
 
 def test_a_frozen_recorder_loses_counted_samples_without_the_gate_and_none_with_it(tmp_path) -> None:
@@ -211,12 +228,13 @@ def test_a_frozen_recorder_loses_counted_samples_without_the_gate_and_none_with_
     the histories the frozen recorder had not fetched, and every lost message is counted."""
     n = 10001  # samples t = 0 ... 10 s at 1 ms
     per_sample = ("joint_states", "state_estimate", "reference", "sim/ground_truth", "lqr/command")
-    written, lost, out = _overrun(tmp_path, 200)
-    assert lost == {}, lost
+    written, lost, before, out = _overrun(tmp_path, 200)
+    assert lost == {} and before == {}, (lost, before)
     for topic in per_sample:
         assert written[topic] == n, (topic, written[topic])
-    written, lost, out = _overrun(tmp_path, 0)
+    written, lost, before, out = _overrun(tmp_path, 0)
     assert sum(lost.values()) > 0, (written, lost)
+    assert before == {}, before  # sample 0 waited for the recorder, gate or none
     for topic in per_sample:
         assert written[topic] + lost.get(topic, 0) == n, (topic, written[topic], lost)
     assert "lost so far" in out  # a WARN while recording, not only at the end

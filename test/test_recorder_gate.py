@@ -48,6 +48,25 @@ def test_a_silent_recorder_opens_the_gate_for_good_after_the_timeout() -> None:
     assert "stopped waiting" in g.describe()
 
 
+@pytest.mark.parametrize("max_lag", [0, 10])
+def test_sample_0_waits_for_a_recorder_in_the_graph_gate_or_none(max_lag) -> None:
+    """A hand-started recorder and a lockstep graph without the gate (record_gate 0): the
+    first samples went out before the recorder's reader had matched the writer on its side and
+    were lost with no sequence gap to count them by (its bag began at sample 7)."""
+    g = RecorderGate(max_lag, 0.001, 2.0)
+    assert g.may_start(False, 0.0)  # no recorder in the graph: start at once
+    assert not g.may_start(True, 0.0) and not g.may_start(True, 1.9)
+    g.progress(0, 1.95)  # ready
+    assert g.may_start(True, 1.95) and not g.start_gave_up
+
+
+def test_sample_0_waits_for_a_silent_recorder_only_until_the_timeout() -> None:
+    g = RecorderGate(0, 0.001, 2.0)
+    assert not g.may_start(True, 10.0) and not g.may_start(True, 12.0)
+    assert g.may_start(True, 12.1) and g.start_gave_up
+    assert g.may_start(True, 12.2) and all(g.may_publish(k * MS, 12.2) for k in range(100))
+
+
 def test_bad_gate_settings_are_refused() -> None:
     with pytest.raises(ValueError):
         RecorderGate(-1, 0.001, 1.0)

@@ -83,7 +83,24 @@ def test_two_publishers_on_one_topic_have_separate_sequences() -> None:
     assert led.lost_per_topic == {topics.DIAGNOSTICS: 1}
     # the same gid on another topic is another sequence too
     led.take(topics.COMMAND, b"u", 10, 100, b"A")
-    assert led.lost == 1
+    assert led.lost == 1 and led.before_first == {topics.COMMAND: 99}
+
+
+def test_a_per_sample_publishers_first_message_counts_what_it_sent_before() -> None:
+    """CI: a hand-started recorder's bag began at sample 7 of a lockstep run and held 9994 of
+    10001 joint_states with 0 lost; the 7 before its first message are counted apart."""
+    led, _ = ledger(stamp_source="wall")
+    for seq in (8, 9, 11):
+        led.take(topics.JOINT_STATES, js(seq * S), 10, seq, b"D")
+    led.take(topics.LQR_COMMAND, b"u", 10, 1, b"L")  # from the first: nothing before
+    led.take(topics.MODE, b"m", 10, 40, b"S")  # a latched topic's last value: not per sample
+    led.take(topics.DIAGNOSTICS, b"d", 10, 12, b"S")  # every node's: not per sample
+    assert led.before_first == {topics.JOINT_STATES: 7}
+    assert led.lost_per_topic == {topics.JOINT_STATES: 1}
+    assert json.loads(led.custom_data()["pendulum_ros.before_first_per_topic"]) == {"joint_states": 7}
+    assert led.closing_message("bag").endswith(
+        "; sent before the first message it got of their publisher: joint_states 7 (joined late, or missed the start)"
+    )
 
 
 def test_no_sequence_number_no_loss_accounting() -> None:
@@ -196,6 +213,7 @@ def test_end_of_run_drain_writes_the_waiting_messages_with_the_newest_stamp() ->
         "pendulum_ros.lost",
         "pendulum_ros.lost_per_topic",
         "pendulum_ros.superseded",
+        "pendulum_ros.before_first_per_topic",
         "pendulum_ros.per_topic",
         "pendulum_ros.publishers_per_topic",
         "pendulum_ros.publishers",

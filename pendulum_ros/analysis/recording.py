@@ -8,7 +8,9 @@ moves data; msg_docs/recorder.md describes the behaviour).
 - **Losses**: per (topic, publisher gid), a gap in the publication sequence numbers is a
   message DDS did not deliver (``lost``, also counted per topic). On a depth-1 state topic
   (``topics.LATCHED``) it is a value the writer replaced before the reader fetched it, which
-  that QoS allows: ``superseded``, not lost.
+  that QoS allows: ``superseded``, not lost. A per-sample publisher's first message with sequence
+  number n > 1 tells that n - 1 went out before this recorder got any of them
+  (``before_first`` per topic): the recorder joined a running graph, or missed the start.
 - **Time stamps** (``stamp_source="rig"``): a ``joint_states`` message is written with its own
   header stamp and remembered (source time -> stamp); any other message with the stamp of the
   last ``joint_states`` published before it (by source time), or, when none is known yet, it
@@ -165,6 +167,7 @@ class RecordLedger:
         self.lost = 0
         self.lost_per_topic: dict[str, int] = {}
         self.superseded = 0
+        self.before_first: dict[str, int] = {}  # per-sample topic -> messages sent before the first taken
         self.per_topic: dict[str, int] = {t: 0 for t in recorded}
         self.taken: dict[str, int] = {t: 0 for t in recorded}  # messages handed to take (written or not)
         self.t_ns = 0  # stamp of the newest joint_states
@@ -283,6 +286,7 @@ class RecordLedger:
             "pendulum_ros.lost": str(self.lost),
             "pendulum_ros.lost_per_topic": json.dumps(self.lost_per_topic),
             "pendulum_ros.superseded": str(self.superseded),
+            "pendulum_ros.before_first_per_topic": json.dumps(self.before_first),
             "pendulum_ros.per_topic": json.dumps(self.per_topic),
             "pendulum_ros.publishers_per_topic": json.dumps({t: len(p) for t, p in self.publishers().items()}),
             "pendulum_ros.publishers": json.dumps(self.publishers()),
@@ -299,6 +303,12 @@ class RecordLedger:
             f"closed {path}: {self.received} messages written, {self.lost} lost"
             + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
             + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
+            + (
+                f"; sent before the first message it got of their publisher: {_counts(self.before_first)}"
+                " (joined late, or missed the start)"
+                if self.before_first
+                else ""
+            )
             + (f"; MIXED: {describe_publishers(mixed, self.publishers())}" if mixed else "")
         )
 
@@ -317,7 +327,9 @@ class RecordLedger:
     def _count_gap(self, topic: str, gid: bytes, seq: int) -> None:
         key = (topic, gid)
         last = self._seq.get(key)
-        if last is not None and seq > last + 1:
+        if last is None and seq > 1 and topic in PER_SAMPLE:
+            self.before_first[topic] = self.before_first.get(topic, 0) + seq - 1
+        elif last is not None and seq > last + 1:
             if topic in topics.LATCHED:
                 # a depth-1 state topic: the writer replaced a value before this reader
                 # fetched it, as its QoS allows; the newest value is never lost
@@ -413,6 +425,10 @@ class RecordLedger:
         self.write(topic, t if t >= 0 else 0, raw)
         self.received += 1
         self.per_topic[topic] += 1
+
+
+def _counts(per_topic: dict[str, int]) -> str:
+    return ", ".join(f"{t} {n}" for t, n in per_topic.items())
 
 
 def describe_publishers(counts: dict[str, int], publishers: dict[str, list[tuple[str, int]]]) -> str:

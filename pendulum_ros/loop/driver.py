@@ -430,6 +430,8 @@ class RecorderGate:
         self.heard = -math.inf  # when it last reported
         self.since: float | None = None  # when the current wait began
         self.gave_up = False
+        self.start_since: float | None = None  # when sample 0 began to wait for a recorder (may_start)
+        self.start_gave_up = False
         self.waits = 0  # samples that had to wait
         self.waited = 0.0  # wall seconds spent waiting in all
 
@@ -458,6 +460,21 @@ class RecorderGate:
         if now - max(self.heard, self.since) > self.timeout:
             self.gave_up = True
             self._end_wait(now)
+            return True
+        return False
+
+    def may_start(self, recorder_seen: bool, now: float) -> bool:
+        """Whether a lockstep run's sample 0 may go out, whatever ``max_lag`` says: once a
+        recorder that is in the graph (``recorder_seen``) has reported (it is ready: every reader
+        matched on its side too; discovery completes on the two sides at slightly different
+        times, and a sample sent before is lost with no sequence gap to count it by), at once
+        when none is there, and after ``timeout`` s of waiting for a silent one (``start_gave_up``)."""
+        if self.written_ns is not None or not recorder_seen or self.start_gave_up:
+            return True
+        if self.start_since is None:
+            self.start_since = now
+        if now - self.start_since > self.timeout:
+            self.start_gave_up = True
             return True
         return False
 

@@ -20,7 +20,8 @@ Two ways to run (parameter ``lockstep``):
   graph can answer: ``start_readers`` readers of ``joint_states``, an estimator up
   and a command publisher matched to our subscription (not merely seen in the
   graph: a first command sent before the match completes is lost, and lockstep
-  would then wait ``lockstep_timeout`` for it).
+  would then wait ``lockstep_timeout`` for it), and a recorder in the graph, if any,
+  reported that it is ready (nodes/recorder_gate.py).
 
 Stale commands (core: ``CommandLedger``): the stamp names the sample a command
 answers, and the driver remembers when (wall clock) it published each recent
@@ -446,6 +447,7 @@ class DriverNode(Node):
             self.out.js.get_subscription_count() >= self.config.start_readers
             and self.count_publishers(topics.STATE_ESTIMATE) > 0
             and self.cmd_in.ready()
+            and self.record_gate.may_start()
         ):
             self._ready = True
             _before_sample_0(self)

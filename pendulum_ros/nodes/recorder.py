@@ -155,6 +155,35 @@ def _diagnostic_values(node: RecorderNode) -> dict:
 MATCH_SETTLE = 0.3
 
 
+def _report_progress(node: RecorderNode, now: float) -> None:
+    """``recorder/progress`` when due (:class:`~pendulum_ros.analysis.recording.ProgressReport`),
+    the first once :func:`_all_matched`."""
+    rep, led = node.report, node.ledger
+    if not rep.ready:
+        rep.ready = _all_matched(node, now)
+    if rep.due(led.samples, now):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
+        node.progress_pub.publish(msg)
+
+
+def _all_matched(node: RecorderNode, now: float) -> bool:
+    """Ready (a lockstep driver may then start) once joint_states and every other recorded topic
+    that has publishers in the graph are matched to all of them, for ``MATCH_SETTLE`` s: a
+    publisher that sends only while someone listens (nodes/outputs.py) must have matched
+    this reader too, and discovery completes on the two sides at slightly different times."""
+    subs = node.subscriptions_by_topic
+    matched = subs[topics.JOINT_STATES].get_publisher_count() > 0 and all(
+        sub.get_publisher_count() >= node.count_publishers(topic) for topic, sub in subs.items()
+    )
+    if not matched:
+        node._matched_since = None
+        return False
+    if node._matched_since is None:
+        node._matched_since = now
+    return now - node._matched_since >= MATCH_SETTLE
+
+
 def _name_publishers(node: RecorderNode) -> None:
     """The nodes of the publisher gids the ledger has not named yet (from the ROS graph)."""
     for topic in node.ledger.unnamed_topics():
@@ -185,7 +214,10 @@ class RecorderNode(Node):
         self._subscribe(cfg.topics)
         self.report = ProgressReport()
         self._matched_since: float | None = None
-        self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS)
+        # progress is the newest joint_states written: a recorder of other topics only reports none
+        # (a driver would wait for it; it crashed on its missing joint_states reader)
+        recorded_js = topics.JOINT_STATES in cfg.topics
+        self.progress_pub = self.create_publisher(Clock, PROGRESS, PROGRESS_QOS) if recorded_js else None
         self._flush_due, self.alerts = False, RecorderAlerts()
         self.health = Health(
             self,
@@ -257,33 +289,12 @@ class RecorderNode(Node):
             except WRITE_ERRORS as exc:
                 self._fail(exc)
                 return
-        rep = self.report
-        if not rep.ready:
-            rep.ready = self._all_matched(now)
-        if rep.due(led.samples, now):
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = divmod(led.t_ns, 1_000_000_000)
-            self.progress_pub.publish(msg)
+        if self.progress_pub is not None:
+            _report_progress(self, now)
         if led.unnamed:
             _name_publishers(self)
         for line in self.alerts.due(led, self.path, now):
             self.get_logger().warning(line)
-
-    def _all_matched(self, now: float) -> bool:
-        """Ready (a gated driver may then start) once joint_states and every other recorded topic
-        that has publishers in the graph are matched to all of them, for ``MATCH_SETTLE`` s: a
-        publisher that sends only while someone listens (nodes/outputs.py) must have matched
-        this reader too, and discovery completes on the two sides at slightly different times."""
-        matched = self.subscriptions_by_topic[topics.JOINT_STATES].get_publisher_count() > 0 and all(
-            sub.get_publisher_count() >= self.count_publishers(topic)
-            for topic, sub in self.subscriptions_by_topic.items()
-        )
-        if not matched:
-            self._matched_since = None
-            return False
-        if self._matched_since is None:
-            self._matched_since = now
-        return now - self._matched_since >= MATCH_SETTLE
 
     def _fail(self, exc: BaseException) -> None:
         """A write error: the bag back to its last flushed chunk and closed, one ERROR line,
@@ -303,7 +314,7 @@ class RecorderNode(Node):
         self.failure, line = close_recording(self.ledger, bag, self.path, error)
         led = self.ledger
         log = self.get_logger()
-        (log.error if self.failure else log.warning if led.lost or led.mixed() else log.info)(line)
+        (log.error if self.failure else log.warning if led.lost or led.before_first or led.mixed() else log.info)(line)
         if self.feed is not None:
             log.info(self.feed.summary())
         return self.failure

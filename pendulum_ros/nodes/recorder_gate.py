@@ -8,7 +8,10 @@ lockstep watchdog timer once a silent recorder's timeout has passed (then a warn
 will miss samples, which the recorder counts as lost). In real time the driver never waits:
 the gate is off whatever ``record_gate`` says.
 
-Whatever ``record_gate`` says, the progress of any recorder in the namespace is followed, so
+Whatever ``record_gate`` says, a lockstep run's sample 0 waits (at most ``record_gate_timeout``)
+for a recorder in the graph to report that it is ready (:meth:`DriverRecorderGate.may_start`): a
+sample sent before its readers matched the writers on their side is lost with no sequence gap to
+count it by. And the progress of any recorder in the namespace is followed, so
 the composed graph's end waits for that recorder to write the run's last sample (graph.py,
 ``DRAIN_LIMIT``): a recorder frozen past the end still gets the publishers' histories (the
 writers' 50 ms heartbeat, config/fastdds.xml, triggers the repair) and counts what they no
@@ -76,6 +79,7 @@ class DriverRecorderGate:
         # ROS clock (~1.8e18 ns), which a float in seconds holds only to ~0.2 us
         self._stamp_ns, self._epoch_ns = stamp_ns, epoch_ns
         self.gate = RecorderGate(values["record_gate"] if lockstep else 0, dt, values["record_gate_timeout"])
+        self.lockstep = lockstep
         self.held = False
         self.last_ns: int | None = None  # the newest sample that went out
         # any recorder in the namespace, gate or none, real time or lockstep: its progress tells
@@ -100,6 +104,20 @@ class DriverRecorderGate:
             self.node.get_logger().warning(
                 f"recorder silent for {self.gate.timeout:g} s: no longer waiting for it; "
                 "the bag will miss samples (the recorder counts them as lost)"
+            )
+        return ok
+
+    def may_start(self) -> bool:
+        """Lockstep: whether sample 0 may go out now (a recorder in the graph reported that it is
+        ready, gate or none: :meth:`RecorderGate.may_start`); real time: always."""
+        if not self.lockstep:
+            return True
+        was = self.gate.start_gave_up
+        ok = self.gate.may_start(self.recorder_seen(), time.monotonic())
+        if self.gate.start_gave_up and not was:
+            self.node.get_logger().warning(
+                f"a recorder is in the graph but reported nothing for {self.gate.timeout:g} s: "
+                "the run starts without it (its bag may miss the first samples)"
             )
         return ok
 
