@@ -70,11 +70,18 @@ def remove_stale_fastdds_files(shm: Path = Path("/dev/shm")) -> int:
     return removed
 
 
+#: The highest ROS domain a test takes (new_domain)
+MAX_DOMAIN = 101
+
+
 def new_domain() -> int:
     """A ROS domain no other test session on this machine is using (a lock file per domain),
-    so two test runs at once (or a benchmark) never see each other's topics."""
+    so two test runs at once (or a benchmark) never see each other's topics. Only 1..101, as
+    ROS 2's "About Domain ID" advises and its domain_coordinator picks: a higher domain's
+    discovery and data ports (7400 + 250 * domain + ...) lie in Linux's ephemeral port range
+    (32768-60999 here), where any process's outgoing socket may hold one a participant needs."""
     _LOCKS.mkdir(exist_ok=True)
-    candidates = [d for d in range(1, 230) if d not in _held]
+    candidates = [d for d in range(1, MAX_DOMAIN + 1) if d not in _held]
     _rng.shuffle(candidates)
     for d in candidates:
         fd = os.open(_LOCKS / f"{d}.lock", os.O_CREAT | os.O_RDWR, 0o666)
