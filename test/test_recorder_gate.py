@@ -51,8 +51,9 @@ def test_a_silent_recorder_opens_the_gate_for_good_after_the_timeout() -> None:
 @pytest.mark.parametrize("max_lag", [0, 10])
 def test_sample_0_waits_for_a_recorder_in_the_graph_gate_or_none(max_lag) -> None:
     """A hand-started recorder and a lockstep graph without the gate (record_gate 0): the
-    first samples went out before the recorder's reader had matched the writer on its side and
-    were lost with no sequence gap to count them by (its bag began at sample 7)."""
+    first samples could go out before the recorder's reader had matched the writer on its side,
+    and be lost with no sequence gap to count them by (CI: 7 of 10001 joint_states neither
+    written nor counted lost)."""
     g = RecorderGate(max_lag, 0.001, 2.0)
     assert g.may_start(False, 0.0)  # no recorder in the graph: start at once
     assert not g.may_start(True, 0.0) and not g.may_start(True, 1.9)

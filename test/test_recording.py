@@ -87,8 +87,8 @@ def test_two_publishers_on_one_topic_have_separate_sequences() -> None:
 
 
 def test_a_per_sample_publishers_first_message_counts_what_it_sent_before() -> None:
-    """CI: a hand-started recorder's bag began at sample 7 of a lockstep run and held 9994 of
-    10001 joint_states with 0 lost; the 7 before its first message are counted apart."""
+    """CI: a hand-started recorder of a lockstep run wrote 5526 joint_states and counted 4468 lost,
+    7 of 10001 short; messages a publisher sent before the first one taken are counted apart."""
     led, _ = ledger(stamp_source="wall")
     for seq in (8, 9, 11):
         led.take(topics.JOINT_STATES, js(seq * S), 10, seq, b"D")
