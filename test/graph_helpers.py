@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import fcntl
+import math
 import os
 import random
 import tempfile
@@ -17,6 +18,7 @@ from pendulum_ros.perf.processes import ChildProcess, pendulum_ros_command
 REPO = Path(__file__).resolve().parent.parent
 _LOCKS = Path(tempfile.gettempdir()) / "pendulum_ros_test_domains"
 _held: dict[int, int] = {}  # domain -> fd of its lock file
+_released: dict[int, float] = {}  # domain -> when this session last released it (time.monotonic)
 _rng = random.Random()
 
 
@@ -81,8 +83,12 @@ def new_domain() -> int:
     discovery and data ports (7400 + 250 * domain + ...) lie in Linux's ephemeral port range
     (32768-60999 here), where any process's outgoing socket may hold one a participant needs."""
     _LOCKS.mkdir(exist_ok=True)
+    # the domain this session released longest ago first (never used ones first, at random): a
+    # composed graph's recorder process, killed with its graph, drains for up to 15 s after the
+    # test released the domain, and must not meet the next test's participants there
     candidates = [d for d in range(1, MAX_DOMAIN + 1) if d not in _held]
     _rng.shuffle(candidates)
+    candidates.sort(key=lambda d: _released.get(d, -math.inf))
     for d in candidates:
         fd = os.open(_LOCKS / f"{d}.lock", os.O_CREAT | os.O_RDWR, 0o666)
         try:
@@ -99,6 +105,7 @@ def release_domain(domain: int) -> None:
     fd = _held.pop(domain, None)
     if fd is not None:
         os.close(fd)  # closing releases the lock
+        _released[domain] = time.monotonic()
 
 
 #: How long a recorder process may take to end after SIGINT: its drain (at most 3 s) and the close,
