@@ -177,10 +177,10 @@ def locked_kb() -> int:
     return 0
 
 
-def threads() -> list[tuple[int, str, str, int]]:
-    """Every thread of this process: (tid, name, policy, priority), by tid."""
+def threads(pid: int | str = "self") -> list[tuple[int, str, str, int]]:
+    """Every thread of process ``pid`` (this one by default): (tid, name, policy, priority), by tid."""
     rows = []
-    for entry in sorted(Path("/proc/self/task").iterdir(), key=lambda p: int(p.name)):
+    for entry in sorted(Path(f"/proc/{pid}/task").iterdir(), key=lambda p: int(p.name)):
         tid = int(entry.name)
         try:
             name = (entry / "comm").read_text().strip()

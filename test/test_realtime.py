@@ -324,13 +324,7 @@ def test_batch_other_threads_moves_every_other_thread_and_later_ones_inherit_the
 def _policies(pid: int) -> dict[str, set[str]]:
     """Thread name -> the scheduling policies of its threads, of process ``pid`` (from /proc)."""
     out: dict[str, set[str]] = {}
-    for task in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{task}/comm") as f:
-                name = f.read().strip()
-            policy = realtime.POLICIES.get(os.sched_getscheduler(int(task)), "?")
-        except OSError:  # the thread ended meanwhile
-            continue
+    for _tid, name, policy, _priority in realtime.threads(pid):
         out.setdefault(name, set()).add(policy)
     return out
 

@@ -301,7 +301,7 @@ class RecordLedger:
         mixed = self.mixed()
         return (
             f"closed {path}: {self.received} messages written, {self.lost} lost"
-            + (f" ({', '.join(f'{t} {n}' for t, n in self.lost_per_topic.items())})" if self.lost else "")
+            + (f" ({_counts(self.lost_per_topic)})" if self.lost else "")
             + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
             + (
                 f"; sent before the first message it got of their publisher: {_counts(self.before_first)}"
