@@ -134,6 +134,10 @@ def test_loop_stats_windows() -> None:
     w = st.window()
     assert w["samples_in_window"] == 1 and w["samples"] == 4 and w["overruns"] == 2
     assert math.isclose(w["max_interval_ms"], 10.0) and math.isnan(w["mean_latency_ms"])
+    for start, busy in ((0.05, 0.014), (0.064, 0.012)):  # two long callbacks, the second shorter than the first
+        st.tick(start)
+        st.done(start + busy)
+    assert st.window()["overruns"] == 2 + 2  # each counted, not only a new longest one
     free = LoopStats(None)  # aperiodic: no overruns, no late answers
     free.tick(0.0)
     free.tick(5.0)

@@ -61,8 +61,8 @@ class LoopStats:
         self._busy_sum += busy
         if busy > self._busy_max:
             self._busy_max = busy
-            if self.period is not None and busy > self.period:
-                self.overruns += 1
+        if self.period is not None and busy > self.period:
+            self.overruns += 1
 
     def answered(self, latency: float) -> None:
         self._lat_n += 1
