@@ -22,7 +22,9 @@ from pendulum_ros.perf.processes import (
     CLK_TCK,
     ChildProcess,
     child_pids,
+    end_session,
     process_tree,
+    session_pids,
     tree_cpu_between,
     tree_cpu_seconds,
     tree_cpu_snapshot,
@@ -391,6 +393,60 @@ def test_child_process_tree_cpu_includes_a_child_process(tmp_path) -> None:
     finally:
         p.stop(grace=1.0)
     assert p.tree_cpu() == {}
+
+
+def test_session_members_exclude_other_sessions_and_zombies_and_are_killed_after_grace() -> None:
+    """/proc stat's session field (a comm with ") " in it must not shift it); a zombie has ended;
+    end_session waits while a member is still closing, then SIGKILLs what is left."""
+    stats = {
+        "/proc/30/stat": "30 (graph) S 1 30 30 0",
+        "/proc/31/stat": "31 (rec ) S x) S 1 31 30 0",  # own group 31, session 30
+        "/proc/32/stat": "32 (old) Z 1 32 30 0",
+        "/proc/33/stat": "33 (other) S 1 33 33 0",
+    }
+    listing = ["30", "31", "32", "33", "34", "self"]  # 34 ended meanwhile
+
+    def read(path: str) -> str:
+        if path not in stats:
+            raise FileNotFoundError(path)
+        return stats[path]
+
+    assert session_pids(30, read, lambda _d: listing) == [30, 31]
+    t = [0.0]
+    killed: list[tuple[int, int]] = []
+    alive = {31: 0.3, 35: 99.0}  # 31 closes its bag in 0.3 s, 35 never ends
+
+    def members(_sid: int) -> list[int]:
+        return sorted(pid for pid, until in alive.items() if t[0] < until)
+
+    def sleep(dt: float) -> None:
+        t[0] += dt
+
+    left = end_session(30, 1.0, members, lambda pid, sig: killed.append((pid, sig)), sleep, lambda: t[0])
+    assert left == [35] and killed == [(35, signal.SIGKILL)] and t[0] == pytest.approx(1.0, abs=0.06)
+    assert end_session(30, 1.0, lambda _s: [], killed.append, sleep, lambda: t[0]) == []
+
+
+def test_stop_ends_a_descendant_in_a_process_group_of_its_own(tmp_path) -> None:
+    """Like the composed graph's recorder: the child starts a grandchild with ``process_group=0``
+    that ignores SIGINT; after ``stop`` no process of the child's session is left."""
+    grandchild = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(60)"
+    code = (
+        "import subprocess, sys, time\n"
+        f"g = subprocess.Popen([sys.executable, '-c', {grandchild!r}], process_group=0)\n"
+        "print('grandchild', g.pid, flush=True)\ntime.sleep(60)"
+    )
+    p = ChildProcess(_python(code), dict(os.environ), tmp_path / "t.log")
+    try:
+        end = time.monotonic() + 30
+        while "grandchild" not in p.output() and time.monotonic() < end:
+            time.sleep(0.05)
+        pid = int(p.output().split()[1])
+        assert pid in session_pids(p.p.pid) and os.getpgid(pid) == pid
+    finally:
+        p.stop(grace=1.0)
+    assert p.killed_after == [pid]
+    assert session_pids(p.p.pid) == []
 
 
 # ---------------------------------------------------------------------------- issue 12: recorded runs

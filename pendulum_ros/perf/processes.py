@@ -3,7 +3,8 @@
 A :class:`ChildProcess` runs in its own session (so a signal reaches everything it
 started), writes its output to a log file and is always ended by :meth:`ChildProcess.stop`:
 SIGINT to the process group, SIGKILL after a grace period (a spinning rclpy process may
-ignore SIGINT). With ``lines=True`` a reader thread also puts every output line, with its
+ignore SIGINT), then the same for whatever is left of its session (a descendant in a process
+group of its own). With ``lines=True`` a reader thread also puts every output line, with its
 arrival time, in a queue (the bench waits for its window markers there).
 """
 
@@ -122,6 +123,50 @@ def tree_cpu_between(before: Mapping[int, float], after: Mapping[int, float]) ->
     return sum(after.values()) - sum(before.values())
 
 
+def session_pids(
+    sid: int, read: Callable[[str], str] = _read_text, listdir: Callable[[str], list[str]] = _listdir
+) -> list[int]:
+    """The live processes of session ``sid`` (``/proc/<pid>/stat``'s session field; zombies,
+    which have ended and wait only to be reaped, are not counted). A process that made a process
+    group of its own (``process_group=0``, the composed graph's recorder) stays in the session."""
+    out = []
+    for name in listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            stat = read(f"/proc/{name}/stat")
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, pgrp, session, ...
+        if int(fields[3]) == sid and fields[0] not in ("Z", "X"):
+            out.append(int(name))
+    return sorted(out)
+
+
+def end_session(
+    sid: int,
+    grace: float,
+    members: Callable[[int], list[int]] = session_pids,
+    kill: Callable[[int, int], None] = os.kill,
+    sleep: Callable[[float], None] = time.sleep,
+    clock: Callable[[], float] = time.monotonic,
+) -> list[int]:
+    """After a session's leader ended: wait up to ``grace`` s for what is left of the session
+    (a recorder that drains and closes its bag on its parent-death signal), then SIGKILL it;
+    the pids that had to be killed."""
+    end = clock() + grace
+    left = members(sid)
+    while left and clock() < end:
+        sleep(0.05)
+        left = members(sid)
+    for pid in left:
+        try:
+            kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
 def kill_on_parent_death() -> None:
     """In the child before exec: SIGKILL when the parent dies, however it dies (Linux prctl)."""
     try:
@@ -178,6 +223,8 @@ class ChildProcess:
             preexec_fn=kill_on_parent_death if die_with_parent else None,
         )
         self.thread: threading.Thread | None = None
+        self.killed_after: list[int] = []  # pids of its session SIGKILLed after it ended (stop)
+        self._session_ended = False
         if lines:
             self.thread = threading.Thread(target=self._read, daemon=True)
             self.thread.start()
@@ -220,12 +267,17 @@ class ChildProcess:
                 pass
 
     def stop(self, grace: float = 5.0) -> int | None:
-        """SIGINT to the process group, SIGKILL after ``grace`` s; the exit code."""
+        """SIGINT to the process group, SIGKILL after ``grace`` s; then whatever is left of its
+        session (a process in a group of its own, e.g. the composed graph's recorder) gets up
+        to ``grace`` s more and SIGKILL (``self.killed_after``: their pids); the exit code."""
         if self.p.poll() is None:
             self.signal(signal.SIGINT)
             if self.wait(grace) is None:
                 self.signal(signal.SIGKILL)
                 self.p.wait(timeout=10)
+        if not self._session_ended:  # once: later, the leader's pid may belong to another session
+            self._session_ended = True
+            self.killed_after = end_session(self.p.pid, grace)
         if self.thread is not None:
             self.thread.join(timeout=5)
         self._log.close()
