@@ -35,9 +35,9 @@ class Bag:
         return [t for tp, t, _ in self.rows if tp == topic]
 
 
-def ledger(**kw) -> tuple[RecordLedger, Bag]:
+def ledger(recorded=RECORDED, **kw) -> tuple[RecordLedger, Bag]:
     bag = Bag()
-    return RecordLedger(RECORDED, bag, **kw), bag
+    return RecordLedger(recorded, bag, **kw), bag
 
 
 def test_recorded_topics_are_the_graph_topics_but_command_stamped_plus_the_controllers_and_rosout() -> None:
@@ -229,14 +229,23 @@ def test_end_of_run_drain_writes_the_waiting_messages_with_the_newest_stamp() ->
 
 def test_closing_message() -> None:
     led, _ = ledger(stamp_source="wall")
-    assert led.closing_message("bag") == "closed bag: 0 messages written, 0 lost"
+    assert led.closing_message("bag") == (
+        "closed bag: 0 messages written, 0 lost; NO joint_states: no driver was heard"
+        " (check ROS_DOMAIN_ID, the namespace, discovery)"
+    )
+    assert led.no_samples()
     led.take(topics.COMMAND, b"u", 1, 1, b"A")
     led.take(topics.COMMAND, b"u", 1, 3, b"A")
     led.take(topics.MODE, b"m", 1, 1, b"A")
     led.take(topics.MODE, b"m", 1, 5, b"A")
+    assert "NO joint_states" in led.closing_message("bag")  # the graph's other topics are no rig sample
+    led.take(topics.JOINT_STATES, js(1 * S), 1, 1, b"D")
+    assert not led.no_samples()
     assert led.closing_message("bag") == (
-        "closed bag: 4 messages written, 1 lost (command 1), 3 superseded on depth-1 state topics"
+        "closed bag: 5 messages written, 1 lost (command 1), 3 superseded on depth-1 state topics"
     )
+    only_command, _ = ledger(stamp_source="wall", recorded=[topics.COMMAND])
+    assert not only_command.no_samples()  # a recorder of other topics expects none
 
 
 def test_flush_is_due_after_a_write_once_the_period_has_passed() -> None:

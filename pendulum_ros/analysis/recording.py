@@ -296,11 +296,22 @@ class RecordLedger:
             data["pendulum_ros.unwritten_per_topic"] = json.dumps(self.unwritten_per_topic)
         return data
 
+    def no_samples(self) -> bool:
+        """``joint_states`` is recorded and the bag got none: no driver was heard (another domain
+        or namespace, or discovery failed); the closing line says so as a warning."""
+        return self.per_topic.get(topics.JOINT_STATES, 1) == 0
+
     def closing_message(self, path: object) -> str:
-        """The log line when the bag at ``path`` is closed (a warning when ``lost`` or mixed)."""
+        """The log line when the bag at ``path`` is closed (a warning when ``lost``, mixed or
+        without a rig sample)."""
         mixed = self.mixed()
         return (
             f"closed {path}: {self.received} messages written, {self.lost} lost"
+            + (
+                "; NO joint_states: no driver was heard (check ROS_DOMAIN_ID, the namespace, discovery)"
+                if self.no_samples()
+                else ""
+            )
             + (f" ({_counts(self.lost_per_topic)})" if self.lost else "")
             + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
             + (

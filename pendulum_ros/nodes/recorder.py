@@ -314,7 +314,8 @@ class RecorderNode(Node):
         self.failure, line = close_recording(self.ledger, bag, self.path, error)
         led = self.ledger
         log = self.get_logger()
-        (log.error if self.failure else log.warning if led.lost or led.before_first or led.mixed() else log.info)(line)
+        warn = led.lost or led.before_first or led.mixed() or led.no_samples()
+        (log.error if self.failure else log.warning if warn else log.info)(line)
         if self.feed is not None:
             log.info(self.feed.summary())
         return self.failure
