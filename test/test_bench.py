@@ -17,7 +17,7 @@ from graph_helpers import RECORDER_GRACE, Proc, new_domain, release_domain, ros_
 from pendulum_ros.cli.bench import options
 from pendulum_ros.perf.benchmarks import RECORDED_RUNS, LoopTimer, figures
 from pendulum_ros.perf.harness import GROUPS, group_of, per_topic_rate, report, run_once, unanswered_latency_keys
-from pendulum_ros.perf.loopstats import LoopStats
+from pendulum_ros.perf.loopstats import LoopStats, thread_usage
 from pendulum_ros.perf.processes import (
     CLK_TCK,
     ChildProcess,
@@ -33,6 +33,7 @@ from pendulum_ros.perf.recorded import (
     UPRIGHT_TOLERANCE,
     driver_diagnostics,
     exit_counts,
+    first_error,
     first_fault,
     judge_recorded_run,
     judge_run,
@@ -77,6 +78,40 @@ def test_quick_bench_produces_every_figure(tmp_path) -> None:
     # the recorded run was judged and its verdict printed, with the reasons if it did not balance
     assert doc["median"]["recorded_runs.runs"] == 1.0 and len(doc["details"]["recorded_runs"]) == 1
     assert "recorded run 1/1 (" in table
+
+
+def test_a_late_answer_is_counted_busy_preempted_or_waiting_from_the_thread_usage() -> None:
+    """Period 1 ms; usage (CPU s, involuntary switches) at send and at the answer: over a period of
+    its own CPU is busy, else an involuntary switch is preempted, else it waited; an answer in time
+    or from another thread is not classified; the kinds add up to the late answers."""
+    st = LoopStats(0.001)
+    for cpu, switches, latency in (
+        (0.0012, 0, 0.0015),  # busy
+        (0.0012, 1, 0.0020),  # busy, though also preempted
+        (0.0003, 1, 0.0020),  # preempted
+        (0.0002, 0, 0.0030),  # waiting
+        (0.0001, 0, 0.0005),  # in time
+    ):
+        st.sent((10.0, 4))
+        st.answered(latency, (10.0 + cpu, 4 + switches))
+    st.sent((10.0, 4))
+    st.answered(0.002, (float("nan"), 4))  # no per-thread usage on this OS
+    w = st.window()
+    assert (w["late_answers"], w["late_busy"], w["late_preempted"], w["late_waiting"]) == (5, 2, 1, 1)
+    import threading
+
+    st.sent((10.0, 4))
+    other = threading.Thread(target=st.answered, args=(0.003, (10.0, 4)))
+    other.start()
+    other.join()
+    w = st.window()
+    assert w["late_answers"] == 6 and w["late_busy"] + w["late_preempted"] + w["late_waiting"] == 4
+    cpu0, switches0 = thread_usage()
+    t = time.thread_time()
+    while time.thread_time() - t < 0.02:
+        pass
+    cpu1, switches1 = thread_usage()
+    assert cpu1 - cpu0 >= 0.015 and switches1 >= switches0
 
 
 def test_loop_timer_pairs_answers_with_samples() -> None:
@@ -132,6 +167,7 @@ def test_loop_stats_windows() -> None:
     assert math.isclose(w["mean_busy_ms"], 6.0) and math.isclose(w["max_busy_ms"], 12.0)
     assert math.isclose(w["mean_latency_ms"], 10.0) and math.isclose(w["max_latency_ms"], 15.0)
     assert w["overruns"] == 2 and w["late_answers"] == 1
+    assert "late_busy" not in w  # no sent(): no reading to say why (the nodes other than the driver)
     st.tick(0.04)
     w = st.window()
     assert w["samples_in_window"] == 1 and w["samples"] == 4 and w["overruns"] == 2
@@ -482,12 +518,23 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
         (dict(summary=_summary(modes=["idle", "swingup", "balance", "fault"])), "fell", "fault after"),
         (dict(summary=_summary(final_upright_error=0.5)), "upright_error", "0.500 rad"),
         (dict(counts={**_CLEAN, "watchdog_trips": 3.0}), "watchdog", "3 watchdog trips"),
-        (dict(counts={**_CLEAN, "late_answers": 2.0}), "late", "2 late answers at the driver"),
+        (dict(counts={**_CLEAN, "late_answers": 2.0}), "late", "2 late answers at the driver (command more"),
+        (
+            dict(counts={**_CLEAN, "late_answers": 3.0, "late_busy": 0.0, "late_preempted": 2.0, "late_waiting": 1.0}),
+            "late",
+            "3 late answers at the driver (command more than a period after its sample; 2 preempted, 1 waiting)",
+        ),
         (dict(counts={**_CLEAN, "late_controller_answers": 5.0}), "late", "5 late controller answers"),
         (dict(counts={**_CLEAN, "lost": 4.0}), "other", "recorder lost 4"),
         (dict(counts={k: v for k, v in _CLEAN.items() if k != "lost"}), "other", "no loss count"),
         (dict(rc=None), "other", "killed at its deadline"),
         (dict(rc=1), "other", "exit code 1"),
+        (
+            dict(rc=1, error="error: the recorder exited with status -11"),
+            "other",
+            "exit code 1 (first error: error: the",
+        ),
+        (dict(rc=None, error="Fatal Python error: x"), "other", "killed at its deadline (first error: Fatal"),
         (dict(summary=_summary(duration=7.0)), "other", "covers 7.00 s of the 12 s run"),
         (dict(summary=None, problem="bag x: no such bag"), "other", "no such bag"),
     ]
@@ -498,6 +545,7 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
             over.get("rc", 0),
             12.0,
             over.get("problem", ""),
+            error=over.get("error", ""),
         )
         assert not v.balanced and cause in v.causes and text in v.text(), (over, v.text())
     two = judge_run(_summary(final_upright_error=float("nan")), {**_CLEAN, "watchdog_trips": 1.0}, 0, 12.0)
@@ -509,6 +557,11 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
         "[INFO] [1.3] [supervisor]: t=0.900: fault: travel limit\n"
     )
     assert first_fault(out) == "estimator stalled: 4 samples behind" and first_fault("mode: swingup") == ""
+    assert first_error(out) == "[ERROR] [1.2] [rig_a.supervisor]: t=0.503: fault: estimator stalled: 4 samples behind"
+    assert first_error("ok\nerror: the recorder did not appear within 120 s\n") == (
+        "error: the recorder did not appear within 120 s"
+    )
+    assert first_error("a [WARN] line\nno error: here\n") == ""
     faulted = judge_run(_summary(modes=["idle", "swingup", "fault"]), _CLEAN, 0, 12.0, fault=first_fault(out))
     assert "never reached balance (modes idle -> swingup -> fault); first fault: estimator stalled" in faulted.text()
     fell = judge_run(_summary(modes=["idle", "swingup", "balance", "fallen"]), _CLEAN, 0, 12.0, fault="x")
@@ -531,10 +584,16 @@ def test_exit_reports_and_driver_diagnostics_counts() -> None:
             {"name": "/ns/driver", "values": {"watchdog_trips": "2", "late_answers": "7"}},
             {"name": "/ns/supervisor", "values": {"late_answers": "99"}},
         ],
-        [{"name": "/ns/driver", "values": {"watchdog_trips": "3", "late_answers": "9", "x": "y"}}],
+        [{"name": "/ns/driver", "values": {"watchdog_trips": "3", "late_answers": "9", "late_busy": "2", "x": "y"}}],
         [{"name": "/ns/driver", "values": {"late_answers": "bad"}}],
     ]
-    assert driver_diagnostics(msgs) == {"watchdog_trips": 3.0, "late_answers": 9.0}
+    got = driver_diagnostics(msgs)
+    assert {k: v for k, v in got.items() if not math.isnan(v)} == {
+        "watchdog_trips": 3.0,
+        "late_answers": 9.0,
+        "late_busy": 2.0,
+    }
+    assert set(got) == {"watchdog_trips", "late_answers", "late_busy", "late_preempted", "late_waiting"}
     assert all(math.isnan(v) for v in driver_diagnostics([]).values())
 
 

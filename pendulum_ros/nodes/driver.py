@@ -404,6 +404,7 @@ class DriverNode(Node):
             self.probe.on_publish()
         self.out.sample(self.ledger.stamp_ns(self.k), self.io.measured(), self.io.u_held, self.backend.ground_truth())
         self.ledger.published(self.k, time.monotonic())
+        self.health.stats.sent()  # the thread's CPU and preemptions from here say why an answer is late
 
     def _on_command(self, raw: bytes) -> None:
         if self.probe is not None:

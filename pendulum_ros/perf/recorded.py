@@ -46,10 +46,14 @@ def exit_counts(output: str) -> dict[str, float]:
     return out
 
 
+#: the driver's late answers in its diagnostics, and the three kinds they are counted as (perf/loopstats.py)
+LATE_KEYS = ("late_answers", "late_busy", "late_preempted", "late_waiting")
+
+
 def driver_diagnostics(status_per_message: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, float]:
-    """The driver's running totals ``watchdog_trips`` and ``late_answers``: the largest over its
+    """The driver's running totals ``watchdog_trips`` and :data:`LATE_KEYS`: the largest over its
     ``diagnostics`` messages (``status`` field of :func:`~pendulum_ros.analysis.bag.read_bag`)."""
-    out = {"watchdog_trips": math.nan, "late_answers": math.nan}
+    out = {key: math.nan for key in ("watchdog_trips", *LATE_KEYS)}
     for statuses in status_per_message:
         for st in statuses:
             if st["name"].rsplit("/", 1)[-1] != "driver":
@@ -94,6 +98,16 @@ def first_fault(output: str) -> str:
     return m.group(1).strip() if m else ""
 
 
+#: A line that says a process failed (rclpy's ERROR level, the package's "error:" lines, a crash)
+_ERROR_LINE = re.compile(r"^.*(?:\[ERROR\]|^error: |Fatal Python error|^Traceback ).*$", re.MULTILINE)
+
+
+def first_error(output: str, width: int = 300) -> str:
+    """The first line of ``output`` that says something failed ("" if none), at most ``width`` characters."""
+    m = _ERROR_LINE.search(output)
+    return m.group(0).strip()[:width] if m else ""
+
+
 def _modes_verdict(modes: Sequence[str], add, fault: str = "") -> None:
     why = f"; first fault: {fault}" if fault and "fault" in modes else ""
     if "balance" not in modes:
@@ -114,7 +128,15 @@ def _count_verdict(counts: Mapping[str, float], add) -> None:
         add("watchdog", f"{trips:.0f} watchdog trips")
     late, late_sup = counts.get("late_answers", math.nan), counts.get("late_controller_answers", math.nan)
     if late > 0:
-        add("late", f"{late:.0f} late answers at the driver (command more than a period after its sample)")
+        kinds = ", ".join(
+            f"{counts[key]:.0f} {key[5:]}" for key in LATE_KEYS[1:] if counts.get(key, math.nan) > 0
+        )  # NaN: a driver without the kinds
+        add(
+            "late",
+            f"{late:.0f} late answers at the driver (command more than a period after its sample"
+            + (f"; {kinds}" if kinds else "")
+            + ")",
+        )
     if late_sup > 0:
         add("late", f"{late_sup:.0f} late controller answers at the supervisor")
     if math.isnan(late) and math.isnan(late_sup):
@@ -131,12 +153,14 @@ def judge_run(
     problem: str = "",
     tolerance: float = UPRIGHT_TOLERANCE,
     fault: str = "",
+    error: str = "",
 ) -> RunVerdict:
     """Judge one run (see the module docstring) from its bag's ``summary`` (:func:`summarize_bag`;
     None if the bag could not be read, ``problem`` says why), its ``counts`` (:func:`exit_counts`
     and :func:`driver_diagnostics` merged, plus ``lost``), its exit code (None: killed at the
     deadline) and the run's ``duration`` [s of rig time]; ``fault``: the first fault's reason
-    (:func:`first_fault`), named where the modes show a fault."""
+    (:func:`first_fault`), named where the modes show a fault; ``error``: the first error line
+    (:func:`first_error`), named with a nonzero exit."""
     v = RunVerdict(True)
 
     def add(cause: str, reason: str) -> None:
@@ -144,10 +168,11 @@ def judge_run(
         v.causes.add(cause)
         v.reasons.append(reason)
 
+    said = f" (first error: {error})" if error else ""
     if returncode is None:
-        add("other", "killed at its deadline")
+        add("other", f"killed at its deadline{said}")
     elif returncode != 0:
-        add("other", f"exit code {returncode}")
+        add("other", f"exit code {returncode}{said}")
     if problem:
         add("other", problem)
     lost = counts.get("lost", math.nan)
@@ -187,12 +212,14 @@ def judge_recorded_run(bag: Path, namespace: str, output: str, returncode: int |
         # read_bag with a selection of no topic in the bag would read them all: ask first
         diag = read_bag(bag, [topic])[topic] if topic in _topics(bag) else None
         from_diag = driver_diagnostics(diag.fields.get("status", []) if diag is not None else [])
-        counts["late_answers"] = from_diag["late_answers"]
+        counts.update({key: from_diag[key] for key in LATE_KEYS})
         if math.isnan(counts["watchdog_trips"]):
             counts["watchdog_trips"] = from_diag["watchdog_trips"]
     except (BagError, ReaderError, OSError, KeyError, ValueError) as exc:
         problem = f"bag {bag.name}: {exc}"
-    return judge_run(summary, counts, returncode, duration, problem, fault=first_fault(output))
+    return judge_run(
+        summary, counts, returncode, duration, problem, fault=first_fault(output), error=first_error(output)
+    )
 
 
 def _topics(bag: Path) -> set[str]:
