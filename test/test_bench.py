@@ -81,37 +81,40 @@ def test_quick_bench_produces_every_figure(tmp_path) -> None:
 
 
 def test_a_late_answer_is_counted_busy_preempted_or_waiting_from_the_thread_usage() -> None:
-    """Period 1 ms; usage (CPU s, involuntary switches) at send and at the answer: over a period of
-    its own CPU is busy, else an involuntary switch is preempted, else it waited; an answer in time
-    or from another thread is not classified; the kinds add up to the late answers."""
+    """Period 1 ms; usage (CPU s, s waiting for a CPU) at send and at the answer: over a period of
+    its own CPU is busy, else more time queued for a CPU than asleep is preempted, else it waited;
+    an answer in time, unknown usage or one from another thread is not classified."""
     st = LoopStats(0.001)
-    for cpu, switches, latency in (
-        (0.0012, 0, 0.0015),  # busy
-        (0.0012, 1, 0.0020),  # busy, though also preempted
-        (0.0003, 1, 0.0020),  # preempted
-        (0.0002, 0, 0.0030),  # waiting
-        (0.0001, 0, 0.0005),  # in time
+    for cpu, queued, latency in (
+        (0.0012, 0.0000, 0.0015),  # busy
+        (0.0012, 0.0007, 0.0020),  # busy, though also preempted
+        (0.0003, 0.0010, 0.0020),  # preempted: 1.0 ms queued, 0.7 ms asleep
+        (0.0002, 0.0001, 0.0030),  # waiting: 2.7 ms asleep
+        (0.0001, 0.0000, 0.0005),  # in time
+        (0.0003, float("nan"), 0.002),  # no run-queue figure on this OS: not classified
     ):
-        st.sent((10.0, 4))
-        st.answered(latency, (10.0 + cpu, 4 + switches))
-    st.sent((10.0, 4))
-    st.answered(0.002, (float("nan"), 4))  # no per-thread usage on this OS
+        st.sent((10.0, 4.0))
+        st.answered(latency, (10.0 + cpu, 4.0 + queued))
+    st.sent((10.0, 4.0))
+    st.answered(0.002, (float("nan"), 4.0))
     w = st.window()
-    assert (w["late_answers"], w["late_busy"], w["late_preempted"], w["late_waiting"]) == (5, 2, 1, 1)
+    assert (w["late_answers"], w["late_busy"], w["late_preempted"], w["late_waiting"]) == (6, 2, 1, 1)
     import threading
 
-    st.sent((10.0, 4))
-    other = threading.Thread(target=st.answered, args=(0.003, (10.0, 4)))
+    st.sent((10.0, 4.0))
+    other = threading.Thread(target=st.answered, args=(0.003, (10.0, 4.0)))
     other.start()
     other.join()
     w = st.window()
-    assert w["late_answers"] == 6 and w["late_busy"] + w["late_preempted"] + w["late_waiting"] == 4
-    cpu0, switches0 = thread_usage()
-    t = time.thread_time()
-    while time.thread_time() - t < 0.02:
+    assert w["late_answers"] == 7 and w["late_busy"] + w["late_preempted"] + w["late_waiting"] == 4
+    cpu0, queued0 = thread_usage()
+    t = time.perf_counter()
+    while time.perf_counter() - t < 0.005:
         pass
-    cpu1, switches1 = thread_usage()
-    assert cpu1 - cpu0 >= 0.015 and switches1 >= switches0
+    cpu1, queued1 = thread_usage()
+    assert 0.0 < cpu1 - cpu0 <= time.perf_counter() - t and queued1 >= queued0  # exact, not tick-grained
+    time.sleep(0.02)
+    assert thread_usage()[0] - cpu1 < 0.01  # asleep: no CPU
 
 
 def test_loop_timer_pairs_answers_with_samples() -> None:

@@ -10,30 +10,44 @@ longer than the period. Every figure is a running sum or maximum: nothing is
 allocated per sample.
 
 A late answer says why it was late where ``sent()`` was called when its sample went out, on
-the thread that then receives the answer (the driver; :func:`thread_usage` read at both ends,
-the second reading only for a late answer): ``late_busy``, the thread's own CPU time in between
-was over a period (it would have been late alone); else ``late_preempted``, it was switched out
-involuntarily meanwhile (another thread or process took its CPU); else ``late_waiting``, it was
-off the CPU of its own accord (it waited: for another process's answer, the GIL, a lock). A late
-answer without the readings is counted in ``late_answers`` only.
+the thread that then receives the answer (the driver): :func:`thread_usage` is read at both ends
+(the second reading only for a late answer), and of the latency L, the thread ran ``cpu``, waited
+for a CPU ``queued`` (runnable, another thread or process on it) and slept the rest. The answer
+is ``late_busy`` when ``cpu`` alone was over a period (it would have been late anyway); else
+``late_preempted`` when it waited for a CPU longer than it slept; else ``late_waiting`` (it
+blocked of its own accord: a lock, the GIL, another process's answer). A late answer without the
+readings is counted in ``late_answers`` only.
 """
 
 from __future__ import annotations
 
 import math
-import resource
+import os
 import threading
 
-_RUSAGE_THREAD = getattr(resource, "RUSAGE_THREAD", None)
+_SCHEDSTAT = threading.local()  # this thread's /proc/thread-self/schedstat, open
 
 
-def thread_usage() -> tuple[float, int]:
-    """(CPU seconds, involuntary context switches) of the calling thread so far; (NaN, 0) where
-    the OS has no per-thread usage. One ``getrusage`` call (about 1 us here)."""
-    if _RUSAGE_THREAD is None:
-        return math.nan, 0
-    r = resource.getrusage(_RUSAGE_THREAD)
-    return r.ru_utime + r.ru_stime, r.ru_nivcsw
+def thread_usage() -> tuple[float, float]:
+    """(CPU seconds, seconds waiting for a CPU) of the calling thread so far, from the kernel's
+    ``/proc/thread-self/schedstat`` (one ``pread``, about 1.6 us here; both exact to the ns).
+    Without it: (``time.thread_time()``, NaN). ``getrusage``'s thread CPU is no substitute: here
+    it moved by 0.07 ms over 0.7 ms of computation."""
+    fd = getattr(_SCHEDSTAT, "fd", None)
+    if fd is None:
+        try:
+            fd = _SCHEDSTAT.fd = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            fd = _SCHEDSTAT.fd = -1
+    if fd >= 0:
+        try:
+            run_ns, queued_ns = os.pread(fd, 64, 0).split()[:2]
+            return int(run_ns) * 1e-9, int(queued_ns) * 1e-9
+        except (OSError, ValueError):
+            pass
+    import time
+
+    return time.thread_time(), math.nan
 
 
 #: a period that starts more than this many periods after the previous one is an overrun (also in ``bench``)
@@ -53,10 +67,10 @@ class LoopStats:
         self.ticks = 0
         self.overruns = 0
         self.late = 0  # answers that took longer than a period
-        self.late_preempted = 0  # ... while the thread was switched out involuntarily
-        self.late_waiting = 0  # ... while it waited without being preempted
-        self.late_busy = 0  # ... while it computed
-        self._sent: tuple[float, int] = (math.nan, 0)  # thread_usage() when the pending sample went out
+        self.late_busy = 0  # ... its thread computing for over a period
+        self.late_preempted = 0  # ... else waiting for a CPU more than sleeping
+        self.late_waiting = 0  # ... else sleeping (blocked)
+        self._sent: tuple[float, float] = (math.nan, math.nan)  # thread_usage() when the pending sample went out
         self._sent_by = 0  # ... on this thread
         self._last: float | None = None
         self._start = 0.0
@@ -91,35 +105,33 @@ class LoopStats:
         if self.period is not None and busy > self.period:
             self.overruns += 1
 
-    def sent(self, usage: tuple[float, int] | None = None) -> None:
+    def sent(self, usage: tuple[float, float] | None = None) -> None:
         """The sample to be answered next went out now (``usage``: :func:`thread_usage` now, by default read)."""
         self._sent = thread_usage() if usage is None else usage
         self._sent_by = threading.get_ident()
 
-    def answered(self, latency: float, usage: tuple[float, int] | None = None) -> None:
+    def answered(self, latency: float, usage: tuple[float, float] | None = None) -> None:
         """A round trip of ``latency`` s; a late one is classified (module docstring) from the
         thread's usage since :meth:`sent` (``usage``: :func:`thread_usage` now, by default read)
         when it was sent on this thread."""
         if self.period is not None and latency > self.period and threading.get_ident() == self._sent_by:
-            cpu, switches = thread_usage() if usage is None else usage
-            self._answered(latency, cpu - self._sent[0], switches - self._sent[1])
+            cpu, queued = thread_usage() if usage is None else usage
+            self._answered(latency, cpu - self._sent[0], queued - self._sent[1])
         else:
             self._answered(latency)
 
-    def _answered(self, latency: float, cpu: float = math.nan, switches: int = 0) -> None:
+    def _answered(self, latency: float, cpu: float = math.nan, queued: float = math.nan) -> None:
         self._lat_n += 1
         self._lat_sum += latency
         if latency > self._lat_max:
             self._lat_max = latency
         if self.period is not None and latency > self.period:
             self.late += 1
-            if cpu != cpu:  # NaN: not known
-                return
             if cpu > self.period:
                 self.late_busy += 1
-            elif switches > 0:
+            elif queued > latency - cpu - queued:  # False for NaN: not known
                 self.late_preempted += 1
-            else:
+            elif queued == queued and cpu == cpu:
                 self.late_waiting += 1
 
     def window(self) -> dict[str, float]:
