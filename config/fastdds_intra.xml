@@ -5,6 +5,7 @@
   match its own endpoints (fastdds.ignore_local_endpoints). The nodes of that process hand each
   other their messages over the in-process bus (nodes/intra.py); DDS carries only what readers
   in other processes take, and nothing published in the process comes back to it as a copy.
+  Type propagation is off as in config/fastdds.xml (why: there).
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -15,6 +16,10 @@
             <property>
               <name>fastdds.ignore_local_endpoints</name>
               <value>true</value>
+            </property>
+            <property>
+              <name>fastdds.type_propagation</name>
+              <value>disabled</value>
             </property>
           </properties>
         </propertiesPolicy>

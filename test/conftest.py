@@ -8,11 +8,37 @@ import sys
 from pathlib import Path
 
 import pytest
-from graph_helpers import remove_stale_fastdds_files
+from graph_helpers import MAX_DOMAIN, remove_stale_fastdds_files
 
 from pendulum_ros.params import SYSTEMS, load_system
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session", autouse=True)
+def package_profile_in_the_test_process():
+    """The test process's own participants (the observers) load the package's Fast DDS profile,
+    as every process of the package does (type propagation off: config/fastdds.xml says why).
+    Fast DDS reads it once, at the process's first participant (rmw creates it with the first
+    node); the variable is set only around that, so the processes the tests start pick their own."""
+    from pendulum_ros.nodes.common import PROFILE_VARIABLES
+    from pendulum_ros.params import config_dir
+
+    if any(os.environ.get(v) for v in PROFILE_VARIABLES):
+        yield  # the user's own profile
+        return
+    import rclpy
+    from rclpy.context import Context
+
+    os.environ[PROFILE_VARIABLES[0]] = str(config_dir() / "fastdds.xml")
+    try:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=MAX_DOMAIN + 1)  # outside the tests' domains
+        rclpy.create_node("profile_loader", context=ctx).destroy_node()  # the participant, created with the first node
+        rclpy.shutdown(context=ctx)
+    finally:
+        del os.environ[PROFILE_VARIABLES[0]]
+    yield
 
 
 @pytest.fixture(params=SYSTEMS)

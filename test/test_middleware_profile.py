@@ -38,3 +38,42 @@ def test_a_profile_of_the_users_own_is_kept(clean_env, var) -> None:
     clean_env.setenv(var, "/somewhere/mine.xml")
     assert middleware_profile() == "/somewhere/mine.xml"
     assert os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE", "") in ("", "/somewhere/mine.xml")
+
+
+@pytest.mark.parametrize("name", ["fastdds.xml", "fastdds_intra.xml"])
+def test_both_profiles_turn_type_propagation_off(name) -> None:
+    """Fast DDS's TypeLookup service crashed a recorder (config/fastdds.xml says how); each of the
+    package's profiles has a default participant with ``fastdds.type_propagation`` disabled."""
+    ns = {"f": "http://www.eprosima.com"}
+    root = ET.parse(config_dir() / name).getroot()
+    (participant,) = root.findall("f:profiles/f:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    props = {
+        p.find("f:name", ns).text: p.find("f:value", ns).text
+        for p in participant.findall("f:rtps/f:propertiesPolicy/f:properties/f:property", ns)
+    }
+    assert props["fastdds.type_propagation"] == "disabled"
+
+
+def test_the_test_process_runs_no_type_lookup_threads_and_leaves_the_variable_unset() -> None:
+    """conftest's session fixture: this process's participant has the package profile too (no
+    ``dds.tls.*`` threads), and the processes the tests start do not inherit the variable."""
+    import os
+
+    import rclpy
+    from graph_helpers import new_domain, release_domain
+    from rclpy.context import Context
+
+    domain = new_domain()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node("profile_probe", context=ctx)
+        names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+        release_domain(domain)
+    assert any(n.startswith("dds.") for n in names), names  # Fast DDS runs here
+    if not any(os.environ.get(v) for v in PROFILE_VARIABLES):
+        assert not [n for n in names if n.startswith("dds.tls")], names

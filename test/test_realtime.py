@@ -371,3 +371,6 @@ def test_the_recorded_composed_graph_runs_every_thread_but_the_loop_below_it(tmp
     dds = {n: p for n, p in main.items() if n.startswith("dds.")}
     assert dds and all(p == {"BATCH"} for p in dds.values()), main
     assert len(recorders) == 1 and recorder and all(p == {"BATCH"} for p in recorder.values()), recorder
+    # config/fastdds*.xml turn Fast DDS's TypeLookup service off: its threads (dds.tls.request,
+    # dds.tls.replies, where a recorder crashed) are not started in either process
+    assert not [n for n in (*main, *recorder) if n.startswith("dds.tls")], (main, recorder)

@@ -349,7 +349,7 @@ def middleware_profile(intra: bool = False) -> str:
     with ``intra``, config/fastdds_intra.xml: the same and a participant that ignores its own
     endpoints, for a composed graph with ``transport:=intra``) for this process, unless the user
     names a profile file of their own; the file in effect ("" when none). Called before
-    ``rclpy.init``, which creates the process's participant."""
+    ``rclpy.init`` (Fast DDS reads the file once, when the process's first node creates its participant)."""
     global _LOCAL_IGNORED
     for var in PROFILE_VARIABLES:
         if os.environ.get(var):
