@@ -569,6 +569,9 @@ def test_judge_run_balanced_and_each_reason_it_did_not() -> None:
     assert "never reached balance (modes idle -> swingup -> fault); first fault: estimator stalled" in faulted.text()
     fell = judge_run(_summary(modes=["idle", "swingup", "balance", "fallen"]), _CLEAN, 0, 12.0, fault="x")
     assert "first fault" not in fell.text()  # no fault among the modes: nothing to name
+    late = judge_run(_summary(), {**_CLEAN, "late_answers": 3.0, "late_preempted": 2.0, "late_busy": 1.0}, 0, 12.0)
+    figs = run_figures([ok, two, judge_run(None, _CLEAN, None, 12.0), late], [20.0, 30.0, 100.0, 25.0])
+    assert (figs["late_answers"], figs["late_preempted"], figs["late_busy"], figs["late_waiting"]) == (3, 2, 1, 0)
     figs = run_figures([ok, two, judge_run(None, _CLEAN, None, 12.0)], [20.0, 30.0, 100.0])
     assert figs["runs"] == 3 and figs["balanced"] == 1 and figs["upright_error"] == 1 and figs["other"] == 1
     assert figs["never_balanced"] == 0 and figs["wall_per_run_s"] == 30.0

@@ -366,6 +366,8 @@ def _recorder_figures() -> list[Figure]:
 
 def _recorded_run_figures(n: int) -> list[Figure]:
     """N recorded real-time linear runs as users start them (:mod:`.recorded`)."""
+    from .loopstats import LATE_KINDS
+
     head = "recorded real-time linear runs"
     causes = [
         ("never_balanced", "never balanced"),
@@ -379,6 +381,8 @@ def _recorded_run_figures(n: int) -> list[Figure]:
         Figure("recorded_runs.runs", f"{head}: runs", "runs"),
         Figure("recorded_runs.balanced", f"{head}: balanced", "runs", ("==", float(n))),
         *[Figure(f"recorded_runs.{k}", f"{head}: failed by {text}", "runs") for k, text in causes],
+        Figure("recorded_runs.late_answers", f"{head}: late answers, all runs", "samples"),
+        *[Figure(f"recorded_runs.late_{k}", f"{head}: ... of them {k}", "samples") for k in LATE_KINDS],
         Figure("recorded_runs.wall_per_run_s", f"{head}: wall per run incl. start-up", "s"),
     ]
 

@@ -50,6 +50,9 @@ def thread_usage() -> tuple[float, float]:
     return time.thread_time(), math.nan
 
 
+#: what made a late answer late (the module docstring); its count is the window's ``late_<kind>``
+LATE_KINDS = ("busy", "preempted", "waiting")
+
 #: a period that starts more than this many periods after the previous one is an overrun (also in ``bench``)
 OVERRUN_FACTOR = 1.5
 
@@ -149,7 +152,6 @@ class LoopStats:
             "late_answers": float(self.late),
         }
         if self._sent_by:  # a callback that says when its samples go out: why its late answers were late
-            out.update(late_busy=float(self.late_busy), late_preempted=float(self.late_preempted))
-            out["late_waiting"] = float(self.late_waiting)
+            out.update({f"late_{kind}": float(getattr(self, f"late_{kind}")) for kind in LATE_KINDS})
         self._reset_window()
         return out

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from .loopstats import LATE_KINDS
+
 #: |phi - pi| over the last second of a balanced run stays within this [rad]
 UPRIGHT_TOLERANCE = 0.1
 #: the causes counted in the table (a run can have several)
@@ -47,7 +49,7 @@ def exit_counts(output: str) -> dict[str, float]:
 
 
 #: the driver's late answers in its diagnostics, and the three kinds they are counted as (perf/loopstats.py)
-LATE_KEYS = ("late_answers", "late_busy", "late_preempted", "late_waiting")
+LATE_KEYS = ("late_answers", *(f"late_{kind}" for kind in LATE_KINDS))
 
 
 def driver_diagnostics(status_per_message: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, float]:
@@ -230,12 +232,15 @@ def _topics(bag: Path) -> set[str]:
 
 
 def run_figures(verdicts: Sequence[RunVerdict], walls: Sequence[float]) -> dict[str, float]:
-    """The table's figures of N judged runs: runs, balanced, runs per cause, median wall per run."""
+    """The table's figures of N judged runs: runs, balanced, runs per cause, the driver's late
+    answers of all runs and what made them late (:data:`LATE_KEYS`), median wall per run."""
     from .benchmarks import median
 
     out = {"runs": float(len(verdicts)), "balanced": float(sum(v.balanced for v in verdicts))}
     for cause in CAUSES:
         out[cause] = float(sum(cause in v.causes for v in verdicts))
+    for key in LATE_KEYS:  # summed over the runs that report them (a killed run's count is NaN)
+        out[key] = float(sum(x for v in verdicts if math.isfinite(x := v.figures.get(key, math.nan))))
     out["wall_per_run_s"] = median(walls)
     return out
 
