@@ -61,17 +61,7 @@ def child_pids(
         pass
     except OSError:
         return []
-    out = []
-    for name in listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            stat = read(f"/proc/{name}/stat")
-        except OSError:
-            continue
-        if int(stat[stat.rindex(")") + 2 :].split()[1]) == pid:  # fields after "pid (comm) ": state, ppid
-            out.append(int(name))
-    return sorted(out)
+    return sorted(n for n, fields in _proc_stats(read, listdir) if int(fields[1]) == pid)
 
 
 def process_tree(pid: int, children: Callable[[int], list[int]] = child_pids) -> list[int]:
@@ -123,13 +113,9 @@ def tree_cpu_between(before: Mapping[int, float], after: Mapping[int, float]) ->
     return sum(after.values()) - sum(before.values())
 
 
-def session_pids(
-    sid: int, read: Callable[[str], str] = _read_text, listdir: Callable[[str], list[str]] = _listdir
-) -> list[int]:
-    """The live processes of session ``sid`` (``/proc/<pid>/stat``'s session field; zombies,
-    which have ended and wait only to be reaped, are not counted). A process that made a process
-    group of its own (``process_group=0``, the composed graph's recorder) stays in the session."""
-    out = []
+def _proc_stats(read: Callable[[str], str], listdir: Callable[[str], list[str]]):
+    """(pid, the fields of its ``/proc/<pid>/stat`` after "pid (comm) ": state, ppid, pgrp,
+    session, ...) of every process now (one that ended meanwhile is left out)."""
     for name in listdir("/proc"):
         if not name.isdigit():
             continue
@@ -137,10 +123,16 @@ def session_pids(
             stat = read(f"/proc/{name}/stat")
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2 :].split()  # state, ppid, pgrp, session, ...
-        if int(fields[3]) == sid and fields[0] not in ("Z", "X"):
-            out.append(int(name))
-    return sorted(out)
+        yield int(name), stat[stat.rindex(")") + 2 :].split()  # a comm may hold ") "
+
+
+def session_pids(
+    sid: int, read: Callable[[str], str] = _read_text, listdir: Callable[[str], list[str]] = _listdir
+) -> list[int]:
+    """The live processes of session ``sid`` (``/proc/<pid>/stat``'s session field; zombies,
+    which have ended and wait only to be reaped, are not counted). A process that made a process
+    group of its own (``process_group=0``, the composed graph's recorder) stays in the session."""
+    return sorted(n for n, fields in _proc_stats(read, listdir) if int(fields[3]) == sid and fields[0] not in "ZX")
 
 
 def end_session(
