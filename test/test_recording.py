@@ -238,7 +238,10 @@ def test_closing_message() -> None:
     led.take(topics.COMMAND, b"u", 1, 3, b"A")
     led.take(topics.MODE, b"m", 1, 1, b"A")
     led.take(topics.MODE, b"m", 1, 5, b"A")
-    assert "NO joint_states" in led.closing_message("bag")  # the graph's other topics are no rig sample
+    assert led.closing_message("bag") == (  # the graph's other topics are no rig sample
+        "closed bag: 4 messages written, 1 lost (command 1), 3 superseded on depth-1 state topics;"
+        " NO joint_states: no driver was heard (check ROS_DOMAIN_ID, the namespace, discovery)"
+    )
     led.take(topics.JOINT_STATES, js(1 * S), 1, 1, b"D")
     assert not led.no_samples()
     assert led.closing_message("bag") == (

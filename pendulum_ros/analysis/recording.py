@@ -307,13 +307,13 @@ class RecordLedger:
         mixed = self.mixed()
         return (
             f"closed {path}: {self.received} messages written, {self.lost} lost"
+            + (f" ({_counts(self.lost_per_topic)})" if self.lost else "")
+            + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
             + (
                 "; NO joint_states: no driver was heard (check ROS_DOMAIN_ID, the namespace, discovery)"
                 if self.no_samples()
                 else ""
             )
-            + (f" ({_counts(self.lost_per_topic)})" if self.lost else "")
-            + (f", {self.superseded} superseded on depth-1 state topics" if self.superseded else "")
             + (
                 f"; sent before the first message it got of their publisher: {_counts(self.before_first)}"
                 " (joined late, or missed the start)"
