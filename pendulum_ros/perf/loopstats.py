@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+import time
 
 _SCHEDSTAT = threading.local()  # this thread's /proc/thread-self/schedstat, open
 
@@ -45,8 +46,6 @@ def thread_usage() -> tuple[float, float]:
             return int(run_ns) * 1e-9, int(queued_ns) * 1e-9
         except (OSError, ValueError):
             pass
-    import time
-
     return time.thread_time(), math.nan
 
 

@@ -131,7 +131,7 @@ def _count_verdict(counts: Mapping[str, float], add) -> None:
     late, late_sup = counts.get("late_answers", math.nan), counts.get("late_controller_answers", math.nan)
     if late > 0:
         kinds = ", ".join(
-            f"{counts[key]:.0f} {key[5:]}" for key in LATE_KEYS[1:] if counts.get(key, math.nan) > 0
+            f"{counts[f'late_{kind}']:.0f} {kind}" for kind in LATE_KINDS if counts.get(f"late_{kind}", math.nan) > 0
         )  # NaN: a driver without the kinds
         add(
             "late",
