@@ -301,3 +301,46 @@ def test_the_real_executor_raises_a_drain_tasks_exception_instead_of_crashing(tm
         release_domain(domain)
     assert run.returncode == 0, (run.returncode, run.stderr[-2000:])  # before: -11 (SIGSEGV)
     assert "spin raised: a reader failed" in run.stdout
+
+
+def test_a_convenience_without_readers_asks_the_middleware_every_poll_every_calls_and_sees_a_new_reader() -> None:
+    """OnDemand (nodes/outputs.py): unwatched, the first call and every POLL_EVERY-th asks (not every
+    sample: an ask costs about 2 us); a reader matched meanwhile is wanted within POLL_EVERY calls,
+    and poll() (wait_matched, rematch) asks at once."""
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    from pendulum_ros.nodes.common import PUBLISH_QOS, SAMPLE_QOS
+    from pendulum_ros.nodes.outputs import OnDemand
+
+    with ros_context() as ctx:
+        node = Node("supervisor", context=ctx)
+        try:
+            od = OnDemand(node, Float64, "command", PUBLISH_QOS)
+            real, asks = od.pub, []
+
+            class Counting:
+                topic_name = real.topic_name
+
+                def get_subscription_count(self) -> int:
+                    asks.append(1)
+                    return real.get_subscription_count()
+
+            od.pub = Counting()
+            every = OnDemand.POLL_EVERY
+            assert not any(od.wanted() for _ in range(2 * every))
+            assert len(asks) == 2, asks  # the first call and the (every + 1)-th
+            assert not od.poll() and len(asks) == 3
+            watcher = Node("watcher", context=ctx)
+            try:
+                watcher.create_subscription(Float64, "command", lambda _m: None, SAMPLE_QOS)
+                wait_for(lambda: real.get_subscription_count() > 0, 10, "the watcher matched")
+                calls = 0
+                while not od.wanted():  # the executor does not spin: no matched event, only the asks
+                    calls += 1
+                    assert calls < every, "a matched reader not seen within POLL_EVERY calls"
+                assert od.matched == 1
+            finally:
+                watcher.destroy_node()
+        finally:
+            node.destroy_node()

@@ -24,9 +24,13 @@ class OnDemand:
     """One convenience publisher: :meth:`wanted` while a subscription is matched.
 
     The matched count comes from the publisher's ``matched`` event, so a watched topic costs one
-    attribute test per sample; while the count is 0 it is asked of the middleware on every call
-    (about half a publish without readers), so the first message after a reader matched goes out
-    as soon as the middleware knows of the reader, however late the event arrives.
+    attribute test per sample. While the count is 0 the middleware is asked too, on the first call
+    and then every ``POLL_EVERY`` calls (each ask takes about 2 us, a tenth of a lockstep sample's
+    graph time when six topics asked every sample), and at once by :meth:`poll`
+    (:func:`wait_matched`, :func:`~pendulum_ros.nodes.intra.rematch` before a run's first sample):
+    a reader matched before the run gets every message; one that matches during it, its first
+    message at most ``POLL_EVERY - 1`` samples after the middleware knew of it, however late the
+    event arrives.
 
     With a recorder feed (nodes/feed.py) a recorded topic is always wanted: each message goes
     into the feed, and to DDS only while a reader other than the recorder's is matched.
@@ -34,6 +38,8 @@ class OnDemand:
 
     #: With a feed: the recorder's readers among the matched are counted again this often [messages]
     RECOUNT_EVERY = 1000
+    #: While no reader is matched, the middleware is asked every this many calls of :meth:`wanted`
+    POLL_EVERY = 8
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any, fed: bool = True) -> None:
         from .intra import after_sample, bus_of
@@ -46,6 +52,7 @@ class OnDemand:
         self.fed = self.feed.register(topic, node) if self.feed is not None and fed else None  # index in the feed
         self.theirs = 0  # of the matched, the readers of processes that take the feed
         self._recount = 0
+        self._skip = self.POLL_EVERY - 1  # the first call asks
         _BY_NODE.setdefault(node, []).append(self)  # for wait_matched
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
@@ -83,8 +90,16 @@ class OnDemand:
         """Someone subscribes (or the recorder's feed takes the topic): build and :meth:`publish` it."""
         if self.matched > 0 or self.fed is not None:
             return True
+        self._skip += 1
+        if self._skip < self.POLL_EVERY:
+            return False
+        return self.poll()
+
+    def poll(self) -> bool:
+        """:meth:`wanted`, with the middleware asked now."""
+        self._skip = 0
         self._set_matched(self.pub.get_subscription_count())
-        return self.matched > 0
+        return self.matched > 0 or self.fed is not None
 
     def publish(self, raw: bytes) -> None:
         if self.fed is None:
@@ -113,8 +128,6 @@ class BusPublisher(OnDemand):
     from the first on. With a recorder feed (nodes/feed.py) each message of a recorded topic that
     is not latched also goes into the feed, and the recorder's readers do not count as outside."""
 
-    POLL_EVERY = 8
-
     def __init__(self, node: Node, bus: Any, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> None:
         # latched: over DDS to every reader, the recorder's too (transient local: the last value on joining)
         super().__init__(node, msg_type, topic, qos, fed=not latched)
@@ -122,7 +135,6 @@ class BusPublisher(OnDemand):
         self.readers = bus.readers_of(self.full)
         bus.publishers[self.full] = bus.publishers.get(self.full, 0) + 1
         bus.senders.append(self)
-        self._skip = 0
 
     def get_subscription_count(self) -> int:
         """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``); the
@@ -135,8 +147,11 @@ class BusPublisher(OnDemand):
 
     def wanted(self) -> bool:
         """A reader outside the process (other than the recorder's, which takes the feed) is matched."""
-        if self._outside_now():
-            return True
+        return self._outside_now() or self.poll()
+
+    def poll(self) -> bool:
+        """:meth:`wanted`, with the middleware asked now."""
+        self._skip = 0
         self._set_matched(self.pub.get_subscription_count())
         return self._outside_now()
 
@@ -152,10 +167,8 @@ class BusPublisher(OnDemand):
             bus.later(self.pub.publish, raw)
         else:
             self._skip += 1
-            if self._skip >= self.POLL_EVERY:
-                self._skip = 0
-                if self.wanted():
-                    bus.later(self.pub.publish, raw)
+            if self._skip >= self.POLL_EVERY and self.poll():
+                bus.later(self.pub.publish, raw)
 
 
 def sample_publisher(node: Node, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> Any:
@@ -202,7 +215,7 @@ def wait_matched(nodes: Iterable[Node], topics: Sequence[str], timeout: float) -
     end = time.monotonic() + timeout
     waiting = [d for n in nodes for d in _BY_NODE.get(n, ()) if d.topic in topics]
     while waiting and time.monotonic() < end:
-        waiting = [d for d in waiting if not d.wanted()]
+        waiting = [d for d in waiting if not d.poll()]
         if waiting:
             time.sleep(0.01)
     return sorted({d.topic for d in waiting})
