@@ -344,3 +344,56 @@ def test_a_convenience_without_readers_asks_the_middleware_every_poll_every_call
                 watcher.destroy_node()
         finally:
             node.destroy_node()
+
+
+def test_publishers_ask_the_middleware_only_after_the_samples_chain() -> None:
+    """With the in-process transport neither a protocol publisher (BusPublisher) nor a convenience
+    (OnDemand) asks the middleware (its lock) between a sample and its command: the asks of a tick
+    come after the drain that delivered the tick's messages."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from pendulum_ros.nodes.common import PUBLISH_QOS
+    from pendulum_ros.nodes.intra import activate, deactivate
+    from pendulum_ros.nodes.outputs import BusPublisher, OnDemand, sample_publisher
+
+    with ros_context() as ctx:
+        bus = activate(ctx, "task")
+        node = Node("driver", context=ctx)
+        try:
+            pub = sample_publisher(node, JointState, "joint_states", PUBLISH_QOS)
+            conv = OnDemand(node, Float64, "command", PUBLISH_QOS)
+            assert isinstance(pub, BusPublisher)
+            asks: list[str] = []
+
+            def counting(name: str, real):
+                class Counting:
+                    topic_name = real.topic_name
+
+                    def get_subscription_count(self) -> int:
+                        asks.append(name)
+                        return real.get_subscription_count()
+
+                    def publish(self, raw) -> None:
+                        real.publish(raw)
+
+                return Counting()
+
+            pub.pub, conv.pub = counting("js", pub.pub), counting("command", conv.pub)
+            during: list[int] = []
+            bus.subscribe(pub.full, lambda _raw: during.append(len(asks)), dds=False)
+            n = 2 * OnDemand.POLL_EVERY
+
+            def sample() -> None:
+                pub.publish(_sample(1))
+                conv.wanted()
+
+            for k in range(n):
+                before = len(asks)
+                bus.after(sample)()
+                assert during[-1] == before, f"tick {k}: asked the middleware before the reader had the sample"
+            assert asks.count("js") == 2 and asks.count("command") == 2, asks  # every POLL_EVERY-th tick
+        finally:
+            node.destroy_node()
+            deactivate(ctx)

@@ -55,7 +55,7 @@ class Bus:
         self.latched: dict[str, bytes] = {}  # the last message of a latched (transient local) topic
         self.dds_readers: dict[str, int] = {}  # in-process DDS subscriptions per topic (not readers outside)
         self.publishers: dict[str, int] = {}  # in-process publishers per topic (BusPublisher)
-        self.senders: list[Any] = []  # those publishers, for rematch()
+        self.senders: list[Any] = []  # those publishers and the conveniences (OnDemand), for rematch()
         self.inputs: list[Any] = []  # the exclusive inputs (nodes/exclusive.py), for rematch()
         self.feed: Any = None  # the recorder feed (nodes/feed.py) of a graph with a recorder process
         self.queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
@@ -192,7 +192,7 @@ def rematch(bus: Bus) -> None:
     is matched (between two polls it sends nothing to DDS; nodes/outputs.py), and each
     exclusive input looks its publisher up (a graph query, else in sample 0's chain)."""
     for sender in bus.senders:
-        sender.wanted()
+        sender.poll()
     for exclusive in bus.inputs:
         exclusive.poll()
 

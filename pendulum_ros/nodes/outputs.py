@@ -24,13 +24,15 @@ class OnDemand:
     """One convenience publisher: :meth:`wanted` while a subscription is matched.
 
     The matched count comes from the publisher's ``matched`` event, so a watched topic costs one
-    attribute test per sample. While the count is 0 the middleware is asked too, on the first call
-    and then every ``POLL_EVERY`` calls (each ask takes about 2 us, a tenth of a lockstep sample's
-    graph time when six topics asked every sample), and at once by :meth:`poll`
-    (:func:`wait_matched`, :func:`~pendulum_ros.nodes.intra.rematch` before a run's first sample):
-    a reader matched before the run gets every message; one that matches during it, its first
-    message at most ``POLL_EVERY - 1`` samples after the middleware knew of it, however late the
-    event arrives.
+    attribute test per sample. While the count is 0 the middleware is asked too, every
+    ``POLL_EVERY`` calls (the first call too), and at once by :meth:`poll` (:func:`wait_matched`,
+    :func:`~pendulum_ros.nodes.intra.rematch` before a run's first sample): a reader matched before
+    the run gets every message; one that matches during it, its first message at most
+    ``POLL_EVERY`` samples after the middleware knew of it, however late the event arrives. An ask
+    takes about 2 us and the middleware's lock: six topics asking every sample were a tenth of a
+    lockstep sample's graph time, and with the in-process transport the ask waits until the
+    sample's chain is done (:meth:`~pendulum_ros.nodes.intra.Bus.later`), so no middleware lock
+    is taken between a sample and its command.
 
     With a recorder feed (nodes/feed.py) a recorded topic is always wanted: each message goes
     into the feed, and to DDS only while a reader other than the recorder's is matched.
@@ -54,6 +56,8 @@ class OnDemand:
         self._recount = 0
         self._skip = self.POLL_EVERY - 1  # the first call asks
         _BY_NODE.setdefault(node, []).append(self)  # for wait_matched
+        if bus is not None:
+            bus.senders.append(self)  # for rematch
         self.pub = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._on_matched)
         )
@@ -91,9 +95,10 @@ class OnDemand:
         if self.matched > 0 or self.fed is not None:
             return True
         self._skip += 1
-        if self._skip < self.POLL_EVERY:
-            return False
-        return self.poll()
+        if self._skip >= self.POLL_EVERY:
+            self._skip = 0
+            self.later(self.poll)  # after the sample's chain; at once when no drain is due
+        return self.matched > 0
 
     def poll(self) -> bool:
         """:meth:`wanted`, with the middleware asked now."""
@@ -122,7 +127,7 @@ class BusPublisher(OnDemand):
     is matched (every message of a ``latched`` topic: a late joiner outside gets the last value,
     as with DDS alone). The matched count includes the in-process DDS subscriptions (the bus
     knows how many); while no reader outside is known, the middleware is asked every
-    ``POLL_EVERY`` messages, and at once by :func:`wait_matched`, by a count
+    ``POLL_EVERY`` messages after the sample's chain, and at once by :func:`wait_matched`, by a count
     (:meth:`get_subscription_count`) and by :func:`~pendulum_ros.nodes.intra.rematch`, which the
     driver calls before a run's first sample: a reader already matched then gets every message
     from the first on. With a recorder feed (nodes/feed.py) each message of a recorded topic that
@@ -134,7 +139,6 @@ class BusPublisher(OnDemand):
         self.bus, self.latched, self.full = bus, latched, node.resolve_topic_name(topic)
         self.readers = bus.readers_of(self.full)
         bus.publishers[self.full] = bus.publishers.get(self.full, 0) + 1
-        bus.senders.append(self)
 
     def get_subscription_count(self) -> int:
         """The DDS subscriptions matched, in-process ones too (as with ``transport:=dds``); the
@@ -146,8 +150,9 @@ class BusPublisher(OnDemand):
         return self._recounted(self.bus.outside(self.full, self.matched) - self.theirs > 0)
 
     def wanted(self) -> bool:
-        """A reader outside the process (other than the recorder's, which takes the feed) is matched."""
-        return self._outside_now() or self.poll()
+        """A reader outside the process (other than the recorder's, which takes the feed) is
+        matched, as last known (:meth:`poll` asks)."""
+        return self._outside_now()
 
     def poll(self) -> bool:
         """:meth:`wanted`, with the middleware asked now."""
@@ -167,8 +172,13 @@ class BusPublisher(OnDemand):
             bus.later(self.pub.publish, raw)
         else:
             self._skip += 1
-            if self._skip >= self.POLL_EVERY and self.poll():
-                bus.later(self.pub.publish, raw)
+            if self._skip >= self.POLL_EVERY:
+                self._skip = 0
+                bus.later(self._publish_if_outside, raw)  # the ask after the chain, as the write would be
+
+    def _publish_if_outside(self, raw: bytes) -> None:
+        if self.poll():
+            self.pub.publish(raw)
 
 
 def sample_publisher(node: Node, msg_type: Any, topic: str, qos: Any, latched: bool = False) -> Any:
