@@ -13,7 +13,8 @@ lock_memory     ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults in the lo
 :func:`apply` acts on the *calling thread* only (Linux: pid 0 of ``sched_setscheduler`` and
 ``sched_setaffinity`` is the calling thread): threads that exist already (the DDS threads,
 a side executor) keep their policy; threads the caller creates later inherit it (the
-EventsExecutor's timer thread, created when it first spins, is part of the loop).
+EventsExecutor's timer thread, created when it first spins: on SCHED_FIFO it keeps the loop's
+priority; a loop on SCHED_OTHER moves it to SCHED_BATCH, :func:`batch_threads_since`).
 Memory locking is per process. A setting the OS refuses (no CAP_SYS_NICE, an rtprio
 limit, no RT budget in the cgroup, a memlock limit) is one warning, never a failure:
 the loop then runs as it would without it.
@@ -201,13 +202,34 @@ def batch_other_threads() -> list[str]:
     the loop's CPU in the middle of a sample. Threads the caller creates later inherit the
     caller's policy; real-time threads are left as they are; needs no privilege. Linux only
     (elsewhere nothing is moved)."""
+    return _to_batch(lambda tid: True)
+
+
+def batch_threads_since(known: set[int]) -> list[str]:
+    """The threads this process started since ``known`` (thread ids, :func:`thread_ids`) that run
+    SCHED_OTHER, to SCHED_BATCH (:func:`batch_other_threads`); the names of the threads moved.
+    For the EventsExecutor's timer thread, which starts when the executor first spins and
+    inherits the loop's policy: at SCHED_OTHER its wake-ups (about three per tick of the loop's
+    timer, two of them while the tick's callback runs) preempted the loop thread twice a sample."""
+    return _to_batch(lambda tid: tid not in known)
+
+
+def thread_ids() -> set[int]:
+    """The ids of this process's threads now (Linux; elsewhere empty)."""
+    try:
+        return {int(p.name) for p in Path("/proc/self/task").iterdir()}
+    except OSError:
+        return set()
+
+
+def _to_batch(chosen) -> list[str]:
     batch = getattr(os, "SCHED_BATCH", None)
     if batch is None or not Path("/proc/self/task").is_dir():
         return []
     me = threading.get_native_id()
     moved = []
     for tid, name, policy, _priority in threads():
-        if tid == me or policy != "OTHER":
+        if tid == me or policy != "OTHER" or not chosen(tid):
             continue
         try:
             os.sched_setscheduler(tid, batch, os.sched_param(0))

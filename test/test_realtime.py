@@ -290,6 +290,33 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
 
 
 # ------------------------------------------------------------------------------ threads below the loop
+def test_threads_started_since_a_snapshot_go_to_batch_older_ones_and_the_caller_do_not() -> None:
+    """batch_threads_since: for the executor's timer thread, which its first spin starts."""
+    script = (
+        "import json, threading\n"
+        "from pendulum_ros.realtime import batch_threads_since, in_force, name_thread, thread_ids\n"
+        "from pendulum_ros.realtime import threads as table\n"
+        "stop = threading.Event()\n"
+        "def waiting(name):\n"
+        "    name_thread(name)\n"
+        "    stop.wait()\n"
+        "threading.Thread(target=waiting, args=('older',)).start()\n"
+        "import time; time.sleep(0.1)\n"
+        "known = thread_ids()\n"
+        "threading.Thread(target=waiting, args=('newer',)).start()\n"
+        "time.sleep(0.1)\n"
+        "moved = batch_threads_since(known)\n"
+        "print(json.dumps({'moved': moved, 'me': in_force().policy,\n"
+        "                  'table': {n: p for _tid, n, p, _pr in table()}}))\n"
+        "stop.set()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["moved"] == ["newer"], out
+    assert (out["me"], out["table"]["older"], out["table"]["newer"]) == ("OTHER", "OTHER", "BATCH"), out
+
+
 def test_batch_other_threads_moves_every_other_thread_and_later_ones_inherit_the_callers() -> None:
     """The composed graph's rule: the threads that exist when the loop starts (the middleware's,
     a side executor's) go to SCHED_BATCH; the caller, and a thread it starts afterwards, do not."""
@@ -362,12 +389,15 @@ def test_the_recorded_composed_graph_runs_every_thread_but_the_loop_below_it(tmp
         wait_for(lambda: "swingup" in graph.output(), 180, "the run's start")
         pid = graph.p.pid
         main = _policies(pid)
+        table = realtime.threads(pid)
         with open(f"/proc/{pid}/comm") as f:
             main_name = f.read().strip()
         recorders = _children(pid)
         recorder = _policies(recorders[0]) if recorders else {}
         assert graph.wait(timeout=120) == 0, graph.output()[-3000:]
     assert "OTHER" in main[main_name], main  # the loop's thread
+    # ... and only it: the executor's timer thread, started by its first spin, runs below it too
+    assert [tid for tid, _n, policy, _p in table if policy == "OTHER"] == [pid], table
     dds = {n: p for n, p in main.items() if n.startswith("dds.")}
     assert dds and all(p == {"BATCH"} for p in dds.values()), main
     assert len(recorders) == 1 and recorder and all(p == {"BATCH"} for p in recorder.values()), recorder

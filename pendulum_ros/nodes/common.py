@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 
 from ..params import ConfigError, config_dir
-from ..realtime import RealtimeConfig, batch_other_threads
+from ..realtime import RealtimeConfig, batch_other_threads, batch_threads_since, thread_ids
 
 #: Per-sample data, subscribers: reliable (lockstep must not lose a sample), shallow.
 SAMPLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -416,10 +416,12 @@ def spin(
     if realtime is not None and realtime.enabled:
         enter_realtime(realtime)
     done = Future()
+    later_below = _LaterThreadsBelow()
 
     def check() -> None:
         if bus is not None:
             bus.raise_failure()  # a node callback's exception in a drain task (nodes/intra.py)
+        later_below.poll()
         if not done.done() and (stop() or (until is not None and until())):
             done.set_result(True)
 
@@ -427,6 +429,8 @@ def spin(
     # stays in its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
     watcher = create_timer(main_nodes[0], 0.01, check) if main_nodes else None
     try:
+        executor.spin_until_future_complete(done, timeout_sec=0.005)  # starts the executor's timer thread
+        later_below.poll()
         while rclpy.ok() and not done.done():
             executor.spin_until_future_complete(done, timeout_sec=0.05)
             check()
@@ -445,6 +449,27 @@ def spin(
             side_loop.stop()
         # the executor lets go of the nodes (and stops its timer threads) before they are destroyed
         executor.shutdown(timeout_sec=1.0)
+
+
+class _LaterThreadsBelow:
+    """The threads the executor starts when it first spins (its timer thread) to SCHED_BATCH while
+    the loop's thread runs SCHED_OTHER (realtime.batch_threads_since): asked after a 5 ms first
+    spin, then from the 10 ms watcher until they are found, at most 2 s. On SCHED_FIFO they keep
+    the loop's priority, which they inherited: a woken thread of equal FIFO priority waits for a
+    free CPU, it does not preempt the loop."""
+
+    def __init__(self) -> None:
+        self.known: set[int] | None = thread_ids()
+        self.until = time.monotonic() + 2.0
+
+    def poll(self) -> None:
+        if self.known is None:
+            return
+        fair = getattr(os, "sched_getscheduler", None) is not None and os.sched_getscheduler(0) == os.SCHED_OTHER
+        if not fair or time.monotonic() > self.until:
+            self.known = None
+        elif batch_threads_since(self.known):
+            self.known = None
 
 
 def enter_realtime(config: RealtimeConfig) -> None:
