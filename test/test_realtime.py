@@ -217,7 +217,7 @@ def test_the_parameters_of_the_named_node_give_the_config(tmp_path) -> None:
 #: A process with a loop node (main executor) and a side node (MessageInfo: the side executor),
 #: each recording the scheduling its timer callback runs with; the thread table at that time.
 PROBE = """
-import dataclasses, json, os, sys
+import dataclasses, gc, json, os, sys
 from rclpy.node import Node
 from pendulum_ros.nodes.common import create_timer, realtime_values, run_nodes
 from pendulum_ros.realtime import in_force, threads
@@ -237,6 +237,7 @@ class Loop(Node):
     def tick(self):
         if "side" in seen and "loop" not in seen:
             seen.update(loop=dataclasses.asdict(in_force()), threads=threads(), values=realtime_values())
+            seen["frozen"] = gc.get_freeze_count()
             seen["pid"] = os.getpid()
 
 sys.exit(run_nodes([Side, Loop], sys.argv[1:], until=lambda: "loop" in seen,
@@ -287,6 +288,21 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
         seen["pid"] in fifo and len(fifo) <= 3
     )  # the main thread, the executor's timer thread(s): created after apply
     assert seen["values"]["thread_sched"] == "FIFO 1" and seen["values"]["thread_cpus"] == str(cpu)
+
+
+def test_spin_on_sched_other_freezes_the_heap_and_puts_the_executors_timer_thread_below_the_loop() -> None:
+    """Without real-time parameters: the loop's thread stays SCHED_OTHER, the threads the
+    executor's first spin started (its timer thread) run SCHED_BATCH, and what the process built
+    before the loop is frozen out of the collector's reach (a full collection walks only the run's)."""
+    out, seen = run_probe()
+    assert out.returncode == 0 and seen, out.stderr[-2000:]
+    assert seen["loop"]["policy"] == "OTHER" and seen["frozen"] > 10_000, seen["frozen"]
+    main = [t for t in seen["threads"] if t[0] == seen["pid"]]
+    batch = [t for t in seen["threads"] if t[2] == "BATCH"]
+    assert main and main[0][2] == "OTHER", seen["threads"]
+    # started after the side executor's thread, which the rt_side node's process started before spin
+    side = [t[0] for t in seen["threads"] if t[1] == "pr-side-exec"]
+    assert batch and side and all(t[0] > side[0] for t in batch), seen["threads"]
 
 
 # ------------------------------------------------------------------------------ threads below the loop

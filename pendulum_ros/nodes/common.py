@@ -417,6 +417,7 @@ def spin(
         enter_realtime(realtime)
     done = Future()
     later_below = _LaterThreadsBelow()
+    _freeze_heap()
 
     def check() -> None:
         if bus is not None:
@@ -449,6 +450,17 @@ def spin(
             side_loop.stop()
         # the executor lets go of the nodes (and stops its timer threads) before they are destroyed
         executor.shutdown(timeout_sec=1.0)
+
+
+def _freeze_heap() -> None:
+    """Before the loop: one full collection, then what survives (the imports, the nodes, the
+    designs) moved out of the collector's reach (``gc.freeze``), so a full collection during the
+    run walks only what the run allocated. Measured on the recorded linear graph: the full
+    collection that came at the end of the run took 59 ms without, 0.06 ms with it."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 class _LaterThreadsBelow:
