@@ -14,7 +14,7 @@ lock_memory     ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults in the lo
 ``sched_setaffinity`` is the calling thread): threads that exist already (the DDS threads,
 a side executor) keep their policy; threads the caller creates later inherit it (the
 EventsExecutor's timer thread, created when it first spins: on SCHED_FIFO it keeps the loop's
-priority; a loop on SCHED_OTHER moves it to SCHED_BATCH, :func:`batch_threads_since`).
+priority; the composed graph's loop on SCHED_OTHER moves it to SCHED_BATCH, :func:`batch_threads_since`).
 Memory locking is per process. A setting the OS refuses (no CAP_SYS_NICE, an rtprio
 limit, no RT budget in the cgroup, a memlock limit) is one warning, never a failure:
 the loop then runs as it would without it.

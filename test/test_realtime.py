@@ -290,19 +290,15 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
     assert seen["values"]["thread_sched"] == "FIFO 1" and seen["values"]["thread_cpus"] == str(cpu)
 
 
-def test_spin_on_sched_other_freezes_the_heap_and_puts_the_executors_timer_thread_below_the_loop() -> None:
-    """Without real-time parameters: the loop's thread stays SCHED_OTHER, the threads the
-    executor's first spin started (its timer thread) run SCHED_BATCH, and what the process built
-    before the loop is frozen out of the collector's reach (a full collection walks only the run's)."""
+def test_spin_freezes_the_heap_and_outside_the_composed_graph_leaves_every_thread_as_it_was() -> None:
+    """Without real-time parameters: what the process built before the loop is frozen out of the
+    collector's reach (a full collection walks only the run's), and a process without the
+    in-process transport keeps every thread SCHED_OTHER, the executor's timer thread too (the
+    composed graph moves it to SCHED_BATCH: test_the_recorded_composed_graph_runs_every_thread_but_the_loop_below_it)."""
     out, seen = run_probe()
     assert out.returncode == 0 and seen, out.stderr[-2000:]
     assert seen["loop"]["policy"] == "OTHER" and seen["frozen"] > 10_000, seen["frozen"]
-    main = [t for t in seen["threads"] if t[0] == seen["pid"]]
-    batch = [t for t in seen["threads"] if t[2] == "BATCH"]
-    assert main and main[0][2] == "OTHER", seen["threads"]
-    # started after the side executor's thread, which the rt_side node's process started before spin
-    side = [t[0] for t in seen["threads"] if t[1] == "pr-side-exec"]
-    assert batch and side and all(t[0] > side[0] for t in batch), seen["threads"]
+    assert {t[2] for t in seen["threads"]} == {"OTHER"}, seen["threads"]
 
 
 # ------------------------------------------------------------------------------ threads below the loop

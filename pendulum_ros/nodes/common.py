@@ -416,7 +416,7 @@ def spin(
     if realtime is not None and realtime.enabled:
         enter_realtime(realtime)
     done = Future()
-    later_below = _LaterThreadsBelow()
+    later_below = _LaterThreadsBelow(bus is not None)
     _freeze_heap()
 
     def check() -> None:
@@ -464,14 +464,18 @@ def _freeze_heap() -> None:
 
 
 class _LaterThreadsBelow:
-    """The threads the executor starts when it first spins (its timer thread) to SCHED_BATCH while
-    the loop's thread runs SCHED_OTHER (realtime.batch_threads_since): asked after a 5 ms first
-    spin, then from the 10 ms watcher until they are found, at most 2 s. On SCHED_FIFO they keep
-    the loop's priority, which they inherited: a woken thread of equal FIFO priority waits for a
-    free CPU, it does not preempt the loop."""
+    """Composed graph (``composed``): the threads the executor starts when it first spins (its timer
+    thread) to SCHED_BATCH, like the process's other threads, while the loop's thread runs
+    SCHED_OTHER (realtime.batch_threads_since): asked after a 5 ms first spin, then from the 10 ms
+    watcher until they are found, at most 2 s. On SCHED_FIFO they keep the loop's priority, which
+    they inherited: a woken thread of equal FIFO priority waits for a free CPU, it does not
+    preempt the loop. A process of one node (the graph in 5 processes) keeps its timer thread at
+    its loop's policy: there the CPUs are busy with the other processes' threads, which a batch
+    timer thread cannot preempt at its deadline (rotary in 5 processes: 99.85 % of periods on time
+    with it, 99.95 % without, ``bench --only multiproc``, two runs each)."""
 
-    def __init__(self) -> None:
-        self.known: set[int] | None = thread_ids()
+    def __init__(self, composed: bool) -> None:
+        self.known: set[int] | None = thread_ids() if composed else None
         self.until = time.monotonic() + 2.0
 
     def poll(self) -> None:
