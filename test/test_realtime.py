@@ -294,7 +294,7 @@ def test_spin_freezes_the_heap_and_outside_the_composed_graph_leaves_every_threa
     """Without real-time parameters: what the process built before the loop is frozen out of the
     collector's reach (a full collection walks only the run's), and a process without the
     in-process transport keeps every thread SCHED_OTHER, the executor's timer thread too (the
-    composed graph moves it to SCHED_BATCH: test_the_recorded_composed_graph_runs_every_thread_but_the_loop_below_it)."""
+    composed graph moves it to SCHED_BATCH: the recorded composed graph's test below)."""
     out, seen = run_probe()
     assert out.returncode == 0 and seen, out.stderr[-2000:]
     assert seen["loop"]["policy"] == "OTHER" and seen["frozen"] > 10_000, seen["frozen"]
