@@ -471,8 +471,8 @@ class _LaterThreadsBelow:
     they inherited: a woken thread of equal FIFO priority waits for a free CPU, it does not
     preempt the loop. A process of one node (the graph in 5 processes) keeps its timer thread at
     its loop's policy: there the CPUs are busy with the other processes' threads, which a batch
-    timer thread cannot preempt at its deadline (rotary in 5 processes: 99.85 % of periods on time
-    with it, 99.95 % without, ``bench --only multiproc``, two runs each)."""
+    timer thread cannot preempt at its deadline (rotary in 5 processes, ``bench --only multiproc``,
+    4 alternating pairs of runs: fewer periods on time with it in each pair, by 0.05-0.10 %)."""
 
     def __init__(self, composed: bool) -> None:
         self.known: set[int] | None = thread_ids() if composed else None
