@@ -26,11 +26,15 @@ from ..analysis.recording import PER_SAMPLE, RECORDED
 from ..cdr import CdrError
 from .common import create_timer
 
-#: Messages per feed message at most (about 11 samples of the linear rig's recorded topics)
-FEED_BATCH = 100
+#: Messages per feed message at most (about 55 samples of the linear rig's recorded topics, ~50 kB).
+#: Each feed message wakes the recorder for a round of takes, a progress report and its executor:
+#: with 500 instead of 100 (and ``FEED_PERIOD`` 50 ms instead of 10) its process took 9.2-9.5 %
+#: of a core instead of 12.0-13.5 % beside the linear graph, 3.2-3.4 % instead of 5.4-5.9 %
+#: beside the rotary one (``bench --only composed_rec --runs 1``, two alternating pairs each)
+FEED_BATCH = 500
 #: What waits goes out at least this often [s] (a run's end, an idle graph, the rotary rig's rate)
-FEED_PERIOD = 0.01
-#: The writer's history: 100 feed messages hold about 1,000 samples, as the publishers' own do
+FEED_PERIOD = 0.05
+#: The writer's history: 100 feed messages hold about 5,500 samples of the linear rig
 FEED_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 #: How long the graph waits for its recorder to acknowledge the first feed message [s] (a loaded machine)
 ACK_TIMEOUT = 30.0

@@ -33,7 +33,7 @@ _PR_SET_PDEATHSIG = 1
 
 def _lower_priority() -> None:  # pragma: no cover - runs in the child between fork and exec
     try:
-        # batch: its wake-ups (a feed message each 10 ms) never preempt the loop (realtime.batch_other_threads)
+        # batch: its wake-ups (a feed message each 50 ms) never preempt the loop (realtime.batch_other_threads)
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
         pass
