@@ -275,14 +275,15 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
         pytest.skip(f"this machine refuses SCHED_FIFO: {out.stderr[-500:]}")
     assert "[realtime]: real time: loop thread SCHED_FIFO 1, CPUs " in out.stderr
     assert (seen["loop"]["policy"], seen["loop"]["priority"], seen["loop"]["cpus"]) == ("FIFO", 1, [cpu])
-    assert (seen["side"]["policy"], seen["side"]["priority"]) == ("OTHER", 0)
+    # its first callback may come before spin moved it to SCHED_BATCH (the thread table below is after)
+    assert seen["side"]["policy"] in ("OTHER", "BATCH") and seen["side"]["priority"] == 0
     assert len(seen["side"]["cpus"]) == len(os.sched_getaffinity(0))
     by_name = {}
     for _tid, name, policy, _prio in seen["threads"]:
         by_name.setdefault(name, set()).add(policy)
-    assert by_name["pr-side-exec"] == {"OTHER"}
+    assert by_name["pr-side-exec"] == {"BATCH"}  # below the loop, as every thread that existed before it
     dds = {n: p for n, p in by_name.items() if n.startswith("dds.")}
-    assert dds and all(p == {"OTHER"} for p in dds.values()), dds
+    assert dds and all(p == {"BATCH"} for p in dds.values()), dds
     fifo = [tid for tid, _n, policy, _p in seen["threads"] if policy == "FIFO"]
     assert (
         seen["pid"] in fifo and len(fifo) <= 3
@@ -290,15 +291,21 @@ def test_spin_puts_the_executor_thread_on_sched_fifo_and_nothing_else() -> None:
     assert seen["values"]["thread_sched"] == "FIFO 1" and seen["values"]["thread_cpus"] == str(cpu)
 
 
-def test_spin_freezes_the_heap_and_outside_the_composed_graph_leaves_every_thread_as_it_was() -> None:
+def test_spin_freezes_the_heap_and_runs_the_threads_that_existed_before_it_below_the_loop() -> None:
     """Without real-time parameters: what the process built before the loop is frozen out of the
-    collector's reach (a full collection walks only the run's), and a process without the
-    in-process transport keeps every thread SCHED_OTHER, the executor's timer thread too (the
+    collector's reach (a full collection walks only the run's); the threads that existed before
+    the loop (the middleware's, the side executor's) run SCHED_BATCH; a process without the
+    in-process transport keeps the executor's timer thread at the loop's SCHED_OTHER (the
     composed graph moves it to SCHED_BATCH: the recorded composed graph's test below)."""
     out, seen = run_probe()
     assert out.returncode == 0 and seen, out.stderr[-2000:]
     assert seen["loop"]["policy"] == "OTHER" and seen["frozen"] > 10_000, seen["frozen"]
-    assert {t[2] for t in seen["threads"]} == {"OTHER"}, seen["threads"]
+    side = [t for t in seen["threads"] if t[1] == "pr-side-exec"]
+    other = [t for t in seen["threads"] if t[2] == "OTHER"]
+    assert side and side[0][2] == "BATCH", seen["threads"]
+    assert all(t[2] == "BATCH" for t in seen["threads"] if t[1].startswith("dds.")), seen["threads"]
+    # the loop's thread and what the executor started when it first spun (after the side executor's)
+    assert other and all(t[0] == seen["pid"] or t[0] > side[0][0] for t in other), seen["threads"]
 
 
 # ------------------------------------------------------------------------------ threads below the loop

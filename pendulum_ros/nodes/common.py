@@ -228,8 +228,7 @@ def _one_diagnostics_timer(nodes: Sequence[Node]) -> None:
     create_timer(healths[0].node, DIAGNOSTICS_PERIOD, publish_all)
 
 
-#: The OS name of the side executor's thread (below the loop whatever its priority: SCHED_OTHER, or SCHED_BATCH
-#: in the composed graph).
+#: The OS name of the side executor's thread (below the loop whatever its priority: SCHED_BATCH).
 SIDE_THREAD_NAME = "pr-side-exec"
 
 
@@ -397,8 +396,12 @@ def spin(
     """Spin ``nodes`` until ``stop()`` (a signal) or ``until()``; nodes that need MessageInfo
     (the recorder) on a side executor, drained before returning. ``realtime`` is applied to
     this (the executor's) thread after the side executor's thread started, so that one stays
-    below it like the DDS threads (rclpy.init and the nodes created them already); with the
-    in-process transport those other threads go to SCHED_BATCH first."""
+    below it like the DDS threads (rclpy.init and the nodes created them already); those other
+    threads go to SCHED_BATCH first, in every process: their wake-ups (a DDS message, an
+    acknowledgement, a heartbeat) then never preempt the executor's thread in the middle of a
+    callback. In the graph of 5 processes (rotary, ``bench --only multiproc``, 3 alternating
+    pairs of runs) that took 33.8 / 43.3 / 37.7 % of a core against 41.7 / 48.1 / 46.5 % with
+    them on SCHED_OTHER, every period on time in both."""
     from .intra import bus_of
 
     executor = _main_executor()
@@ -411,8 +414,7 @@ def spin(
     for n in main_nodes:
         executor.add_node(n)
     side_loop = _SideExecutor(side) if side else None
-    if bus is not None:  # composed: this thread carries every sample, the others run below it
-        batch_other_threads()
+    batch_other_threads()  # this thread carries the process's callbacks, the others run below it
     if realtime is not None and realtime.enabled:
         enter_realtime(realtime)
     done = Future()
