@@ -399,9 +399,7 @@ def spin(
     below it like the DDS threads (rclpy.init and the nodes created them already); those other
     threads go to SCHED_BATCH first, in every process: their wake-ups (a DDS message, an
     acknowledgement, a heartbeat) then never preempt the executor's thread in the middle of a
-    callback. In the graph of 5 processes (rotary, ``bench --only multiproc``, 3 alternating
-    pairs of runs) that took 33.8 / 43.3 / 37.7 % of a core against 41.7 / 48.1 / 46.5 % with
-    them on SCHED_OTHER, every period on time in both."""
+    callback (msg_docs/realtime.md has the measurement)."""
     from .intra import bus_of
 
     executor = _main_executor()
@@ -440,10 +438,7 @@ def spin(
         if watcher is not None:
             main_nodes[0].destroy_timer(watcher)
         if until is not None and until() and not stop():
-            # end of run: deliver what is still in flight (e.g. to the recorder) before closing
-            end = time.monotonic() + 0.3
-            while rclpy.ok() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
+            _deliver_in_flight(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -452,6 +447,13 @@ def spin(
             side_loop.stop()
         # the executor lets go of the nodes (and stops its timer threads) before they are destroyed
         executor.shutdown(timeout_sec=1.0)
+
+
+def _deliver_in_flight(executor, limit: float = 0.3) -> None:
+    """End of run: deliver what is still in flight (e.g. to the recorder) before closing."""
+    end = time.monotonic() + limit
+    while rclpy.ok() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
 
 
 def _freeze_heap() -> None:
