@@ -309,6 +309,13 @@ def test_spin_freezes_the_heap_and_runs_the_threads_that_existed_before_it_below
 
 
 # ------------------------------------------------------------------------------ threads below the loop
+def _json_of(script: str) -> dict:
+    """The JSON that ``python -c script`` prints last (it must exit 0)."""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def test_threads_started_since_a_snapshot_go_to_batch_older_ones_and_the_caller_do_not() -> None:
     """batch_threads_since: for the executor's timer thread, which its first spin starts."""
     script = (
@@ -329,9 +336,7 @@ def test_threads_started_since_a_snapshot_go_to_batch_older_ones_and_the_caller_
         "                  'table': {n: p for _tid, n, p, _pr in table()}}))\n"
         "stop.set()\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout.strip().splitlines()[-1])
+    out = _json_of(script)
     assert out["moved"] == ["newer"], out
     assert (out["me"], out["table"]["older"], out["table"]["newer"]) == ("OTHER", "OTHER", "BATCH"), out
 
@@ -359,9 +364,7 @@ def test_batch_other_threads_moves_every_other_thread_and_later_ones_inherit_the
         "                  'table': [(n, p) for _tid, n, p, _pr in table()]}))\n"
         "stop.set()\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout.strip().splitlines()[-1])
+    out = _json_of(script)
     assert sorted(out["moved"]) == ["older", "older"], out
     assert (out["me"], out["later"]) == ("OTHER", "OTHER"), out
     assert sorted(p for n, p in out["table"] if n == "older") == ["BATCH", "BATCH"], out
