@@ -479,16 +479,15 @@ class _LaterThreadsBelow:
     4 alternating pairs of runs: fewer periods on time with it in each pair, by 0.05-0.10 %)."""
 
     def __init__(self, composed: bool) -> None:
-        self.known: set[int] | None = thread_ids() if composed else None
+        from ..realtime import in_force
+
+        # built after enter_realtime: the loop's policy is final here
+        fair = composed and in_force().policy == "OTHER"
+        self.known: set[int] | None = thread_ids() if fair else None
         self.until = time.monotonic() + 2.0
 
     def poll(self) -> None:
-        if self.known is None:
-            return
-        fair = getattr(os, "sched_getscheduler", None) is not None and os.sched_getscheduler(0) == os.SCHED_OTHER
-        if not fair or time.monotonic() > self.until:
-            self.known = None
-        elif batch_threads_since(self.known):
+        if self.known is not None and (time.monotonic() > self.until or batch_threads_since(self.known)):
             self.known = None
 
 
