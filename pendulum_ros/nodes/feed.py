@@ -26,7 +26,7 @@ from ..analysis.recording import PER_SAMPLE, RECORDED
 from ..cdr import CdrError
 from .common import create_timer
 
-#: Messages per feed message at most (about 55 samples of the linear rig's recorded topics, ~50 kB).
+#: Messages per feed message at most (about 55 samples of the linear rig's recorded topics).
 #: Each feed message wakes the recorder for a round of takes, a progress report and its executor:
 #: with 500 instead of 100 (and ``FEED_PERIOD`` 50 ms instead of 10) its process took 9.2-9.5 %
 #: of a core instead of 12.0-13.5 % beside the linear graph, 3.2-3.4 % instead of 5.4-5.9 %
