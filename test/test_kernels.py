@@ -64,6 +64,26 @@ def test_rk4_is_the_python_integrator_bit_for_bit(rig) -> None:
                 assert tuple(step(x, u, h, n)) == _python_rk4(x, u, h, n, c)
 
 
+def test_entry_is_the_dispatched_kernel_bit_for_bit(rig) -> None:
+    """The callers' entry points (no dispatcher) compute what the dispatcher's call computes; an
+    array of another dtype is refused, as by the dispatcher."""
+    rng = np.random.default_rng(10)
+    cv = kernels.coefficient_vector(rig.model)
+    rk4 = kernels.entry(kernels.rk4)
+    ekf = kernels.entry(kernels.ekf_step)
+    Q, R = np.ascontiguousarray(np.diag([1e-3, 1e-6, 1e-2, 1e-6])), np.ascontiguousarray(np.diag([1e-4, 1e-4]))
+    for x0 in rng.uniform([-2, -1, -20, -10], [2, 1, 20, 10], size=(200, 4)):
+        x, u = [float(v) for v in x0], float(rng.uniform(-1, 1))
+        assert rk4(*x, u, 1e-3, 5, cv) == kernels.rk4(*x, u, 1e-3, 5, cv)
+        xa, xb = np.array(x), np.array(x)
+        Pa, Pb = np.diag([1.0, 1e-4, 1.0, 1e-4]), np.diag([1.0, 1e-4, 1.0, 1e-4])
+        ekf(xa, Pa, u, x[3] + 0.01, x[1] - 0.01, 5e-3, Q, R, cv)
+        kernels.ekf_step(xb, Pb, u, x[3] + 0.01, x[1] - 0.01, 5e-3, Q, R, cv)
+        assert xa.tobytes() == xb.tobytes() and Pa.tobytes() == Pb.tobytes()
+    with pytest.raises(TypeError):
+        rk4(0.0, 0.0, 0.0, 0.0, 0.0, 1e-3, 1, cv.astype(np.float32))
+
+
 def _numpy_ekf_update(ekf: ExtendedKalmanFilter, x, P, u: float, y) -> tuple[np.ndarray, np.ndarray]:
     """The EKF sample as numpy matrix algebra (BLAS products, LAPACK inverse)."""
     c, h = ekf.c, 1e-6

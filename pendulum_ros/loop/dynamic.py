@@ -160,6 +160,7 @@ class DynamicController:
     """
 
     def __init__(self, rig: RigParams) -> None:
+        from ..plant.kernels import entry
         from . import kernels  # numba: only where a dynamic controller runs
 
         self.design = d = dynamic_design(rig)
@@ -168,9 +169,9 @@ class DynamicController:
         self.sizes = (len(d.F.B), len(d.C_x.B), len(d.C_phi.B))
         self.z = np.zeros(sum(self.sizes))
         self._cv = kernels.dynamic_vector((d.F, d.C_x, d.C_phi), steady_state_map(d.F), d.init_gain, self.limit)
-        self._compute = kernels.dynamic_compute
-        self._reset = kernels.dynamic_reset
-        self._track = kernels.dynamic_track
+        self._compute = entry(kernels.dynamic_compute)  # z, cv: contiguous float64, made here
+        self._reset = entry(kernels.dynamic_reset)
+        self._track = entry(kernels.dynamic_track)
 
     def compute(self, x_hat: npt.ArrayLike, r: float) -> float:
         """u for this sample: r_f = F r, w = C_x (r_f - p), u = C_phi (w - (phi - pi)); the blocks advance."""

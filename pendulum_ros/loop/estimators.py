@@ -104,11 +104,11 @@ class LinearObserver:
     """
 
     def __init__(self, design: ObserverDesign) -> None:
-        from ..plant.kernels import observer_step  # numba: only where an observer runs
+        from ..plant.kernels import entry, observer_step  # numba: only where an observer runs
 
         self.d = design
         self.x = np.zeros(4)
-        self._step = observer_step
+        self._step = entry(observer_step)  # x, the matrices: contiguous float64, made here
         self._Phi = np.ascontiguousarray(design.Phi, dtype=np.float64)
         self._gamma_u = np.ascontiguousarray(design.Gamma_u[:, 0], dtype=np.float64)
         self._Gamma_y = np.ascontiguousarray(design.Gamma_y, dtype=np.float64)
@@ -138,7 +138,7 @@ class ExtendedKalmanFilter:
     """
 
     def __init__(self, rig: RigParams, coefficients: ModelCoefficients | None = None) -> None:
-        from ..plant.kernels import coefficient_vector, ekf_step  # numba: only where an EKF runs
+        from ..plant.kernels import coefficient_vector, ekf_step, entry  # numba: only where an EKF runs
 
         self.c = coefficients or rig.model
         self.dt = rig.sample_period
@@ -147,7 +147,7 @@ class ExtendedKalmanFilter:
         self.C = C_OUT
         self.x = np.zeros(4)
         self.P = np.diag([1.0, 1e-4, 1.0, 1e-4])
-        self._step = ekf_step
+        self._step = entry(ekf_step)  # x, P, Qd, Rd, cv: contiguous float64, made here
         self._cv = coefficient_vector(self.c)
 
     def reset(self, x: npt.ArrayLike, P: npt.ArrayLike | None = None) -> None:

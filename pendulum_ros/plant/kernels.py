@@ -60,6 +60,18 @@ def compiled(signature: str):
     return decorate
 
 
+def entry(kernel):
+    """The machine code of ``kernel``'s one signature as a plain callable, without the dispatcher.
+
+    numba's dispatcher types every argument on every call to pick an overload; with one explicit
+    signature there is nothing to pick. Arguments are then converted as the signature says and
+    are not checked beyond that: a float64 array of another layout is read as if C-contiguous
+    (another dtype raises TypeError). Every caller passes arrays it made itself, contiguous.
+    """
+    (result,) = kernel.overloads.values()
+    return result.entry_point
+
+
 def coefficient_vector(c: ModelCoefficients) -> Array:
     """The kernels' coefficients: ``[K, b, K1, K2, -2 delta, omega_n^2, K1 K2, mu, mu_p, eps]``.
 

@@ -85,9 +85,9 @@ class RigSimulator:
         self.t = 0.0
         self.steps = 0
         self.last_u = 0.0
-        from .kernels import coefficient_vector, rk4  # numba: only where the plant is stepped
+        from .kernels import coefficient_vector, entry, rk4  # numba: only where the plant is stepped
 
-        self._rk4 = rk4
+        self._rk4 = entry(rk4)
         self._cv = coefficient_vector(self.coefficients)
         self._h = self.dt / self.substeps
 
