@@ -118,7 +118,8 @@ def _loop_parts(rig: RigParams, exp: Experiment):
 
 
 def _rows(values: list, n: int, width: int | None = None) -> Array:
-    """A signal's per-sample values as an (n, width) array, or (n,) without ``width``."""
+    """A signal's per-sample values (flat: ``width`` per sample) as an (n, width) array, or (n,)
+    without ``width``."""
     return np.array(values, dtype=float).reshape((n, width) if width else (n,))
 
 
@@ -139,22 +140,25 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     u_prev = 0.0
     mode_prev, r_prev = sup.mode, 0.0
     meas = sim.measure()
-    ref_steps = ReferenceSteps(exp.steps)
+    steps_at = ReferenceSteps(exp.steps).at  # reference_at's terms, inlined
+    amp, freq, t0 = exp.sine if exp.sine is not None else (0.0, 0.0, math.inf)
     estimate, lqr_step, dynamic_step, update, command = est.update, lqr.step, dynamic.step, sup.update, sup.command
     for k in range(n):
         t = k * dt
         while swaps and swaps[0][0] <= t + 1e-12:
             sup.select(swaps.pop(0)[1])
-        X.append(sim.state_values)
-        Y.append((meas.angle, meas.position))
+        X += sim.state_values  # rows flat: one array of n * 4 at the end
+        Y += (meas.angle, meas.position)
         xh = estimate(meas.angle, meas.position, u_prev)
         outputs["lqr"] = lqr_step(xh, u_prev, mode_prev, r_prev)
         outputs["dynamic"] = dynamic_step(xh, u_prev, mode_prev, r_prev)
-        r = reference_at(exp, t, ref_steps)
+        r = steps_at(t, 0.0)
+        if t >= t0:
+            r += amp * math.sin(freq * (t - t0))
         for ev in update(t, xh).events:
             events.append((t, ev))
         u = command(t, xh, outputs)
-        XH.append(tuple(xh))
+        XH += xh
         U.append(u)
         R.append(r)
         AL.append(sup.alpha(xh[3]))

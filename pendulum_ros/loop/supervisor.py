@@ -71,7 +71,7 @@ _IDLE, _SWINGUP, _CATCH, _BALANCE, _FALLEN, _FAULT = (
 )
 
 
-@dataclass
+@dataclass(slots=True)
 class Flags:
     """What :meth:`Supervisor.update` reports this sample: the mode after it and the events
     (mode changes, swaps, fallbacks, faults) for the log."""

@@ -42,7 +42,7 @@ class ForeignWriter(BackendError):
         super().__init__(f"foreign writer on the link: {detail}")
 
 
-@dataclass
+@dataclass(slots=True)
 class Measurement:
     """What the rig's I/O reports at the end of a sample: positions only (m or rad, rad)."""
 
