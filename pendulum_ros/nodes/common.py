@@ -38,6 +38,11 @@ STATE_QOS = QoSProfile(
 #: Diagnostics (and heartbeat): one DiagnosticArray per node per second.
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 DIAGNOSTICS_PERIOD = 1.0
+#: How often :func:`spin` checks for the end of the run (and a drain's failure) [s]; a run's end
+#: is seen at most this much later. Each check wakes the process's threads: an idle controller
+#: node made 432 context switches a second and took 3.3 % of a core with 10 ms (and its spin
+#: returning every 50 ms), 112 and 1.3 % with 50 ms, about 90 with the spin returning every 0.5 s
+END_CHECK_PERIOD = 0.05
 
 _PROCESS_CLOCK = None
 #: The real-time config :func:`spin` applied in this process (None: none asked for).
@@ -426,14 +431,14 @@ def spin(
         if not done.done() and (stop() or (until is not None and until())):
             done.set_result(True)
 
-    # the end of the run is checked by a 10 ms timer, not after every callback: the executor
-    # stays in its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
-    watcher = create_timer(main_nodes[0], 0.01, check) if main_nodes else None
+    # the end of the run is checked by a timer, not after every callback: the executor stays in
+    # its C++ loop between callbacks (about 15 % less CPU per lockstep sample, bench)
+    watcher = create_timer(main_nodes[0], END_CHECK_PERIOD, check) if main_nodes else None
     try:
         executor.spin_until_future_complete(done, timeout_sec=0.005)  # starts the executor's timer thread
         later_below.poll()
         while rclpy.ok() and not done.done():
-            executor.spin_until_future_complete(done, timeout_sec=0.05)
+            executor.spin_until_future_complete(done, timeout_sec=0.5)  # the check's timer ends it sooner
             check()
         if watcher is not None:
             main_nodes[0].destroy_timer(watcher)
@@ -470,8 +475,8 @@ def _freeze_heap() -> None:
 class _LaterThreadsBelow:
     """Composed graph (``composed``): the threads the executor starts when it first spins (its timer
     thread) to SCHED_BATCH, like the process's other threads, while the loop's thread runs
-    SCHED_OTHER (realtime.batch_threads_since): asked after a 5 ms first spin, then from the 10 ms
-    watcher until they are found, at most 2 s. On SCHED_FIFO they keep the loop's priority, which
+    SCHED_OTHER (realtime.batch_threads_since): asked after a 5 ms first spin, then from the end-of-run
+    check until they are found, at most 2 s. On SCHED_FIFO they keep the loop's priority, which
     they inherited: a woken thread of equal FIFO priority waits for a free CPU, it does not
     preempt the loop. A process of one node (the graph in 5 processes) keeps its timer thread at
     its loop's policy: there the CPUs are busy with the other processes' threads, which a batch
