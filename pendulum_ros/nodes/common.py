@@ -41,7 +41,7 @@ DIAGNOSTICS_PERIOD = 1.0
 #: How often :func:`spin` checks for the end of the run (and a drain's failure) [s]; a run's end
 #: is seen at most this much later. Each check wakes the process's threads: an idle controller
 #: node made 432 context switches a second and took 3.3 % of a core with 10 ms (and its spin
-#: returning every 50 ms), 112 and 1.3 % with 50 ms, about 90 with the spin returning every 0.5 s
+#: returning every 50 ms), 112 and 1.3 % with 50 ms, 94 and 0.8-1.0 % with the spin returning every 0.5 s
 END_CHECK_PERIOD = 0.05
 
 _PROCESS_CLOCK = None
