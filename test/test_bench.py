@@ -107,8 +107,8 @@ def test_a_late_answer_is_counted_busy_preempted_or_waiting_from_the_thread_usag
     other.join()
     w = st.window()
     assert w["late_answers"] == 7 and w["late_busy"] + w["late_preempted"] + w["late_waiting"] == 4
+    t = time.perf_counter()  # the wall time brackets both readings
     cpu0, queued0 = thread_usage()
-    t = time.perf_counter()
     while time.perf_counter() - t < 0.005:
         pass
     cpu1, queued1 = thread_usage()

@@ -30,10 +30,17 @@ _SCHEDSTAT = threading.local()  # this thread's /proc/thread-self/schedstat, ope
 
 
 def thread_usage() -> tuple[float, float]:
-    """(CPU seconds, seconds waiting for a CPU) of the calling thread so far, from the kernel's
-    ``/proc/thread-self/schedstat`` (one ``pread``, about 1.6 us here; both exact to the ns).
-    Without it: (``time.thread_time()``, NaN). ``getrusage``'s thread CPU is no substitute: here
-    it moved by 0.07 ms over 0.7 ms of computation."""
+    """(CPU seconds, seconds waiting for a CPU) of the calling thread so far.
+
+    The CPU from the thread's own clock (``time.thread_time()``, CLOCK_THREAD_CPUTIME_ID: its
+    running slice included, about 0.6 us a call), the wait from the kernel's
+    ``/proc/thread-self/schedstat`` (its second field, one ``pread`` of about 1.6 us; NaN without
+    it). schedstat's first field, the run time, is not used: the kernel adds a running thread's
+    current slice to it only at the next tick or switch, so the thread reading its own lags by up to
+    a tick (kernel 7.3, HZ=250: over busy 5 ms loops it exceeded their wall time in 101 of 400, by up
+    to 3.0 ms; the thread clock in 1 of 400, by 5 us). ``getrusage``'s thread CPU is no substitute:
+    here it moved by 0.07 ms over 0.7 ms of computation."""
+    cpu = time.thread_time()
     fd = getattr(_SCHEDSTAT, "fd", None)
     if fd is None:
         try:
@@ -42,11 +49,10 @@ def thread_usage() -> tuple[float, float]:
             fd = _SCHEDSTAT.fd = -1
     if fd >= 0:
         try:
-            run_ns, queued_ns = os.pread(fd, 64, 0).split()[:2]
-            return int(run_ns) * 1e-9, int(queued_ns) * 1e-9
-        except (OSError, ValueError):
+            return cpu, int(os.pread(fd, 64, 0).split()[1]) * 1e-9
+        except (OSError, ValueError, IndexError):
             pass
-    return time.thread_time(), math.nan
+    return cpu, math.nan
 
 
 #: what made a late answer late (the module docstring); its count is the window's ``late_<kind>``
