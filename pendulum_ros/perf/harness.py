@@ -15,7 +15,7 @@ Per rig, each measured in its own processes, one after the other:
 - lockstep: the composed graph runs a ``--lockstep-duration`` experiment (the
   default one of ``simulate``: energy swing-up, hard interception, LQR); wall
   time from the first sample to the last, real-time factor, timeouts; in the
-  same run the pure-core ``run_experiment`` of the same experiment;
+  same run the pure-core ``run_experiment`` of the same experiment (median of ``CORE_REPEATS``);
 
 and once, at 1 kHz (linear rig): a recorder process on every topic beside the
 composed real-time graph: messages lost, recorder CPU; and (in the first of ``--runs``
@@ -40,6 +40,7 @@ import math
 import os
 import queue
 import signal
+import statistics
 import sys
 import tempfile
 import time
@@ -51,6 +52,10 @@ from .processes import ChildProcess, pendulum_ros_command, tree_cpu_between
 from .recorded import bag_custom_data, judge_recorded_run, run_figures, user_command, wait_for_metadata
 
 PERIODS = {"linear": 0.001, "rotary": 0.005}
+#: The pure-core figure is the median of this many consecutive runs of the experiment: one run of
+#: the rotary rig's is 50-70 ms, and this machine's speed changes within seconds (one run each in
+#: 3 bench runs of one hour: 234, 239 and 377x real time)
+CORE_REPEATS = 5
 GROUPS = (
     "pingpong",
     "pingpong2",
@@ -274,9 +279,12 @@ class Bench:
         system = load_system(rig)
         run_experiment(system, Experiment(duration=0.1))  # imports and caches out of the figure
         d = self.args.lockstep_duration
-        t = time.perf_counter()
-        run = run_experiment(system, Experiment(duration=d))
-        wall = time.perf_counter() - t
+        walls = []
+        for _ in range(CORE_REPEATS):
+            t = time.perf_counter()
+            run = run_experiment(system, Experiment(duration=d))
+            walls.append(time.perf_counter() - t)
+        wall = statistics.median(walls)
         return {"wall_s": wall, "rtf": d / wall, "us_per_sample": wall / len(run.t) * 1e6}
 
     def recorder(self) -> Figures:
