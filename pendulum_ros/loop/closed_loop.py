@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -90,15 +90,27 @@ class Run:
     events: list[tuple[float, str]] = field(default_factory=list)
 
 
-def reference_at(exp: Experiment, t: float, steps: ReferenceSteps | None = None) -> float:
-    """The reference at t: the supervisor's rule for the steps (:class:`ReferenceSteps`, built
-    from ``exp.steps`` unless given), plus the sine."""
-    r = (steps or ReferenceSteps(exp.steps)).at(t, 0.0)
-    if exp.sine is not None:
-        amp, freq, t0 = exp.sine
+def reference_rule(exp: Experiment) -> Callable[[float], float]:
+    """The reference as a function of t: the supervisor's rule for the steps
+    (:class:`ReferenceSteps` of ``exp.steps``), plus the sine from its start on. Built once per
+    run: the loop calls it every sample."""
+    steps_at = ReferenceSteps(exp.steps).at
+    if exp.sine is None:
+        return lambda t: steps_at(t, 0.0)
+    amp, freq, t0 = exp.sine
+
+    def at(t: float) -> float:
+        r = steps_at(t, 0.0)
         if t >= t0:
             r += amp * math.sin(freq * (t - t0))
-    return r
+        return r
+
+    return at
+
+
+def reference_at(exp: Experiment, t: float) -> float:
+    """The reference at t (:func:`reference_rule`)."""
+    return reference_rule(exp)(t)
 
 
 def _loop_parts(rig: RigParams, exp: Experiment):
@@ -140,8 +152,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
     u_prev = 0.0
     mode_prev, r_prev = sup.mode, 0.0
     meas = sim.measure()
-    steps_at = ReferenceSteps(exp.steps).at  # reference_at's terms, inlined
-    amp, freq, t0 = exp.sine if exp.sine is not None else (0.0, 0.0, math.inf)
+    reference = reference_rule(exp)
     estimate, lqr_step, dynamic_step, update, command = est.update, lqr.step, dynamic.step, sup.update, sup.command
     for k in range(n):
         t = k * dt
@@ -152,9 +163,7 @@ def run_experiment(rig: RigParams, exp: Experiment) -> Run:
         xh = estimate(meas.angle, meas.position, u_prev)
         outputs["lqr"] = lqr_step(xh, u_prev, mode_prev, r_prev)
         outputs["dynamic"] = dynamic_step(xh, u_prev, mode_prev, r_prev)
-        r = steps_at(t, 0.0)
-        if t >= t0:
-            r += amp * math.sin(freq * (t - t0))
+        r = reference(t)
         for ev in update(t, xh).events:
             events.append((t, ev))
         u = command(t, xh, outputs)
